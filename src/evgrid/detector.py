@@ -1,0 +1,692 @@
+"""Algorithm 1 over whole grids: parameters, the stateful detector and its step results.
+
+One step of :class:`DynamicGridDetector` takes one grid per sensor and runs Algorithm 1 of
+Hadj Henni et al. (CASE 2019) on every cell at once:
+
+1. fuse the sensors (eq. 6) and measure their conflict pair (eq. 7);
+2. discount the previous posterior into the prediction (eq. 8), fuse (eq. 9) and measure the
+   temporal conflict pair (eq. 10);
+3. keep the temporal fusion, or fall back to the perception or to the vacuous mass (thresholds
+   epsilon and eta);
+4. decide the cell's state and flag it dynamic when the evolution of the conflict pair (eq. 11) is
+   at or below delta.
+
+Readings of the paper's ambiguous points follow ``paper/READING.md`` (cited as "convention N").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from evgrid.belief import (
+    BINARY,
+    Frame,
+    _normalise,
+    combine_conjunctive,
+    difbetp,
+    discount,
+    vacuous,
+    validate_masses,
+)
+from evgrid.errors import GeometryError, InputFormatError, MassError, ParameterError
+from evgrid.sensors.occupancy import (
+    categorise_occupancy,
+    check_alpha,
+    occupancy_to_masses,
+    occupied_subset,
+)
+from evgrid.thresholds import Thresholds, check_alpha_pred, derive_thresholds, paper_thresholds
+
+__all__ = ["DetectorParams", "DynamicGridDetector", "StepResult", "algorithm1"]
+
+TemporalConflict = Literal["paper", "liu"]
+Decision = Literal["categorical", "graded"]
+OccupancyRule = Literal["threshold", "graded"]
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Parameters of Algorithm 1. The defaults are the paper's (Section V-A).
+
+    Attributes
+    ----------
+    alpha_sensors : tuple of float
+        One discount rate ``alpha_s`` in [0, 1] per sensor, eq. (5). Any number of sensors
+        (READING.md convention 8). Applied to occupancy-grid inputs; mass-array inputs are taken
+        as already discounted.
+    alpha_pred : float
+        Discount rate of the prediction, eq. (8), in (0, 0.5) (appendix step 5).
+    thresholds : Thresholds, optional
+        ``None``: the paper's thresholds for ``alpha_pred`` in the binary frame
+        (:func:`~evgrid.thresholds.paper_thresholds`), and
+        :func:`~evgrid.thresholds.derive_thresholds` for larger frames.
+    temporal_conflict : {"paper", "liu"}
+        Step 3's test (convention 3). ``"paper"``: the fusion is kept only when
+        ``(m_temp(empty), DifBetP_apost) < epsilon`` in the product order. ``"liu"``: Liu's "in
+        conflict" needs both components above epsilon; the fusion is kept otherwise.
+    decision : {"categorical", "graded"}
+        Step 4 (convention 4). ``"categorical"``: a decided cell stores ``m(D) = 1``, an
+        undecided one the vacuous mass. ``"graded"`` (an extension): the fused masses are stored
+        as they are, so that an unobserved cell's memory decays by ``1 - alpha_pred`` a step.
+    occupancy_rule : {"threshold", "graded"}
+        How OccupancyGrid values 1..99 are read (:mod:`evgrid.sensors.occupancy`).
+    occupied_thresh, free_thresh : float
+        map_server's thresholds for ``occupancy_rule="threshold"``.
+    tolerance : float
+        Slack of every threshold comparison (``a <= b`` is ``a <= b + tolerance``, ``a < b`` is
+        ``a < b - tolerance``), so that rounding never flips a decision taken on an exact value.
+    """
+
+    alpha_sensors: tuple[float, ...] = (0.05, 0.05)
+    alpha_pred: float = 0.2
+    thresholds: Thresholds | None = None
+    temporal_conflict: TemporalConflict = "paper"
+    decision: Decision = "categorical"
+    occupancy_rule: OccupancyRule = "threshold"
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    tolerance: float = 1e-9
+
+    def __post_init__(self) -> None:
+        try:
+            alphas = tuple(self.alpha_sensors)
+        except TypeError:
+            alphas = (self.alpha_sensors,)
+        if not alphas:
+            raise ParameterError("alpha_sensors needs one discount rate per sensor, got none")
+        alphas = tuple(check_alpha(a, f"alpha_sensors[{i}]") for i, a in enumerate(alphas))
+        object.__setattr__(self, "alpha_sensors", alphas)
+        if self.thresholds is None:
+            object.__setattr__(self, "alpha_pred", check_alpha_pred(self.alpha_pred))
+        else:
+            # Explicit thresholds: any discount rate is allowed, the user owns the thresholds.
+            object.__setattr__(self, "alpha_pred", check_alpha(self.alpha_pred, "alpha_pred"))
+            if not isinstance(self.thresholds, Thresholds):
+                raise ParameterError(
+                    f"thresholds must be an evgrid.Thresholds or None, got {type(self.thresholds).__name__}"
+                )
+        if self.temporal_conflict not in ("paper", "liu"):
+            raise ParameterError(
+                f"temporal_conflict must be 'paper' or 'liu', got {self.temporal_conflict!r}"
+            )
+        if self.decision not in ("categorical", "graded"):
+            raise ParameterError(f"decision must be 'categorical' or 'graded', got {self.decision!r}")
+        if self.occupancy_rule not in ("threshold", "graded"):
+            raise ParameterError(
+                f"occupancy_rule must be 'threshold' or 'graded', got {self.occupancy_rule!r}"
+            )
+        if not 0.0 <= self.free_thresh <= self.occupied_thresh <= 1.0:
+            raise ParameterError(
+                "need 0 <= free_thresh <= occupied_thresh <= 1, got "
+                f"free_thresh={self.free_thresh:g}, occupied_thresh={self.occupied_thresh:g}"
+            )
+        if not 0.0 <= self.tolerance < 0.01:
+            raise ParameterError(f"tolerance must be in [0, 0.01), got {self.tolerance!r}")
+
+    @property
+    def n_sensors(self) -> int:
+        return len(self.alpha_sensors)
+
+    def resolved_thresholds(self, n_elements: int = 2) -> Thresholds:
+        """The thresholds in force for a frame of ``n_elements``."""
+        if self.thresholds is not None:
+            return self.thresholds
+        if n_elements == 2:
+            return paper_thresholds(self.alpha_pred)
+        return derive_thresholds(self.alpha_pred, n_elements)
+
+
+# --------------------------------------------------------------------------------------------
+# The float path: Algorithm 1 on mass arrays, plain vectorised NumPy
+# --------------------------------------------------------------------------------------------
+
+
+def _perception(sensor_masses: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eqs. (6)-(7) for any number of sensors (convention 8).
+
+    Returns the conjunctive combination of all sensors (its index 0 is ``m_{s1 cap s2}(empty)``),
+    the perception masses (Dempster) and ``DifBetP_perc`` (largest pairwise).
+    """
+    conj = sensor_masses[0]
+    for m in sensor_masses[1:]:
+        conj = combine_conjunctive(conj, m)
+    perception = _dempster_from_conjunctive(conj)
+    dif = np.zeros(sensor_masses[0].shape[:-1])
+    for i in range(len(sensor_masses)):
+        for j in range(i + 1, len(sensor_masses)):
+            dif = np.maximum(dif, difbetp(sensor_masses[i], sensor_masses[j]))
+    if len(sensor_masses) == 1:
+        conj = conj.copy()
+        conj[..., 0] = 0.0
+    return conj, perception, dif
+
+
+def _dempster_from_conjunctive(conj: np.ndarray) -> np.ndarray:
+    return _normalise(conj)[0]
+
+
+def algorithm1(
+    sensor_masses: Sequence[np.ndarray],
+    prior: np.ndarray,
+    *,
+    alpha_pred: float,
+    thresholds: Thresholds,
+    temporal_conflict: TemporalConflict = "paper",
+    decision: Decision = "categorical",
+    tolerance: float = 1e-9,
+) -> dict[str, np.ndarray]:
+    """One step of Algorithm 1 on mass arrays, every cell at once (the float path).
+
+    Parameters
+    ----------
+    sensor_masses : sequence of (..., 2**n) ndarray of float64
+        One evidential grid per sensor, already discounted (eq. 5).
+    prior : (..., 2**n) ndarray of float64
+        The posterior stored at the previous step (vacuous before the first, convention 7).
+    alpha_pred : float
+        Discount rate of the prediction, eq. (8).
+    thresholds : Thresholds
+    temporal_conflict : {"paper", "liu"}
+    decision : {"categorical", "graded"}
+    tolerance : float
+
+    Returns
+    -------
+    dict of ndarray
+        ``state`` (...) int8, ``dynamic`` (...) bool, ``posterior`` (..., 2**n),
+        ``perception_pair`` (..., 2), ``temporal_pair`` (..., 2), ``evolution`` (..., 2),
+        ``perception`` (..., 2**n), ``prediction`` (..., 2**n), ``fused`` (..., 2**n): the
+        masses after step 3.
+
+    References
+    ----------
+    Hadj Henni et al. 2019, Algorithm 1 and eqs. (6)-(11).
+    """
+    n = int(prior.shape[-1]).bit_length() - 1
+    eps, eta, delta = thresholds.epsilon, thresholds.eta, thresholds.delta
+    tol = tolerance
+
+    # Step 1: perception, eqs. (6)-(7).
+    conj_sensors, perception, dif_perc = _perception(sensor_masses)
+    perception_pair = np.stack((conj_sensors[..., 0], dif_perc), axis=-1)
+
+    # Step 2: prediction, eq. (8); temporal fusion, eq. (9); temporal conflict pair, eq. (10).
+    prediction = discount(prior, alpha_pred)
+    conj_temp = combine_conjunctive(perception, prediction)
+    apost = _dempster_from_conjunctive(conj_temp)
+    temporal_pair = np.stack((conj_temp[..., 0], difbetp(perception, prediction)), axis=-1)
+
+    # Step 3: keep the temporal fusion, or trust agreeing sensors, or know nothing.
+    m_temp, dif_apost = temporal_pair[..., 0], temporal_pair[..., 1]
+    if temporal_conflict == "paper":
+        keep = (m_temp < eps[0] - tol) & (dif_apost < eps[1] - tol)
+    else:  # "liu": in conflict only when both components exceed epsilon
+        keep = ~((m_temp > eps[0] + tol) & (dif_apost > eps[1] + tol))
+    agree = (perception_pair[..., 0] <= eta[0] + tol) & (perception_pair[..., 1] <= eta[1] + tol)
+    fused = np.where(
+        keep[..., None], apost, np.where(agree[..., None], perception, vacuous(keep.shape, _frame(n)))
+    )
+
+    # Step 4: decide; eq. (11) against delta.
+    evolution = perception_pair - temporal_pair
+    singletons = fused[..., [1 << k for k in range(n)]]
+    decided = singletons > 0.5 + tol
+    is_decided = decided.any(axis=-1)
+    state = np.where(is_decided, np.argmax(decided, axis=-1), -1).astype(np.int8)
+    dynamic = (
+        is_decided & (evolution[..., 0] <= delta[0] + tol) & (evolution[..., 1] <= delta[1] + tol)
+    )
+    if decision == "categorical":
+        posterior = categorical_posterior(state, n)
+    else:
+        posterior = fused
+    return {
+        "state": state,
+        "dynamic": dynamic,
+        "posterior": posterior,
+        "perception_pair": perception_pair,
+        "temporal_pair": temporal_pair,
+        "evolution": evolution,
+        "perception": perception,
+        "prediction": prediction,
+        "fused": fused,
+    }
+
+
+def _frame(n: int) -> Frame:
+    return BINARY if n == 2 else Frame(tuple(f"e{i}" for i in range(n)))
+
+
+def categorical_posterior(state: np.ndarray, n: int) -> np.ndarray:
+    """The stored posterior of the categorical decision (convention 4) from a state grid.
+
+    Parameters
+    ----------
+    state : (...) ndarray of int
+        -1 unknown, else the element index.
+    n : int
+        Number of frame elements.
+
+    Returns
+    -------
+    (..., 2**n) ndarray of float64
+        ``m({state}) = 1``, or ``m(Omega) = 1`` where the state is unknown.
+    """
+    size = 1 << n
+    index = np.where(state >= 0, np.left_shift(1, np.maximum(state, 0).astype(np.int64)), size - 1)
+    posterior = np.zeros(state.shape + (size,))
+    np.put_along_axis(posterior, index[..., None], 1.0, axis=-1)
+    return posterior
+
+
+# --------------------------------------------------------------------------------------------
+# Step results
+# --------------------------------------------------------------------------------------------
+
+
+class StepResult:
+    """What one detector step produced.
+
+    ``state`` and ``dynamic`` are always computed. The heavy fields (``posterior``, the pairs,
+    ``evolution``, and the intermediate masses) are computed on first access when the step ran on
+    the categorical fast path; they are then derived from that step's inputs, which evgrid holds
+    by reference and never writes to (so don't overwrite an input buffer before reading them).
+
+    Attributes
+    ----------
+    state : (H, W) ndarray of int8
+        -1 unknown, else the index of the decided frame element (binary: 0 free, 1 occupied).
+    dynamic : (H, W) ndarray of bool
+        The cell has just become ``state``: recently free / recently occupied (binary frame),
+        recently "that element" in general.
+    posterior : (H, W, 2**n) ndarray of float64
+        The posterior stored after step 4.
+    perception_pair : (H, W, 2) ndarray of float64
+        ``(m_{s1 cap s2}(empty), DifBetP_perc)``, eq. (7).
+    temporal_pair : (H, W, 2) ndarray of float64
+        ``(m_temp(empty), DifBetP_apost)``, eq. (10).
+    evolution : (H, W, 2) ndarray of float64
+        ``perception_pair - temporal_pair``, eq. (11).
+    perception, prediction, fused : (H, W, 2**n) ndarray of float64
+        ``m_perc`` (eq. 6), ``m_pred`` (eq. 8) and the masses after step 3.
+    frame : Frame
+    """
+
+    _HEAVY = ("posterior", "perception_pair", "temporal_pair", "evolution", "perception",
+              "prediction", "fused")
+
+    def __init__(
+        self,
+        state: np.ndarray,
+        dynamic: np.ndarray,
+        frame: Frame,
+        heavy: dict[str, np.ndarray] | Callable[[], dict[str, np.ndarray]],
+    ) -> None:
+        self.state = state
+        self.dynamic = dynamic
+        self.frame = frame
+        self._heavy = heavy
+
+    def _fields(self) -> dict[str, np.ndarray]:
+        if callable(self._heavy):
+            self._heavy = self._heavy()
+        return self._heavy
+
+    def __getattr__(self, name: str):
+        if name in StepResult._HEAVY:
+            return self._fields()[name]
+        raise AttributeError(f"{type(self).__name__!s} has no attribute {name!r}")
+
+    @property
+    def recently_occupied(self) -> np.ndarray:
+        """(H, W) bool: dynamic cells whose state is an obstacle (any element but "free")."""
+        free = self.frame.index("free") if "free" in self.frame.elements else 0
+        return self.dynamic & (self.state >= 0) & (self.state != free)
+
+    @property
+    def recently_free(self) -> np.ndarray:
+        """(H, W) bool: dynamic cells whose state is "free"."""
+        free = self.frame.index("free") if "free" in self.frame.elements else 0
+        return self.dynamic & (self.state == free)
+
+    def __repr__(self) -> str:
+        h, w = self.state.shape[:2]
+        return (
+            f"StepResult({h}x{w}, frame={self.frame.elements}, "
+            f"dynamic={int(self.dynamic.sum())} cells)"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# The detector
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Inputs:
+    masses: list[np.ndarray] | None  # float inputs, validated and converted
+    categories: list[np.ndarray] | None  # categorical inputs: -1/0/100 int8
+
+
+class DynamicGridDetector:
+    """Algorithm 1 over whole grids, step after step, keeping the posterior between steps.
+
+    Parameters
+    ----------
+    params : DetectorParams
+    frame : Frame
+        Frame of discernment (``evgrid.BINARY`` by default).
+    occupied : tuple of str, optional
+        For frames beyond the binary one: the elements whose union an occupancy grid's "occupied"
+        stands for (default: all but "free").
+
+    Examples
+    --------
+    >>> import numpy as np, evgrid
+    >>> det = evgrid.DynamicGridDetector(evgrid.DetectorParams())
+    >>> free = np.zeros((2, 2), np.int8)
+    >>> _ = det.step([free, free])                  # both sensors see free cells
+    >>> busy = free.copy(); busy[0, 0] = 100         # a person walks into cell (0, 0)
+    >>> res = det.step([busy, busy])
+    >>> res.state.tolist(), res.dynamic.tolist()
+    ([[1, 0], [0, 0]], [[True, False], [False, False]])
+    """
+
+    def __init__(
+        self,
+        params: DetectorParams | None = None,
+        *,
+        frame: Frame = BINARY,
+        occupied: tuple[str, ...] | None = None,
+    ) -> None:
+        self.params = DetectorParams() if params is None else params
+        if not isinstance(self.params, DetectorParams):
+            raise ParameterError(f"params must be a DetectorParams, got {type(self.params).__name__}")
+        if not isinstance(frame, Frame):
+            frame = Frame(tuple(frame))
+        self.frame = frame
+        self.occupied = occupied
+        self._free_mask, self._occupied_mask = occupied_subset(frame, occupied)
+        self.thresholds = self.params.resolved_thresholds(frame.n)
+        self._table: tuple[np.ndarray, np.ndarray] | None = None
+        self._lut: np.ndarray | None = None
+        self.reset()
+
+    # ---- state -------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget the posterior: the next step starts from the vacuous mass (convention 7)."""
+        self._shape: tuple[int, int] | None = None
+        self._prev_state: np.ndarray | None = None  # categorical decision: the state says it all
+        self._prev_posterior: np.ndarray | None = None  # graded decision
+        self.n_steps = 0
+
+    @property
+    def shape(self) -> tuple[int, int] | None:
+        """(H, W) of the grids this detector has seen since the last reset, or None."""
+        return self._shape
+
+    @property
+    def posterior(self) -> np.ndarray | None:
+        """(H, W, 2**n) the stored posterior, or None before the first step."""
+        if self._shape is None:
+            return None
+        if self.params.decision == "categorical":
+            return categorical_posterior(self._prev_state, self.frame.n)
+        return self._prev_posterior
+
+    def _prior(self) -> np.ndarray:
+        if self._shape is None:
+            raise RuntimeError("no prior before the first step")
+        return self.posterior
+
+    def shift(self, drow: int, dcol: int) -> None:
+        """Move the stored posterior by whole cells, for a grid window that follows the robot.
+
+        Content moves to ``(row - drow, col - dcol)``: after the window's origin moved by
+        ``(drow, dcol)`` cells, the same world cell keeps its posterior. Cells entering the
+        window start unknown (vacuous).
+        """
+        if self._shape is None or (drow == 0 and dcol == 0):
+            return
+        drow, dcol = int(drow), int(dcol)
+        if self.params.decision == "categorical":
+            self._prev_state = _shift(self._prev_state, drow, dcol, -1)
+        else:
+            fill = np.zeros(self.frame.size)
+            fill[-1] = 1.0
+            self._prev_posterior = _shift(self._prev_posterior, drow, dcol, fill)
+
+    # ---- inputs ------------------------------------------------------------------------------
+
+    def _convert(self, grids: Sequence) -> _Inputs:
+        p = self.params
+        if isinstance(grids, np.ndarray) or not isinstance(grids, Sequence):
+            raise InputFormatError(
+                "step() takes a list with one grid per sensor, e.g. det.step([laser, camera])"
+            )
+        if len(grids) != p.n_sensors:
+            raise InputFormatError(
+                f"step() got {len(grids)} sensor grids but the detector has {p.n_sensors} sensors "
+                f"(one per alpha_sensors entry)"
+            )
+        arrays = [np.asarray(g) for g in grids]
+        shapes = []
+        for i, a in enumerate(arrays):
+            if a.ndim == 2 and a.dtype.kind in "iu":
+                shapes.append(a.shape)
+            elif a.ndim == 3 and a.dtype.kind == "f":
+                if a.shape[-1] != self.frame.size:
+                    raise MassError(
+                        f"sensor {i}: mass array has last axis {a.shape[-1]} but the frame "
+                        f"{self.frame.elements!r} needs 2**{self.frame.n} = {self.frame.size}"
+                    )
+                shapes.append(a.shape[:2])
+            else:
+                raise InputFormatError(
+                    f"sensor {i}: expected an (H, W) integer OccupancyGrid array or an "
+                    f"(H, W, {self.frame.size}) float mass array, got dtype {a.dtype} shape {a.shape}"
+                )
+        if len(set(shapes)) != 1:
+            raise GeometryError(f"sensor grids must share one shape, got {shapes}")
+        shape = shapes[0]
+        if self._shape is not None and shape != self._shape:
+            raise GeometryError(
+                f"grid shape changed from {self._shape} to {shape} between steps; call reset() "
+                "or align the grids on one GridGeometry"
+            )
+        categorical = (
+            all(a.ndim == 2 for a in arrays)
+            and p.occupancy_rule == "threshold"
+            and p.decision == "categorical"
+        )
+        if categorical:
+            return _Inputs(masses=None, categories=[_as_int8(a, i) for i, a in enumerate(arrays)])
+        masses = []
+        for i, a in enumerate(arrays):
+            if a.ndim == 2:
+                masses.append(
+                    occupancy_to_masses(
+                        a,
+                        p.alpha_sensors[i],
+                        frame=self.frame,
+                        occupied=self.occupied,
+                        rule=p.occupancy_rule,
+                        occupied_thresh=p.occupied_thresh,
+                        free_thresh=p.free_thresh,
+                    )
+                )
+            else:
+                try:
+                    masses.append(validate_masses(a, frame=self.frame))
+                except MassError as err:
+                    raise MassError(f"sensor {i}: {err}") from None
+        return _Inputs(masses=masses, categories=None)
+
+    def _category_masses(self, codes: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Eq. (5) masses of category codes (0 unknown, 1 free, 2 occupied)."""
+        p = self.params
+        return [
+            occupancy_to_masses(_CODE_VALUE[c], p.alpha_sensors[i], frame=self.frame, occupied=self.occupied)
+            for i, c in enumerate(codes)
+        ]
+
+    @property
+    def category_lut(self) -> np.ndarray:
+        """(256,) uint8: an int8 OccupancyGrid value (viewed as uint8) to its category code.
+
+        0 unknown, 1 free, 2 occupied (values 1..99 by map_server's thresholds), 3 invalid.
+        """
+        if self._lut is None:
+            p = self.params
+            lut = np.full(256, _INVALID, dtype=np.uint8)
+            values = np.arange(-1, 101)
+            lut[values.astype(np.int8).view(np.uint8)] = _VALUE_CODE[
+                categorise_occupancy(values, occupied_thresh=p.occupied_thresh, free_thresh=p.free_thresh)
+                .astype(np.int8).view(np.uint8)
+            ]
+            lut.setflags(write=False)
+            self._lut = lut
+        return self._lut
+
+    def _codes(self, grids: Sequence[np.ndarray]) -> list[np.ndarray]:
+        lut = self.category_lut
+        codes = [lut[g.view(np.uint8)] for g in grids]
+        for i, c in enumerate(codes):
+            if (c == _INVALID).any():
+                bad = np.unique(grids[i][c == _INVALID])
+                raise InputFormatError(
+                    f"sensor {i}: occupancy values must be -1 (unknown) or 0..100, found {bad[:5].tolist()}"
+                )
+        return codes
+
+    # ---- the step ----------------------------------------------------------------------------
+
+    def _float_step(self, masses: Sequence[np.ndarray], prior: np.ndarray) -> dict[str, np.ndarray]:
+        p = self.params
+        return algorithm1(
+            masses,
+            prior,
+            alpha_pred=p.alpha_pred,
+            thresholds=self.thresholds,
+            temporal_conflict=p.temporal_conflict,
+            decision=p.decision,
+            tolerance=p.tolerance,
+        )
+
+    def transition_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The categorical fast path's finite transition table, computed once from the float path.
+
+        With categorical inputs (unknown / free / occupied per sensor) and the categorical
+        decision, a cell's update depends only on its sensor categories and previous state:
+        ``3**S * (n + 1)`` cases for ``S`` sensors.
+
+        Returns
+        -------
+        state : (n + 1, 3, ..., 3) ndarray of int8
+            Indexed ``[previous + 1, category_0, ..., category_{S-1}]`` with categories
+            0 unknown, 1 free, 2 occupied; values -1 or an element index.
+        dynamic : same shape, ndarray of bool
+        """
+        if self._table is None:
+            n_sensors, n = self.params.n_sensors, self.frame.n
+            grid = np.indices((n + 1,) + (3,) * n_sensors).reshape(n_sensors + 1, -1)
+            prev = grid[0] - 1
+            masses = self._category_masses([grid[1 + s][:, None] for s in range(n_sensors)])
+            out = self._float_step(masses, categorical_posterior(prev[:, None], n))
+            shape = (n + 1,) + (3,) * n_sensors
+            self._table = (out["state"].reshape(shape), out["dynamic"].reshape(shape))
+        return self._table
+
+    def _apply_table(
+        self, prev: np.ndarray, grids: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The categorical fast path: look every cell's case up in the transition table."""
+        state_table, dynamic_table = self.transition_table()
+        index = (prev.astype(np.intp) + 1,) + tuple(c.astype(np.intp) for c in self._codes(grids))
+        return state_table[index], dynamic_table[index]
+
+    def step(self, grids: Sequence) -> StepResult:
+        """Run Algorithm 1 on one grid per sensor.
+
+        Parameters
+        ----------
+        grids : sequence of ndarray
+            One per sensor, in the order of ``params.alpha_sensors``: each an ``(H, W)`` integer
+            array of nav_msgs/OccupancyGrid values (-1 unknown, 0 free, 100 occupied, 1..99 per
+            ``params.occupancy_rule``) or an ``(H, W, 2**n)`` float mass array.
+
+        Returns
+        -------
+        StepResult
+        """
+        inputs = self._convert(grids)
+        p = self.params
+        n = self.frame.n
+        first = self._shape is None
+        if inputs.categories is not None:
+            shape = inputs.categories[0].shape
+            prev = np.full(shape, -1, np.int8) if first else self._prev_state
+            raw = inputs.categories
+            state, dynamic = self._apply_table(prev, raw)
+
+            def heavy() -> dict[str, np.ndarray]:
+                masses = self._category_masses(self._codes(raw))
+                return self._float_step(masses, categorical_posterior(prev, n))
+
+            result = StepResult(state, dynamic, self.frame, heavy)
+            self._prev_state = state
+        else:
+            shape = inputs.masses[0].shape[:2]
+            if first:
+                prior = vacuous(shape, self.frame)
+            else:
+                prior = self._prior()
+            out = self._float_step(inputs.masses, prior)
+            result = StepResult(out["state"], out["dynamic"], self.frame, out)
+            if p.decision == "categorical":
+                self._prev_state = out["state"]
+            else:
+                self._prev_posterior = out["posterior"]
+        self._shape = shape
+        self.n_steps += 1
+        return result
+
+    def __repr__(self) -> str:
+        return f"DynamicGridDetector({self.params!r}, frame={self.frame.elements!r})"
+
+
+_INVALID = 3
+_CODE_VALUE = np.array([-1, 0, 100], dtype=np.int8)  # category code -> OccupancyGrid value
+_VALUE_CODE = np.full(256, _INVALID, dtype=np.uint8)  # -1/0/100 (as uint8) -> category code
+_VALUE_CODE[_CODE_VALUE.view(np.uint8)] = (0, 1, 2)
+
+
+def _as_int8(a: np.ndarray, i: int) -> np.ndarray:
+    """An integer OccupancyGrid array as int8 (values outside -1..100 are refused)."""
+    if a.dtype == np.int8:
+        return a
+    if a.size and (a.min() < -1 or a.max() > 100):
+        raise InputFormatError(
+            f"sensor {i}: occupancy values must be -1 (unknown) or 0..100, found values in "
+            f"[{int(a.min())}, {int(a.max())}]"
+        )
+    return a.astype(np.int8)
+
+
+def _shift(array: np.ndarray, drow: int, dcol: int, fill) -> np.ndarray:
+    """``out[r, c] = array[r + drow, c + dcol]``, ``fill`` where that falls outside."""
+    out = np.empty_like(array)
+    out[...] = fill
+    h, w = array.shape[:2]
+    src_r = slice(max(drow, 0), h + min(drow, 0))
+    dst_r = slice(max(-drow, 0), h + min(-drow, 0))
+    src_c = slice(max(dcol, 0), w + min(dcol, 0))
+    dst_c = slice(max(-dcol, 0), w + min(-dcol, 0))
+    if abs(drow) < h and abs(dcol) < w:
+        out[dst_r, dst_c] = array[src_r, src_c]
+    return out

@@ -1,0 +1,24 @@
+"""evgrid's exception types: every user mistake is one of these, with a one-line message."""
+
+from __future__ import annotations
+
+
+class EvgridError(Exception):
+    """Base class of the errors evgrid raises for bad input."""
+
+
+class MassError(EvgridError, ValueError):
+    """A mass array is malformed: wrong last axis, negative masses, or sums other than 1."""
+
+
+class ParameterError(EvgridError, ValueError):
+    """A parameter is outside its allowed range (for example alpha_pred outside (0, 0.5))."""
+
+
+class GeometryError(EvgridError, ValueError):
+    """Grids that must share a geometry do not (shape, resolution, origin or frame)."""
+
+
+class InputFormatError(EvgridError, ValueError):
+    """A file or message cannot be read: truncated or malformed bag, missing topic, NaN where
+    a number is required, unknown frame."""

@@ -1,0 +1,144 @@
+"""Slow, obviously-correct twins of evgrid's kernels, for the tests to compare against.
+
+Everything here works on one cell at a time with mass functions as ``{frozenset: mass}`` dicts and
+the double loops of the textbook definitions. It shares no code with ``evgrid`` except the layout
+convention used to convert to and from arrays (READING.md convention 1).
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+
+import numpy as np
+
+TOL = 1e-9
+
+
+def to_dict(m, elements) -> dict[frozenset, float]:
+    """Array in the bitmask layout -> {frozenset of element names: mass}."""
+    out = {}
+    for k, v in enumerate(np.asarray(m, dtype=float)):
+        out[frozenset(e for i, e in enumerate(elements) if k >> i & 1)] = float(v)
+    return out
+
+
+def to_array(d: dict[frozenset, float], elements) -> np.ndarray:
+    out = np.zeros(1 << len(elements))
+    for s, v in d.items():
+        out[sum(1 << elements.index(e) for e in s)] += v
+    return out
+
+
+def conjunctive(m1: dict, m2: dict) -> dict:
+    """m(A) = sum over B, C with B & C == A of m1(B) m2(C): the double loop of eq. (1)."""
+    out: dict[frozenset, float] = {}
+    for b, x in m1.items():
+        for c, y in m2.items():
+            a = b & c
+            out[a] = out.get(a, 0.0) + x * y
+    return out
+
+
+def dempster(m1: dict, m2: dict, omega: frozenset) -> tuple[dict, float]:
+    conj = conjunctive(m1, m2)
+    k = conj.get(frozenset(), 0.0)
+    if 1.0 - k <= 1e-12:
+        return {omega: 1.0}, k
+    return {a: v / (1.0 - k) for a, v in conj.items() if a}, k
+
+
+def discount(m: dict, alpha: float, omega: frozenset) -> dict:
+    out = {a: (1.0 - alpha) * v for a, v in m.items()}
+    out[omega] = out.get(omega, 0.0) + alpha
+    return out
+
+
+def betp(m: dict, elements) -> dict[str, float]:
+    empty = m.get(frozenset(), 0.0)
+    out = {e: 0.0 for e in elements}
+    for a, v in m.items():
+        for e in a:
+            out[e] += v / len(a)
+    return {e: p / (1.0 - empty) for e, p in out.items()}
+
+
+def difbetp(m1: dict, m2: dict, elements) -> float:
+    """max over every subset A of |BetP1(A) - BetP2(A)| (Liu 2006), by enumeration."""
+    p1, p2 = betp(m1, elements), betp(m2, elements)
+    best = 0.0
+    for r in range(1, len(elements) + 1):
+        for subset in combinations(elements, r):
+            best = max(best, abs(sum(p1[e] - p2[e] for e in subset)))
+    return best
+
+
+def sensor_mass(value: int, alpha: float, elements, occupied: frozenset) -> dict:
+    """Eq. (5): -1 unknown, 0 free, 100 occupied (the union `occupied`)."""
+    omega = frozenset(elements)
+    if value == -1:
+        return {omega: 1.0}
+    target = frozenset({"free"}) if value == 0 else occupied
+    return {target: 1.0 - alpha, omega: alpha}
+
+
+def algorithm1_cell(
+    sensors: list[dict],
+    prior: dict,
+    elements,
+    *,
+    alpha_pred: float,
+    eps,
+    eta,
+    delta,
+    temporal_conflict: str = "paper",
+    decision: str = "categorical",
+) -> dict:
+    """Algorithm 1 for one cell, written out step by step."""
+    omega = frozenset(elements)
+    # Step 1: perception (eqs. 6-7), conventions 8 for several sensors.
+    conj = sensors[0]
+    for m in sensors[1:]:
+        conj = conjunctive(conj, m)
+    k_perc = conj.get(frozenset(), 0.0) if len(sensors) > 1 else 0.0
+    if 1.0 - conj.get(frozenset(), 0.0) <= 1e-12:
+        perc = {omega: 1.0}
+    else:
+        perc = {a: v / (1.0 - conj.get(frozenset(), 0.0)) for a, v in conj.items() if a}
+    dif_perc = 0.0
+    for i in range(len(sensors)):
+        for j in range(i + 1, len(sensors)):
+            dif_perc = max(dif_perc, difbetp(sensors[i], sensors[j], elements))
+    # Step 2: prediction (eq. 8), temporal fusion (eq. 9), pair (eq. 10).
+    pred = discount(prior, alpha_pred, omega)
+    apost, k_temp = dempster(perc, pred, omega)
+    dif_apost = difbetp(perc, pred, elements)
+    # Step 3.
+    if temporal_conflict == "paper":
+        keep = k_temp < eps[0] - TOL and dif_apost < eps[1] - TOL
+    else:
+        keep = not (k_temp > eps[0] + TOL and dif_apost > eps[1] + TOL)
+    if keep:
+        fused = apost
+    elif k_perc <= eta[0] + TOL and dif_perc <= eta[1] + TOL:
+        fused = perc
+    else:
+        fused = {omega: 1.0}
+    # Step 4.
+    evol = (k_perc - k_temp, dif_perc - dif_apost)
+    state, dynamic = -1, False
+    for i, e in enumerate(elements):
+        if fused.get(frozenset({e}), 0.0) > 0.5 + TOL:
+            state = i
+            dynamic = evol[0] <= delta[0] + TOL and evol[1] <= delta[1] + TOL
+    if decision == "categorical":
+        posterior = {frozenset({elements[state]}): 1.0} if state >= 0 else {omega: 1.0}
+    else:
+        posterior = fused
+    return {
+        "state": state,
+        "dynamic": dynamic,
+        "posterior": posterior,
+        "perception_pair": (k_perc, dif_perc),
+        "temporal_pair": (k_temp, dif_apost),
+        "evolution": evol,
+    }
