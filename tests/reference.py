@@ -72,6 +72,15 @@ def difbetp(m1: dict, m2: dict, elements) -> float:
     return best
 
 
+def coarsen(m: dict) -> dict:
+    """Each focal set to its image on {free, obstacle}: "free" stays, any class is "obstacle"."""
+    out: dict[frozenset, float] = {}
+    for a, v in m.items():
+        image = frozenset(("free" if e == "free" else "obstacle") for e in a)
+        out[image] = out.get(image, 0.0) + v
+    return out
+
+
 def sensor_mass(value: int, alpha: float, elements, occupied: frozenset) -> dict:
     """Eq. (5): -1 unknown, 0 free, 100 occupied (the union `occupied`)."""
     omega = frozenset(elements)
@@ -92,9 +101,16 @@ def algorithm1_cell(
     delta,
     temporal_conflict: str = "paper",
     decision: str = "categorical",
+    agreement: str = "paper",
 ) -> dict:
     """Algorithm 1 for one cell, written out step by step."""
     omega = frozenset(elements)
+    perc_pair = None
+    if agreement == "coarse" and len(elements) > 2:
+        coarse = [coarsen(m) for m in sensors]
+        r = algorithm1_cell(coarse, {frozenset({"free", "obstacle"}): 1.0}, ("free", "obstacle"),
+                            alpha_pred=alpha_pred, eps=eps, eta=eta, delta=delta)
+        perc_pair = r["perception_pair"]
     # Step 1: perception (eqs. 6-7), conventions 8 for several sensors.
     conj = sensors[0]
     for m in sensors[1:]:
@@ -108,6 +124,8 @@ def algorithm1_cell(
     for i in range(len(sensors)):
         for j in range(i + 1, len(sensors)):
             dif_perc = max(dif_perc, difbetp(sensors[i], sensors[j], elements))
+    if perc_pair is not None:
+        k_perc, dif_perc = perc_pair
     # Step 2: prediction (eq. 8), temporal fusion (eq. 9), pair (eq. 10).
     pred = discount(prior, alpha_pred, omega)
     apost, k_temp = dempster(perc, pred, omega)

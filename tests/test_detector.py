@@ -81,7 +81,7 @@ def _twin_sequence(steps, params: DetectorParams, elements=("free", "occupied"),
             r = ref.algorithm1_cell(
                 sensors, priors[cell], elements, alpha_pred=params.alpha_pred, eps=thresholds.epsilon,
                 eta=thresholds.eta, delta=thresholds.delta, temporal_conflict=params.temporal_conflict,
-                decision=params.decision,
+                decision=params.decision, agreement=params.agreement,
             )
             out[cell] = r
             priors[cell] = r["posterior"]
@@ -175,11 +175,12 @@ def test_random_graded_masses_against_twin(rng, decision, temporal_conflict):
         _assert_matches_twin(det.step(grids), expected, BINARY_ELEMENTS)
 
 
+@pytest.mark.parametrize("agreement", ["paper", "coarse"])
 @pytest.mark.parametrize("n", [3, 4])
-def test_multiclass_random_masses_against_twin(rng, n):
+def test_multiclass_random_masses_against_twin(rng, n, agreement):
     elements = ("free", "human", "robot", "other")[:n]
     frame = Frame(elements)
-    params = DetectorParams()
+    params = DetectorParams(agreement=agreement)
     steps = [[random_masses(rng, (4, 5), n, sparsity=0.6) for _ in range(2)] for _ in range(4)]
     # Sharpen some cells into agreeing, sensor-like masses so that decisions happen.
     for grids in steps:
@@ -191,7 +192,7 @@ def test_multiclass_random_masses_against_twin(rng, n):
             g[idx + ((1 << k[sharp]),)] = 0.95
             g[idx + ((1 << n) - 1,)] = 0.05
     det = DynamicGridDetector(params, frame=frame)
-    assert det.thresholds == evgrid.derive_thresholds(0.2, n)
+    assert det.thresholds == evgrid.derive_thresholds(0.2, n, agreement=agreement)
     twin = _twin_sequence(steps, params, elements=elements)
     for grids, expected in zip(steps, twin):
         _assert_matches_twin(det.step(grids), expected, elements)

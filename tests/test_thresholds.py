@@ -182,3 +182,23 @@ def test_console_script_runs_without_traceback():
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: alpha_pred") and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("n", [3, 4, 6])
+@pytest.mark.parametrize("alpha_pred", [0.1, 0.2, 0.4])
+def test_coarse_agreement_thresholds_against_sampling(n, alpha_pred):
+    from evgrid.detector import coarsen
+
+    a1, a2 = (x.ravel() for x in np.meshgrid(GRID, GRID))
+    for d in range(n):  # agreement on free (d = 0) or on an obstacle class
+        s1, s2 = _one_element(n, d, a1), _one_element(n, d, a2)
+        pair = conflict_pair(coarsen(s1), coarsen(s2))
+        t = derive_thresholds(alpha_pred, n, agreement="coarse")
+        assert pair[:, 0].max() == pytest.approx(t.eta[0], abs=1e-12)
+        assert pair[:, 1].max() == pytest.approx(t.eta[1], abs=1e-12)
+        perception = combine_dempster(s1, s2)[0]
+        prediction = _one_element(n, (d + 1) % n, np.full(a1.shape, 1.0 - alpha_pred))
+        evol = pair - conflict_pair(perception, prediction)
+        assert evol[:, 0].max() == pytest.approx(t.delta[0], abs=1e-12)
+        assert evol[:, 1].max() == pytest.approx(t.delta[1], abs=1e-12)
+    assert derive_thresholds(alpha_pred, 2, agreement="coarse") == derive_thresholds(alpha_pred, 2)

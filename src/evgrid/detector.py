@@ -46,6 +46,7 @@ __all__ = ["DetectorParams", "DynamicGridDetector", "StepResult", "algorithm1"]
 TemporalConflict = Literal["paper", "liu"]
 Decision = Literal["categorical", "graded"]
 OccupancyRule = Literal["threshold", "graded"]
+Agreement = Literal["paper", "coarse"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,14 @@ class DetectorParams:
         How OccupancyGrid values 1..99 are read (:mod:`evgrid.sensors.occupancy`).
     occupied_thresh, free_thresh : float
         map_server's thresholds for ``occupancy_rule="threshold"``.
+    agreement : {"paper", "coarse"}
+        Where the sensors' agreement (the perception pair, eq. 7) is measured. ``"paper"``: on
+        the full frame. ``"coarse"`` (an extension for frames beyond the binary one): on the
+        coarsening ``{free, obstacle}``, so that a laser that reports "some obstacle" (the union
+        of the classes) agrees with a camera that reports "human". Under ``"paper"`` their
+        DifBetP is large (0.633 for four elements: BetP spreads the laser's mass over the three
+        classes), the sensors "disagree", and a person entering a free cell becomes unknown
+        instead of recently human. Identical to ``"paper"`` for the binary frame.
     tolerance : float
         Slack of every threshold comparison (``a <= b`` is ``a <= b + tolerance``, ``a < b`` is
         ``a < b - tolerance``), so that rounding never flips a decision taken on an exact value.
@@ -89,6 +98,7 @@ class DetectorParams:
     occupancy_rule: OccupancyRule = "threshold"
     occupied_thresh: float = 0.65
     free_thresh: float = 0.196
+    agreement: Agreement = "paper"
     tolerance: float = 1e-9
 
     def __post_init__(self) -> None:
@@ -124,6 +134,8 @@ class DetectorParams:
                 "need 0 <= free_thresh <= occupied_thresh <= 1, got "
                 f"free_thresh={self.free_thresh:g}, occupied_thresh={self.occupied_thresh:g}"
             )
+        if self.agreement not in ("paper", "coarse"):
+            raise ParameterError(f"agreement must be 'paper' or 'coarse', got {self.agreement!r}")
         if not 0.0 <= self.tolerance < 0.01:
             raise ParameterError(f"tolerance must be in [0, 0.01), got {self.tolerance!r}")
 
@@ -137,7 +149,7 @@ class DetectorParams:
             return self.thresholds
         if n_elements == 2:
             return paper_thresholds(self.alpha_pred)
-        return derive_thresholds(self.alpha_pred, n_elements)
+        return derive_thresholds(self.alpha_pred, n_elements, agreement=self.agreement)
 
 
 # --------------------------------------------------------------------------------------------
@@ -178,6 +190,8 @@ def algorithm1(
     temporal_conflict: TemporalConflict = "paper",
     decision: Decision = "categorical",
     tolerance: float = 1e-9,
+    agreement: Agreement = "paper",
+    free_mask: int = 1,
 ) -> dict[str, np.ndarray]:
     """One step of Algorithm 1 on mass arrays, every cell at once (the float path).
 
@@ -193,6 +207,12 @@ def algorithm1(
     temporal_conflict : {"paper", "liu"}
     decision : {"categorical", "graded"}
     tolerance : float
+    agreement : {"paper", "coarse"}
+        Where the perception pair (eq. 7) is measured: on the full frame (the paper), or on the
+        coarsening ``{free, obstacle}`` of it (:func:`coarsen`), for sensors that cannot all
+        tell the obstacle classes apart.
+    free_mask : int
+        Subset index of the free element (for ``agreement="coarse"``).
 
     Returns
     -------
@@ -212,7 +232,11 @@ def algorithm1(
 
     # Step 1: perception, eqs. (6)-(7).
     conj_sensors, perception, dif_perc = _perception(sensor_masses)
-    perception_pair = np.stack((conj_sensors[..., 0], dif_perc), axis=-1)
+    if agreement == "coarse" and n > 2:
+        coarse_conj, _, dif_perc = _perception([coarsen(m, free_mask) for m in sensor_masses])
+        perception_pair = np.stack((coarse_conj[..., 0], dif_perc), axis=-1)
+    else:
+        perception_pair = np.stack((conj_sensors[..., 0], dif_perc), axis=-1)
 
     # Step 2: prediction, eq. (8); temporal fusion, eq. (9); temporal conflict pair, eq. (10).
     prediction = discount(prior, alpha_pred)
@@ -255,6 +279,38 @@ def algorithm1(
         "prediction": prediction,
         "fused": fused,
     }
+
+
+def coarsen(m: np.ndarray, free_mask: int = 1) -> np.ndarray:
+    """Masses on the coarsening ``{free, obstacle}`` of a frame (outer reduction).
+
+    Each subset ``A`` goes to ``{free}`` if it is ``{free}``, to ``{obstacle}`` if it holds only
+    obstacle classes, to Omega if it holds both, and the empty set stays empty. A laser that
+    reports the union of the obstacle classes and a camera that reports "human" both become
+    ``m(obstacle) = 0.95`` there: they agree on what both can see.
+
+    Parameters
+    ----------
+    m : (..., 2**n) ndarray
+    free_mask : int
+        Subset index of the free element.
+
+    Returns
+    -------
+    (..., 4) ndarray of float64
+        In the binary layout: 0 empty, 1 free, 2 obstacle, 3 both.
+    """
+    size = m.shape[-1]
+    target = np.zeros(size, dtype=np.intp)
+    for subset in range(1, size):
+        target[subset] = (1 if subset & free_mask else 0) | (2 if subset & ~free_mask else 0)
+    out = np.zeros(m.shape[:-1] + (4,))
+    for b in range(4):
+        cols = np.flatnonzero(target == b)
+        if b == 0:
+            cols = cols[:1]  # only the empty set itself
+        out[..., b] = m[..., cols].sum(axis=-1)
+    return out
 
 
 def _frame(n: int) -> Frame:
@@ -576,6 +632,8 @@ class DynamicGridDetector:
             temporal_conflict=p.temporal_conflict,
             decision=p.decision,
             tolerance=p.tolerance,
+            agreement=p.agreement,
+            free_mask=self._free_mask,
         )
 
     def transition_table(self) -> tuple[np.ndarray, np.ndarray]:

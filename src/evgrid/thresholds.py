@@ -121,6 +121,7 @@ def derive_thresholds(
     n_elements: int = 2,
     *,
     prediction: Literal["categorical", "range"] = "categorical",
+    agreement: Literal["paper", "coarse"] = "paper",
 ) -> Thresholds:
     """Thresholds derived in closed form from the paper's own stated conditions, for n elements.
 
@@ -183,6 +184,8 @@ def derive_thresholds(
         Number of frame elements, 2 to 8.
     prediction : {"categorical", "range"}
         Which prediction masses the delta derivation ranges over (see above).
+    agreement : {"paper", "coarse"}
+        Where the sensors' agreement is measured (see above).
 
     Returns
     -------
@@ -203,9 +206,14 @@ def derive_thresholds(
         b_min = 0.5
     else:
         raise ParameterError(f"prediction must be 'categorical' or 'range', got {prediction!r}")
-    eta2 = (n - 1) / (2.0 * n)
+    if agreement == "paper":
+        eta2 = (n - 1) / (2.0 * n)
+    elif agreement == "coarse":
+        eta2 = 0.25
+    else:
+        raise ParameterError(f"agreement must be 'paper' or 'coarse', got {agreement!r}")
     return Thresholds(
         epsilon=(0.25, 0.5),
         eta=(0.0, eta2),
-        delta=(-0.75 * b_min, -eta2 - b_min / n),
+        delta=(-0.75 * b_min, eta2 - (n - 1) / n - b_min / n),
     )
