@@ -1,0 +1,308 @@
+"""Laser scans and their inverse sensor model: from a sensor_msgs/LaserScan to a sensor grid.
+
+The model is the one gmapping and costmap_2d use, with exact ray traversal: every cell a beam
+crosses on its way to the return is free (0), the cell of the return is occupied (100), and the
+cells beyond it, or never crossed by any beam, stay unknown (-1). The output is an int8 grid in
+nav_msgs/OccupancyGrid values, which :mod:`evgrid.sensors` turns into masses (paper eq. 5).
+
+Return values are read as REP 117 defines them:
+
+==============================  ==========================================================
+range value ``r``               meaning and effect on the grid
+==============================  ==========================================================
+``range_min <= r < range_max``  a return: free up to it, the cell of the return occupied
+``+inf``                        no return within ``range_max``: free up to ``range_max``,
+                                nothing occupied (``no_return="free"``, the default)
+finite ``r >= range_max``       out of range, read as no return (as laser_geometry drops
+                                ``r >= range_max`` from its point clouds): same as ``+inf``
+``NaN``                         no measurement: the beam contributes nothing
+finite ``r < range_min``        invalid reading: the beam contributes nothing
+``-inf``                        an object closer than ``range_min``: its position is not
+                                known, so the beam contributes nothing
+==============================  ==========================================================
+
+When beams of one scan disagree about a cell, occupied wins over free: a thin obstacle that one
+beam hits and its neighbour grazes past stays an obstacle.
+
+References
+----------
+REP 117, "Informational Distance Measurements", https://ros.org/reps/rep-0117.html
+J. Amanatides and A. Woo, "A Fast Voxel Traversal Algorithm for Ray Tracing", Eurographics 1987.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from evgrid._kernels.raycast import cast_scan
+from evgrid.errors import GeometryError, InputFormatError, ParameterError
+from evgrid.grid import GridGeometry
+
+__all__ = ["Scan", "scan_to_grid", "scan_to_points"]
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One laser scan, with the fields and meaning of sensor_msgs/LaserScan (REP 117).
+
+    Parameters
+    ----------
+    ranges : (N,) array_like of float
+        Range of beam ``i`` in metres, at angle ``angle_min + i * angle_increment`` in the
+        sensor frame (x forward, y left, counter-clockwise positive). NaN = no measurement,
+        ``+inf`` = no return within ``range_max``, values below ``range_min`` are invalid.
+        Stored as a read-only float64 copy.
+    angle_min : float
+        Angle of the first beam, radians.
+    angle_increment : float
+        Angle between beams, radians, non-zero (negative for a clockwise scanner).
+    range_min, range_max : float
+        Valid range interval in metres: ``0 <= range_min < range_max < inf``.
+    stamp : float, optional
+        Acquisition time in seconds (the header stamp).
+    frame_id : str, optional
+        The sensor's tf frame.
+
+    Raises
+    ------
+    InputFormatError
+        When a field is malformed (wrong shape, non-finite angles or limits, zero increment).
+
+    Notes
+    -----
+    Comparison is by identity (``eq=False``): a scan holds an array.
+    """
+
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    stamp: float = 0.0
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        try:
+            ranges = np.array(self.ranges, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InputFormatError(f"scan ranges must be numbers, got {self.ranges!r}") from err
+        if ranges.ndim != 1:
+            raise InputFormatError(
+                f"scan ranges must be a 1-D array (one range per beam), got shape {ranges.shape}"
+            )
+        ranges.setflags(write=False)
+        fields = {}
+        for name in ("angle_min", "angle_increment", "range_min", "range_max", "stamp"):
+            value = getattr(self, name)
+            try:
+                fields[name] = float(value)
+            except (TypeError, ValueError) as err:
+                raise InputFormatError(f"scan {name} must be a number, got {value!r}") from err
+            if not math.isfinite(fields[name]):
+                raise InputFormatError(f"scan {name} must be finite, got {value!r}")
+        if fields["angle_increment"] == 0.0:
+            raise InputFormatError("scan angle_increment must be non-zero, got 0")
+        if fields["range_min"] < 0.0:
+            raise InputFormatError(f"scan range_min must be >= 0, got {self.range_min!r}")
+        if not fields["range_max"] > fields["range_min"]:
+            raise InputFormatError(
+                f"scan range_max must be > range_min, got range_min={self.range_min!r}, "
+                f"range_max={self.range_max!r}"
+            )
+        if not isinstance(self.frame_id, str):
+            raise InputFormatError(f"scan frame_id must be a str, got {self.frame_id!r}")
+        object.__setattr__(self, "ranges", ranges)
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_beams(self) -> int:
+        """Number of beams ``N``."""
+        return int(self.ranges.shape[0])
+
+    @property
+    def angle_max(self) -> float:
+        """Angle of the last beam, radians (``angle_min + (N - 1) * angle_increment``)."""
+        return self.angle_min + (self.n_beams - 1) * self.angle_increment
+
+    @property
+    def angles(self) -> np.ndarray:
+        """``(N,)`` float64: the angle of every beam in the sensor frame, radians."""
+        return self.angle_min + np.arange(self.n_beams) * self.angle_increment
+
+    def returns(self, *, max_range: float | None = None) -> np.ndarray:
+        """Which beams have a return: ``range_min <= r < range_max`` (and ``r <= max_range``).
+
+        Parameters
+        ----------
+        max_range : float, optional
+            A further cap in metres; returns beyond it count as no return.
+
+        Returns
+        -------
+        (N,) ndarray of bool
+        """
+        limit = _limit(self, max_range)
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return (r >= self.range_min) & (r < self.range_max) & (r <= limit)
+
+
+def _limit(scan: Scan, max_range: float | None) -> float:
+    if max_range is None:
+        return scan.range_max
+    try:
+        value = float(max_range)
+    except (TypeError, ValueError) as err:
+        raise ParameterError(f"max_range must be a number of metres, got {max_range!r}") from err
+    if not (math.isfinite(value) and value > 0.0):
+        raise ParameterError(f"max_range must be finite and > 0, got {max_range!r}")
+    return min(value, scan.range_max)
+
+
+def _check_pose(pose) -> tuple[float, float, float]:
+    try:
+        x, y, yaw = (float(v) for v in pose)
+    except (TypeError, ValueError) as err:
+        raise GeometryError(f"pose must be (x, y, yaw) numbers, got {pose!r}") from err
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        raise GeometryError(f"pose must be finite (x, y, yaw), got {pose!r}")
+    return x, y, yaw
+
+
+def _check_scan(scan) -> Scan:
+    if not isinstance(scan, Scan):
+        raise InputFormatError(f"scan must be an evgrid.sensors.Scan, got {type(scan).__name__}")
+    return scan
+
+
+def scan_to_grid(
+    scan: Scan,
+    geometry: GridGeometry,
+    pose: tuple[float, float, float],
+    *,
+    max_range: float | None = None,
+    no_return: Literal["free", "ignore"] = "free",
+) -> np.ndarray:
+    """Cast one laser scan into a sensor grid (inverse sensor model with exact ray traversal).
+
+    Each beam is traversed exactly from the sensor's position (the cells of an Amanatides–Woo
+    traversal, one major-axis step at a time): every cell whose interior the beam crosses before
+    its return is free, the cell that contains the return
+    is occupied, and the cells beyond are untouched. Returns are read per REP 117 (see the module
+    docstring). Within one scan occupied wins over free. Beams are clipped to the grid: parts
+    outside it are dropped and a return outside it marks nothing occupied. The sensor may lie
+    outside the grid.
+
+    Parameters
+    ----------
+    scan : Scan
+        The scan; its angles and range limits are used as given.
+    geometry : GridGeometry
+        The output grid.
+    pose : tuple of float
+        The sensor's ``(x, y, yaw)`` in ``geometry``'s frame at the scan's stamp (metres, radians).
+    max_range : float, optional
+        Use beams only up to this many metres: returns beyond it count as no return, and a beam
+        with no return clears up to ``min(max_range, scan.range_max)``. Default: ``range_max``.
+    no_return : {"free", "ignore"}, optional
+        What a beam with no return (``+inf``, or a value ``>= range_max`` or ``> max_range``) does:
+        ``"free"`` (default, REP 117's meaning) clears the cells up to the limit; ``"ignore"``
+        drops the beam, for sensors whose missing returns are unreliable (glass, black surfaces).
+
+    Returns
+    -------
+    (H, W) ndarray of int8
+        nav_msgs/OccupancyGrid values: -1 unknown, 0 free, 100 occupied.
+
+    Raises
+    ------
+    InputFormatError
+        If ``scan`` is not a :class:`Scan`.
+    GeometryError
+        If ``geometry`` is not a :class:`~evgrid.grid.GridGeometry` or ``pose`` is not finite.
+    ParameterError
+        If ``max_range`` is not finite and positive or ``no_return`` is not one of the choices.
+
+    Notes
+    -----
+    Ties (measure-zero cases the reference twin does not count as crossings): a point on a cell
+    boundary belongs to the cell with the larger index, as :meth:`GridGeometry.world_to_cell`
+    says. So a beam through an exact cell corner also frees the cell beside the corner on the
+    larger-index side of its minor axis (rows for a beam closer to the x axis, columns for one
+    closer to the y axis), and a beam running exactly along a cell boundary frees the cells on
+    its larger-index side.
+
+    Speed: one iteration per cell along the beam's major axis (at most two writes), compiled with
+    Numba; a 1081-beam, 30 m scan into a 1300 x 1300 grid at 0.05 m takes about 0.6 ms on one
+    core after the first call has compiled (or loaded from cache) the kernel.
+
+    Examples
+    --------
+    >>> g = GridGeometry(resolution=1.0, shape=(1, 5))
+    >>> scan = Scan(np.array([3.0]), angle_min=0.0, angle_increment=0.1, range_min=0.1,
+    ...             range_max=10.0)
+    >>> scan_to_grid(scan, g, (0.5, 0.5, 0.0))
+    array([[  0,   0,   0, 100,  -1]], dtype=int8)
+    """
+    scan = _check_scan(scan)
+    if not isinstance(geometry, GridGeometry):
+        raise GeometryError(f"geometry must be a GridGeometry, got {type(geometry).__name__}")
+    x, y, yaw = _check_pose(pose)
+    limit = _limit(scan, max_range)
+    if no_return not in ("free", "ignore"):
+        raise ParameterError(f"no_return must be 'free' or 'ignore', got {no_return!r}")
+    out = np.full(geometry.shape, -1, dtype=np.int8)
+    cells_per_metre = 1.0 / geometry.resolution
+    cast_scan(
+        out,
+        scan.ranges,
+        scan.angle_min,
+        scan.angle_increment,
+        scan.range_min,
+        scan.range_max,
+        limit,
+        no_return == "free",
+        (x - geometry.origin[0]) * cells_per_metre,
+        (y - geometry.origin[1]) * cells_per_metre,
+        yaw,
+        cells_per_metre,
+    )
+    return out
+
+
+def scan_to_points(
+    scan: Scan,
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    *,
+    max_range: float | None = None,
+) -> np.ndarray:
+    """The returns of a scan as points in the pose's frame.
+
+    Only beams with a return count (``range_min <= r < range_max``, and ``r <= max_range``);
+    NaN, infinite and out-of-range values are dropped.
+
+    Parameters
+    ----------
+    scan : Scan
+        The scan.
+    pose : tuple of float, optional
+        The sensor's ``(x, y, yaw)`` in the target frame; default the sensor frame itself.
+    max_range : float, optional
+        Drop returns beyond this many metres.
+
+    Returns
+    -------
+    (M, 2) ndarray of float64
+        ``(x, y)`` of the M returns in metres, in beam order.
+    """
+    scan = _check_scan(scan)
+    x, y, yaw = _check_pose(pose)
+    keep = scan.returns(max_range=max_range)
+    r = scan.ranges[keep]
+    angles = yaw + scan.angles[keep]
+    return np.column_stack((x + r * np.cos(angles), y + r * np.sin(angles)))

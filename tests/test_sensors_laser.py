@@ -1,0 +1,354 @@
+"""Laser scans and the inverse sensor model: hand-made scans, the reference twin, properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from reference_raycast import reference_scan_to_grid, segment_crosses_cells
+
+from evgrid.errors import GeometryError, InputFormatError, ParameterError
+from evgrid.grid import GridGeometry
+from evgrid.sensors import Scan, scan_to_grid, scan_to_points
+
+U, F, O = -1, 0, 100  # unknown, free, occupied (nav_msgs/OccupancyGrid values)
+
+
+def one_beam(r, *, angle=0.0, range_min=0.1, range_max=20.0):
+    return Scan(np.array([r]), angle_min=angle, angle_increment=0.01, range_min=range_min,
+                range_max=range_max)
+
+
+# Cell (row, col) spans x in [col, col + 1) and y in [row, row + 1).
+UNIT = GridGeometry(resolution=1.0, shape=(3, 6))
+
+
+# --- Scan --------------------------------------------------------------------------------------
+
+
+def test_scan_fields_are_normalised_and_read_only():
+    source = [1.0, 2.0, np.nan]
+    scan = Scan(source, angle_min=-1, angle_increment=0.5, range_min=0, range_max=4, stamp=3,
+                frame_id="laser")
+    assert scan.ranges.dtype == np.float64 and scan.ranges.shape == (3,)
+    assert isinstance(scan.angle_min, float) and isinstance(scan.stamp, float)
+    source[0] = 9.0
+    assert scan.ranges[0] == 1.0
+    with pytest.raises(ValueError):
+        scan.ranges[0] = 5.0
+    np.testing.assert_allclose(scan.angles, [-1.0, -0.5, 0.0])
+    assert scan.angle_max == 0.0 and scan.n_beams == 3
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"ranges": np.ones((2, 2))}, "1-D"),
+        ({"ranges": ["a"]}, "numbers"),
+        ({"angle_increment": 0.0}, "non-zero"),
+        ({"angle_min": math.nan}, "angle_min must be finite"),
+        ({"angle_increment": math.inf}, "angle_increment must be finite"),
+        ({"range_min": -0.1}, "range_min must be >= 0"),
+        ({"range_max": 0.1}, "range_max must be > range_min"),
+        ({"range_max": math.inf}, "range_max must be finite"),
+        ({"stamp": math.nan}, "stamp must be finite"),
+        ({"frame_id": 3}, "frame_id"),
+    ],
+)
+def test_scan_refuses_malformed_fields(kwargs, message):
+    fields = {"ranges": np.ones(3), "angle_min": 0.0, "angle_increment": 0.1,
+              "range_min": 0.1, "range_max": 5.0}
+    fields.update(kwargs)
+    with pytest.raises(InputFormatError, match=message):
+        Scan(**fields)
+
+
+def test_returns_follow_rep_117():
+    scan = Scan([1.0, np.nan, np.inf, -np.inf, 0.05, 5.0, 6.0, 4.0], angle_min=0.0,
+                angle_increment=0.1, range_min=0.1, range_max=5.0)
+    assert scan.returns().tolist() == [True, False, False, False, False, False, False, True]
+    assert scan.returns(max_range=2.0).tolist() == [True] + [False] * 7
+
+
+# --- hand-made scans ---------------------------------------------------------------------------
+
+
+def test_single_beam_along_x():
+    # Sensor at the centre of cell (1, 0); the return at x = 3.7 lies in column 3.
+    grid = scan_to_grid(one_beam(3.2), UNIT, (0.5, 1.5, 0.0))
+    expected = np.full((3, 6), U, np.int8)
+    expected[1, :3] = F
+    expected[1, 3] = O
+    np.testing.assert_array_equal(grid, expected)
+    assert grid.dtype == np.int8
+
+
+def test_single_beam_along_minus_x_and_along_y():
+    grid = scan_to_grid(one_beam(2.7), UNIT, (4.5, 1.5, math.pi))  # return at x = 1.8
+    assert grid[1].tolist() == [U, O, F, F, F, U]
+    assert (grid[[0, 2]] == U).all()
+    grid = scan_to_grid(one_beam(1.6), UNIT, (2.5, 0.5, math.pi / 2))  # return at y = 2.1
+    assert grid[:, 2].tolist() == [F, F, O]
+    assert (np.delete(grid, 2, axis=1) == U).all()
+
+
+def test_slanted_beam_worked_by_hand():
+    # From (0.5, 0.5) along slope 1/2 to (5.3, 2.9): y = 0.5 + (x - 0.5) / 2 crosses
+    # x = 1, 2, 3, 4, 5 at y = 0.75, 1.25, 1.75, 2.25, 2.75, so column 0 holds row 0,
+    # column 1 rows 0 and 1, column 2 row 1, column 3 rows 1 and 2, column 4 row 2, and the
+    # return (5.3, 2.9) is in cell (2, 5).
+    geometry = GridGeometry(resolution=1.0, shape=(4, 7))
+    scan = one_beam(math.hypot(4.8, 2.4), angle=math.atan2(1.0, 2.0))
+    grid = scan_to_grid(scan, geometry, (0.5, 0.5, 0.0))
+    free = {(0, 0), (0, 1), (1, 1), (1, 2), (1, 3), (2, 3), (2, 4)}
+    assert set(map(tuple, np.argwhere(grid == F))) == free
+    assert set(map(tuple, np.argwhere(grid == O))) == {(2, 5)}
+
+
+def test_diagonal_beam_through_cell_corners():
+    # Through the corners (1, 1), (2, 2), (3, 3): the diagonal cells are free, and rounding may
+    # add at most one of the two cells that touch the beam only at each corner.
+    geometry = GridGeometry(resolution=1.0, shape=(5, 5))
+    scan = one_beam(3.2 * math.sqrt(2.0), angle=math.pi / 4)
+    grid = scan_to_grid(scan, geometry, (0.5, 0.5, 0.0))
+    assert [grid[k, k] for k in range(5)] == [F, F, F, O, U]
+    side = {tuple(c) for c in np.argwhere(grid == F)} - {(0, 0), (1, 1), (2, 2)}
+    assert all(abs(r - c) == 1 for r, c in side)
+    assert len(side) <= 3 and len({min(r, c) for r, c in side}) == len(side)
+
+
+def test_beam_along_a_cell_boundary_frees_the_larger_index_side():
+    # y = 1.0 exactly: the documented tie rule (floor) puts the beam in row 1.
+    grid = scan_to_grid(one_beam(2.2), UNIT, (0.5, 1.0, 0.0))
+    assert grid[1].tolist() == [F, F, O, U, U, U]
+    assert (grid[[0, 2]] == U).all()
+
+
+def test_return_on_a_cell_boundary_is_in_the_larger_index_cell():
+    grid = scan_to_grid(one_beam(2.5), UNIT, (0.5, 1.5, 0.0))  # return at x = 3.0 exactly
+    assert grid[1].tolist() == [F, F, F, O, U, U]
+
+
+@pytest.mark.parametrize("r", [np.nan, -np.inf, 0.05, 0.0])
+def test_no_measurement_too_close_and_invalid_beams_contribute_nothing(r):
+    # NaN: no measurement; -inf: closer than range_min; 0.05 and 0 < range_min = 0.1: invalid.
+    grid = scan_to_grid(one_beam(r), UNIT, (0.5, 1.5, 0.0))
+    assert (grid == U).all()
+
+
+@pytest.mark.parametrize("r", [np.inf, 3.2, 50.0])
+def test_no_return_clears_up_to_range_max(r):
+    # +inf, r == range_max and r > range_max all mean no return within range_max = 3.2:
+    # free up to x = 0.5 + 3.2 = 3.7 (column 3), nothing occupied.
+    grid = scan_to_grid(one_beam(r, range_max=3.2), UNIT, (0.5, 1.5, 0.0))
+    assert grid[1].tolist() == [F, F, F, F, U, U]
+    assert (grid[[0, 2]] == U).all()
+
+
+def test_no_return_ignore_drops_the_beam():
+    grid = scan_to_grid(one_beam(np.inf), UNIT, (0.5, 1.5, 0.0), no_return="ignore")
+    assert (grid == U).all()
+
+
+def test_max_range_caps_the_beams():
+    pose = (0.5, 1.5, 0.0)
+    # 3.0 > max_range 2.2: no return, free up to x = 2.7 (column 2).
+    grid = scan_to_grid(one_beam(3.0), UNIT, pose, max_range=2.2)
+    assert grid[1].tolist() == [F, F, F, U, U, U]
+    grid = scan_to_grid(one_beam(2.0), UNIT, pose, max_range=2.2)
+    assert grid[1].tolist() == [F, F, O, U, U, U]
+    # A cap above range_max changes nothing.
+    np.testing.assert_array_equal(
+        scan_to_grid(one_beam(np.inf, range_max=3.2), UNIT, pose, max_range=100.0),
+        scan_to_grid(one_beam(np.inf, range_max=3.2), UNIT, pose),
+    )
+
+
+def test_occupied_wins_over_free_whatever_the_beam_order():
+    # Two beams in (almost) the same direction: one returns in column 2, the other passes through
+    # it and returns in column 4.
+    for ranges in ([2.0, 4.0], [4.0, 2.0]):
+        scan = Scan(ranges, angle_min=0.0, angle_increment=1e-9, range_min=0.1, range_max=20.0)
+        grid = scan_to_grid(scan, UNIT, (0.5, 1.5, 0.0))
+        assert grid[1].tolist() == [F, F, O, F, O, U]
+
+
+def test_sensor_outside_the_grid_and_returns_outside_it():
+    grid = scan_to_grid(one_beam(4.0), UNIT, (-2.5, 1.5, 0.0))  # enters at x = 0, returns at 1.5
+    assert grid[1].tolist() == [F, O, U, U, U, U]
+    grid = scan_to_grid(one_beam(np.inf), UNIT, (-2.5, 1.5, 0.0))  # crosses the whole grid
+    assert grid[1].tolist() == [F] * 6
+    grid = scan_to_grid(one_beam(10.0), UNIT, (0.5, 1.5, 0.0))  # returns beyond the grid
+    assert grid[1].tolist() == [F] * 6
+    grid = scan_to_grid(one_beam(10.0), UNIT, (-2.5, 1.5, math.pi))  # points away
+    assert (grid == U).all()
+    grid = scan_to_grid(one_beam(10.0), UNIT, (-2.5, 5.5, 0.0))  # passes above
+    assert (grid == U).all()
+
+
+def test_return_at_the_sensor_with_range_min_zero():
+    grid = scan_to_grid(one_beam(0.0, range_min=0.0), UNIT, (0.5, 1.5, 0.0))
+    assert grid[1, 0] == O and (grid == U).sum() == 17
+
+
+def test_origin_and_resolution_are_used():
+    geometry = GridGeometry(resolution=0.5, shape=(3, 6), origin=(-1.0, 2.0))
+    # Sensor (0.25, 2.75) is cell (1, 2); the return at x = 1.25 is column 4.
+    grid = scan_to_grid(one_beam(1.0), geometry, (0.25, 2.75, 0.0))
+    assert grid[1].tolist() == [U, U, F, F, O, U]
+
+
+def test_negative_angle_increment():
+    scan = Scan([1.6, 2.2, 0.6], angle_min=math.pi / 2, angle_increment=-math.pi / 2,
+                range_min=0.1, range_max=20.0)
+    grid = scan_to_grid(scan, GridGeometry(1.0, (3, 4)), (0.5, 1.5, 0.0))
+    # up to y = 3.1 (outside), right to x = 2.7, down to y = 0.9
+    expected = np.array([[O, U, U, U], [F, F, O, U], [F, U, U, U]], np.int8)
+    np.testing.assert_array_equal(grid, expected)
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "message"),
+    [
+        (lambda s, g: scan_to_grid(s.ranges, g, (0, 0, 0)), InputFormatError, "Scan"),
+        (lambda s, g: scan_to_grid(s, (3, 6), (0, 0, 0)), GeometryError, "GridGeometry"),
+        (lambda s, g: scan_to_grid(s, g, (0, np.nan, 0)), GeometryError, "finite"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0)), GeometryError, "x, y, yaw"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), max_range=0), ParameterError, "max_range"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), max_range=np.inf), ParameterError, "finite"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), no_return="clear"), ParameterError, "free"),
+        (lambda s, g: scan_to_points(s, (0, 0, np.inf)), GeometryError, "finite"),
+    ],
+)
+def test_bad_arguments_are_refused(call, error, message):
+    with pytest.raises(error, match=message):
+        call(one_beam(1.0), UNIT)
+
+
+# --- scan_to_points ----------------------------------------------------------------------------
+
+
+def test_scan_to_points_keeps_returns_only():
+    scan = Scan([1.0, np.nan, np.inf, 0.01, 5.0, 2.0], angle_min=0.0,
+                angle_increment=math.pi / 2, range_min=0.1, range_max=4.0)
+    # Beams 0 (angle 0, r 1) and 5 (angle 5 pi / 2, r 2) survive; the pose turns them by pi / 2.
+    points = scan_to_points(scan, (1.0, 2.0, math.pi / 2))
+    np.testing.assert_allclose(points, [[1.0, 3.0], [-1.0, 2.0]], atol=1e-12)
+    assert scan_to_points(scan, max_range=1.5).shape == (1, 2)
+    assert scan_to_points(Scan([np.nan], 0.0, 0.1, 0.1, 4.0)).shape == (0, 2)
+
+
+# --- against the reference twin ----------------------------------------------------------------
+
+
+def random_case(rng):
+    rows, cols = (int(n) for n in rng.integers(1, 25, size=2))
+    res = float(rng.uniform(0.05, 1.0))
+    geometry = GridGeometry(res, (rows, cols), origin=tuple(rng.uniform(-3.0, 3.0, size=2)))
+    x_min, x_max, y_min, y_max = geometry.extent
+    pad = 5 * res
+    # Mostly inside the grid, sometimes outside it.
+    pose = (float(rng.uniform(x_min - pad, x_max + pad)),
+            float(rng.uniform(y_min - pad, y_max + pad)), float(rng.uniform(-4.0, 4.0)))
+    n_beams = int(rng.integers(1, 60))
+    range_max = float(rng.uniform(0.5, 30 * res))
+    range_min = float(rng.uniform(0.0, range_max / 4))
+    ranges = rng.uniform(0.0, 1.2 * range_max, size=n_beams)
+    kind = rng.integers(0, 10, size=n_beams)
+    ranges[kind == 0] = np.nan
+    ranges[kind == 1] = np.inf
+    ranges[kind == 2] = -np.inf
+    increment = float(rng.choice([-1.0, 1.0]) * rng.uniform(1e-3, 0.3))
+    scan = Scan(ranges, float(rng.uniform(-4.0, 4.0)), increment, range_min, range_max)
+    options = {}
+    if rng.random() < 0.3:
+        options["max_range"] = float(rng.uniform(0.1, range_max))
+    if rng.random() < 0.2:
+        options["no_return"] = "ignore"
+    return scan, geometry, pose, options
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_scans_match_the_reference_twin(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(60):
+        scan, geometry, pose, options = random_case(rng)
+        np.testing.assert_array_equal(
+            scan_to_grid(scan, geometry, pose, **options),
+            reference_scan_to_grid(scan, geometry, pose, **options),
+        )
+
+
+def test_a_real_sized_scan_matches_the_reference_twin():
+    # 271 beams over 270 degrees, 8 m, into 0.05 m cells (160 x 160, 8 m square).
+    rng = np.random.default_rng(7)
+    ranges = rng.uniform(0.2, 9.0, size=271)
+    ranges[rng.random(271) < 0.1] = np.inf
+    scan = Scan(ranges, -3 * math.pi / 4, 1.5 * math.pi / 270, 0.1, 8.0)
+    geometry = GridGeometry(0.05, (160, 160), origin=(-4.0, -4.0))
+    pose = (0.123, -0.456, 0.789)
+    grid = scan_to_grid(scan, geometry, pose)
+    np.testing.assert_array_equal(grid, reference_scan_to_grid(scan, geometry, pose))
+    assert (grid == F).sum() > 5000 and (grid == O).sum() > 100
+
+
+def test_twin_slab_test_by_hand():
+    geometry = GridGeometry(1.0, (2, 3))
+    crossed = segment_crosses_cells(geometry, (0.5, 0.5), (2.5, 1.5))
+    # y = 0.5 + (x - 0.5) / 2: x = 1 at y = 0.75, x = 2 at y = 1.25: cells (0,0) (0,1) (1,1) (1,2)
+    assert set(map(tuple, np.argwhere(crossed))) == {(0, 0), (0, 1), (1, 1), (1, 2)}
+    corner = segment_crosses_cells(geometry, (0.5, 0.5), (1.5, 1.5))  # exactly through (1, 1)
+    assert set(map(tuple, np.argwhere(corner))) == {(0, 0), (1, 1)}
+
+
+# --- properties --------------------------------------------------------------------------------
+
+
+def test_turning_the_pose_and_the_scan_the_other_way_gives_the_same_grid():
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        scan, geometry, pose, options = random_case(rng)
+        turn = float(rng.uniform(-3.0, 3.0))
+        turned = Scan(scan.ranges, scan.angle_min - turn, scan.angle_increment, scan.range_min,
+                      scan.range_max)
+        np.testing.assert_array_equal(
+            scan_to_grid(scan, geometry, pose, **options),
+            scan_to_grid(turned, geometry, (pose[0], pose[1], pose[2] + turn), **options),
+        )
+
+
+def test_moving_the_grid_and_the_pose_by_whole_cells_gives_the_same_grid():
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        scan, geometry, pose, options = random_case(rng)
+        geometry = GridGeometry(0.25, geometry.shape, origin=(0.0, 0.0))  # exact multiples
+        d_row, d_col = (int(k) for k in rng.integers(-8, 9, size=2))
+        moved = geometry.shifted(d_row, d_col)
+        moved_pose = (pose[0] + d_col * 0.25, pose[1] + d_row * 0.25, pose[2])
+        np.testing.assert_array_equal(
+            scan_to_grid(scan, geometry, pose, **options),
+            scan_to_grid(scan, moved, moved_pose, **options),
+        )
+
+
+def test_occupied_cells_are_the_cells_of_the_returns():
+    rng = np.random.default_rng(13)
+    for _ in range(30):
+        scan, geometry, pose, options = random_case(rng)
+        options.pop("no_return", None)
+        grid = scan_to_grid(scan, geometry, pose, **options)
+        rows, cols = geometry.world_to_cell(*scan_to_points(scan, pose, **options).T)
+        inside = geometry.contains(rows, cols)
+        assert set(zip(rows[inside], cols[inside])) == set(map(tuple, np.argwhere(grid == O)))
+
+
+def test_marked_cells_lie_within_reach_of_the_sensor():
+    rng = np.random.default_rng(14)
+    for _ in range(30):
+        scan, geometry, pose, options = random_case(rng)
+        grid = scan_to_grid(scan, geometry, pose, **options)
+        x, y = geometry.cell_centers()
+        reach = min(scan.range_max, options.get("max_range", np.inf))
+        distance = np.hypot(x - pose[0], y - pose[1])
+        assert (distance[grid != U] <= reach + geometry.resolution / math.sqrt(2) + 1e-9).all()
