@@ -33,6 +33,7 @@ from evgrid.belief import (
     validate_masses,
 )
 from evgrid.errors import GeometryError, InputFormatError, MassError, ParameterError
+from evgrid.grid import shift_array
 from evgrid.sensors.occupancy import (
     categorise_occupancy,
     check_alpha,
@@ -509,13 +510,10 @@ class DynamicGridDetector:
         """
         if self._shape is None or (drow == 0 and dcol == 0):
             return
-        drow, dcol = int(drow), int(dcol)
         if self.params.decision == "categorical":
-            self._prev_state = _shift(self._prev_state, drow, dcol, -1)
+            self._prev_state = shift_array(self._prev_state, int(drow), int(dcol))
         else:
-            fill = np.zeros(self.frame.size)
-            fill[-1] = 1.0
-            self._prev_posterior = _shift(self._prev_posterior, drow, dcol, fill)
+            self._prev_posterior = shift_array(self._prev_posterior, int(drow), int(dcol))
 
     # ---- inputs ------------------------------------------------------------------------------
 
@@ -734,17 +732,3 @@ def _as_int8(a: np.ndarray, i: int) -> np.ndarray:
             f"[{int(a.min())}, {int(a.max())}]"
         )
     return a.astype(np.int8)
-
-
-def _shift(array: np.ndarray, drow: int, dcol: int, fill) -> np.ndarray:
-    """``out[r, c] = array[r + drow, c + dcol]``, ``fill`` where that falls outside."""
-    out = np.empty_like(array)
-    out[...] = fill
-    h, w = array.shape[:2]
-    src_r = slice(max(drow, 0), h + min(drow, 0))
-    dst_r = slice(max(-drow, 0), h + min(-drow, 0))
-    src_c = slice(max(dcol, 0), w + min(dcol, 0))
-    dst_c = slice(max(-dcol, 0), w + min(-dcol, 0))
-    if abs(drow) < h and abs(dcol) < w:
-        out[dst_r, dst_c] = array[src_r, src_c]
-    return out
