@@ -1,0 +1,51 @@
+"""Files in and out: ROS recordings (rosbags), map_server maps, CARMEN logs.
+
+The only part of evgrid that touches files besides the CLI and the pictures. Readers return plain
+records (:class:`evgrid.sensors.Scan`, arrays, poses); the core never sees a rosbags type.
+"""
+
+from evgrid.io.bag import (
+    CameraIntrinsics,
+    DepthImage,
+    OccupancyGridRecord,
+    PointCloud,
+    Recording,
+    StampedPose,
+    TopicInfo,
+    convert_message,
+    read_topic,
+)
+from evgrid.io.bag_writer import (
+    RECENTLY_FREE_TOPIC,
+    RECENTLY_OCCUPIED_TOPIC,
+    STATE_TOPIC,
+    GridBagWriter,
+    flags_to_occupancy,
+    output_format,
+    state_to_occupancy,
+)
+from evgrid.io.carmen import CarmenLog, read_carmen
+from evgrid.io.mapserver import read_map, write_map
+
+__all__ = [
+    "RECENTLY_FREE_TOPIC",
+    "RECENTLY_OCCUPIED_TOPIC",
+    "STATE_TOPIC",
+    "CameraIntrinsics",
+    "CarmenLog",
+    "DepthImage",
+    "GridBagWriter",
+    "OccupancyGridRecord",
+    "PointCloud",
+    "Recording",
+    "StampedPose",
+    "TopicInfo",
+    "convert_message",
+    "flags_to_occupancy",
+    "output_format",
+    "read_carmen",
+    "read_map",
+    "read_topic",
+    "state_to_occupancy",
+    "write_map",
+]

@@ -1,0 +1,156 @@
+"""CARMEN text logs (plain or gzip): ``FLASER`` scans with their poses, and ``ODOM``.
+
+Line formats (the old CARMEN front-laser format that the Radish logs use)::
+
+    FLASER num_readings r_0 .. r_{n-1} x y theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp
+    ODOM x y theta tv rv accel ipc_timestamp host logger_timestamp
+    PARAM name value ...
+
+``x y theta`` of FLASER is the laser's pose in the world; in a "corrected" log (such as the Intel
+Research Lab one in ``../shared/data/carmen``) these are the SLAM-corrected poses, and
+``odom_*`` the raw odometry. Beam geometry follows CARMEN's guess for old logs
+(``carmen_laser_guess_fov`` / ``..._angle_increment``): 180 or 181 readings span the front
+half-plane from -90° in steps of 1° (so 180 readings end at +89°); for other counts the readings
+are spread evenly over 180°. SICK scanners report "no return" as their maximum reading (81.83 m in
+the Intel log), so readings at or above ``max_range`` become ``+inf`` (REP 117: no return within
+range_max). Other lines (NEFF, SYNC, RLASER, comments) are skipped. Lines keep the file's order;
+their IPC stamps can go backwards (four times in the Intel log).
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from evgrid.errors import InputFormatError
+
+__all__ = ["CarmenLog", "read_carmen"]
+
+
+@dataclass(frozen=True)
+class CarmenLog:
+    """A CARMEN log's laser scans and odometry.
+
+    Attributes
+    ----------
+    scans : tuple of Scan
+        One per FLASER line, in file order, ``frame_id="laser"``.
+    laser_poses : (N, 3) ndarray of float64
+        ``(x, y, theta)`` of the laser in the world frame at each scan (FLASER's ``x y theta``).
+    odom_poses : (N, 3) ndarray of float64
+        FLASER's ``odom_x odom_y odom_theta``.
+    odom_stamps : (M,) ndarray of float64
+        Stamps of the ODOM lines.
+    odom : (M, 3) ndarray of float64
+        ``(x, y, theta)`` of the ODOM lines.
+    params : dict of str to str
+        PARAM lines.
+    """
+
+    scans: tuple
+    laser_poses: np.ndarray = field(repr=False)
+    odom_poses: np.ndarray = field(repr=False)
+    odom_stamps: np.ndarray = field(repr=False)
+    odom: np.ndarray = field(repr=False)
+    params: dict = field(default_factory=dict)
+
+    @property
+    def stamps(self) -> np.ndarray:
+        """``(N,)`` stamps of the scans."""
+        return np.asarray([s.stamp for s in self.scans], dtype=np.float64)
+
+
+def _beam_geometry(count: int) -> tuple[float, float]:
+    if count in (180, 181):
+        return -math.pi / 2.0, math.pi / 180.0
+    return -math.pi / 2.0, math.pi / max(count - 1, 1)
+
+
+def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit: int | None = None):
+    """Read a CARMEN log.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.log`` or ``.log.gz`` (gzip is recognised by its magic bytes, not the name).
+    max_range : float, keyword-only
+        Readings ``>= max_range`` mean no return and become ``+inf``; it is also each scan's
+        ``range_max``. Default 80 m (the Intel log's no-return value is 81.83 m).
+    range_min : float, keyword-only
+        Each scan's ``range_min``; readings below it are invalid (REP 117).
+    limit : int, optional, keyword-only
+        Stop after this many FLASER lines.
+
+    Returns
+    -------
+    CarmenLog
+
+    Raises
+    ------
+    InputFormatError
+        A missing file, no FLASER line, or a malformed line (its number is in the message).
+    """
+    from evgrid.sensors import Scan
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputFormatError(f"CARMEN log {str(path)!r} does not exist")
+    with open(path, "rb") as handle:
+        gzipped = handle.read(2) == b"\x1f\x8b"
+    opener = gzip.open if gzipped else open
+    scans, laser_poses, odom_poses, odom_stamps, odom, params = [], [], [], [], [], {}
+    try:
+        with opener(path, "rt", encoding="ascii", errors="replace") as lines:
+            for number, line in enumerate(lines, start=1):
+                tokens = line.split()
+                if not tokens or tokens[0].startswith("#"):
+                    continue
+                kind = tokens[0]
+                try:
+                    if kind == "FLASER":
+                        count = int(tokens[1])
+                        if count < 1 or len(tokens) < 2 + count + 7:
+                            raise ValueError(f"{len(tokens)} fields for {count} readings")
+                        ranges = np.asarray(tokens[2 : 2 + count], dtype=np.float64)
+                        rest = np.asarray(tokens[2 + count : 2 + count + 7], dtype=np.float64)
+                        if not np.isfinite(rest).all():
+                            raise ValueError("pose or stamp is not finite")
+                        ranges = np.where(ranges >= max_range, np.inf, ranges)
+                        angle_min, increment = _beam_geometry(count)
+                        scans.append(Scan(
+                            ranges=ranges, angle_min=angle_min, angle_increment=increment,
+                            range_min=float(range_min), range_max=float(max_range),
+                            stamp=float(rest[6]), frame_id="laser",
+                        ))
+                        laser_poses.append(rest[0:3])
+                        odom_poses.append(rest[3:6])
+                        if limit is not None and len(scans) >= limit:
+                            break
+                    elif kind == "ODOM":
+                        values = np.asarray(tokens[1:8], dtype=np.float64)
+                        if values.size != 7:
+                            raise ValueError(f"{len(tokens)} fields")
+                        odom.append(values[0:3])
+                        odom_stamps.append(values[6])
+                    elif kind == "PARAM" and len(tokens) >= 3:
+                        params[tokens[1]] = tokens[2]
+                except (ValueError, IndexError) as err:
+                    raise InputFormatError(
+                        f"{path.name} line {number}: malformed {kind} line ({err})"
+                    ) from None
+    except (OSError, EOFError) as err:  # a truncated gzip stream
+        raise InputFormatError(f"cannot read CARMEN log {str(path)!r}: {err}") from None
+    if not scans:
+        raise InputFormatError(f"{path.name} has no FLASER line; evgrid reads CARMEN front lasers")
+    return CarmenLog(
+        scans=tuple(scans),
+        laser_poses=np.asarray(laser_poses, dtype=np.float64).reshape(-1, 3),
+        odom_poses=np.asarray(odom_poses, dtype=np.float64).reshape(-1, 3),
+        odom_stamps=np.asarray(odom_stamps, dtype=np.float64),
+        odom=np.asarray(odom, dtype=np.float64).reshape(-1, 3),
+        params=params,
+    )

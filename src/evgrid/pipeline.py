@@ -1,0 +1,446 @@
+"""From stamped scans and poses to detections, one step at a time: the engine of ``evgrid run``.
+
+The pipeline is pure and incremental, so that ``evgrid run`` (over a recording) and a live ROS 2
+node (over callbacks) share it. Per step it
+
+1. re-centres a :class:`~evgrid.grid.RollingWindow` on the robot (fixed in the world, moved by
+   whole cells) and shifts everything it keeps between steps by the same cells;
+2. casts each sensor's scan into that window from the sensor's pose in the fixed frame
+   (:func:`evgrid.sensors.scan_to_grid`), and turns the scan grid into the sensor grid that
+   Algorithm 1 takes (see ``sensor_grid`` below);
+3. runs :class:`~evgrid.DynamicGridDetector` on the sensor grids (one sensor: READING.md
+   convention 8);
+4. clusters the dynamic cells into objects (:func:`evgrid.objects.find_objects`).
+
+**Sensor grids from raw scans.** The paper feeds Algorithm 1 with gmapping maps, not raw scans.
+Raw scans of a wall at grazing angles put the return one cell nearer or farther from scan to scan,
+so a cell in front of a wall flips between free and occupied, and every flip is a "recently
+occupied" flag. ``sensor_grid="memory"`` (the default) keeps, per sensor, a short-memory hit/miss
+map in the style of gmapping: each scan adds 1 to a cell's hits (occupied) or misses (free) after
+both were multiplied by ``memory_decay``; a cell whose weight ``hits + misses`` exceeds
+``memory_min_weight`` is occupied when ``hits / (hits + misses) > occupied_ratio`` (gmapping's
+``occ_thresh``, 0.25) and free otherwise, and unknown below that weight. With the defaults
+(decay 0.7) a person stepping into a free cell is occupied at once (``1 / (1 + 0.7 * 3.3) > 0.25``,
+3.3 being the steady-state misses), while a wall cell that a beam grazes past once stays occupied.
+On the stationary recording of ``../shared/data/leg_tracker`` (1265 steps; wall = cells occupied
+in the majority of steps) this cuts the flags per wall cell and step from 3.2 %
+(``sensor_grid="scan"``) to 1.1 %, while 87 % of the steps (90 % with raw scans) still have a
+recently occupied object more than 0.3 m from any wall: the walking people.
+``sensor_grid="scan"`` passes each scan grid as it is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from evgrid.detector import DetectorParams, DynamicGridDetector
+from evgrid.errors import InputFormatError, ParameterError
+from evgrid.grid import GridGeometry, RollingWindow, shift_array
+from evgrid.objects import DynamicObject, find_objects
+from evgrid.sensors import Scan, scan_to_grid
+
+__all__ = [
+    "HitMissMemory",
+    "Pipeline",
+    "PipelineParams",
+    "SensorSpec",
+    "StepOutput",
+    "synchronise",
+]
+
+SensorGridMode = Literal["memory", "scan"]
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One sensor of a pipeline.
+
+    Attributes
+    ----------
+    topic : str
+        Where its scans come from (a topic, or ``"FLASER"`` for CARMEN logs).
+    frame : str, optional
+        Its tf frame; ``None``: the scans' ``frame_id``.
+    extrinsic : (x, y, yaw), optional
+        Its pose in the robot frame, given explicitly instead of looked up in tf.
+    """
+
+    topic: str
+    frame: str | None = None
+    extrinsic: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.topic, str) or not self.topic:
+            raise ParameterError(f"sensor topic must be a non-empty str, got {self.topic!r}")
+        if self.extrinsic is not None:
+            try:
+                values = tuple(float(v) for v in self.extrinsic)
+            except (TypeError, ValueError):
+                values = ()
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise ParameterError(
+                    f"sensor {self.topic}: extrinsic must be three finite numbers x,y,yaw, "
+                    f"got {self.extrinsic!r}"
+                )
+            object.__setattr__(self, "extrinsic", values)
+
+
+@dataclass(frozen=True)
+class PipelineParams:
+    """Configuration of a :class:`Pipeline`.
+
+    Attributes
+    ----------
+    sensors : tuple of SensorSpec
+        One or more; their order is the detector's sensor order.
+    resolution : float
+        Metres per cell.
+    size : float
+        Side of the square rolling window, metres.
+    fixed_frame : str
+        The frame the window (and every output) is in.
+    detector : DetectorParams, optional
+        ``None``: the paper's parameters with ``alpha_s = 0.05`` for every sensor.
+    sensor_grid : {"memory", "scan"}
+        How a scan becomes a sensor grid (see the module docstring).
+    memory_decay, occupied_ratio, memory_min_weight : float
+        The hit/miss memory's forgetting factor in (0, 1), occupied threshold on the hit ratio in
+        (0, 1), and the weight a cell needs to be known (>= 0).
+    min_object_cells : int
+        Smallest cluster of dynamic cells reported as an object.
+    max_range : float, optional
+        Cap on the beams' use, metres (``None``: each scan's ``range_max``).
+    no_return : {"free", "ignore"}
+        What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
+    """
+
+    sensors: tuple[SensorSpec, ...]
+    resolution: float = 0.05
+    size: float = 20.0
+    fixed_frame: str = "map"
+    detector: DetectorParams | None = None
+    sensor_grid: SensorGridMode = "memory"
+    memory_decay: float = 0.7
+    occupied_ratio: float = 0.25
+    memory_min_weight: float = 0.5
+    min_object_cells: int = 2
+    max_range: float | None = None
+    no_return: Literal["free", "ignore"] = "free"
+
+    def __post_init__(self) -> None:
+        sensors = tuple(self.sensors)
+        if not sensors or not all(isinstance(s, SensorSpec) for s in sensors):
+            raise ParameterError("sensors must be one or more SensorSpec")
+        object.__setattr__(self, "sensors", sensors)
+        for name in ("resolution", "size"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise ParameterError(f"{name} must be finite and > 0 metres, got {value!r}")
+            object.__setattr__(self, name, value)
+        if self.size < 2 * self.resolution:
+            raise ParameterError(
+                f"size {self.size} m must be at least two cells of {self.resolution} m"
+            )
+        if self.detector is None:
+            object.__setattr__(
+                self, "detector", DetectorParams(alpha_sensors=(0.05,) * len(sensors))
+            )
+        elif self.detector.n_sensors != len(sensors):
+            raise ParameterError(
+                f"detector has {self.detector.n_sensors} alpha_sensors for {len(sensors)} sensors"
+            )
+        if self.sensor_grid not in ("memory", "scan"):
+            raise ParameterError(f"sensor_grid must be 'memory' or 'scan', got {self.sensor_grid!r}")
+        if not 0.0 < self.memory_decay < 1.0:
+            raise ParameterError(f"memory_decay must be in (0, 1), got {self.memory_decay!r}")
+        if not 0.0 < self.occupied_ratio < 1.0:
+            raise ParameterError(f"occupied_ratio must be in (0, 1), got {self.occupied_ratio!r}")
+        if not self.memory_min_weight >= 0.0:
+            raise ParameterError(
+                f"memory_min_weight must be >= 0, got {self.memory_min_weight!r}"
+            )
+        if int(self.min_object_cells) != self.min_object_cells or self.min_object_cells < 1:
+            raise ParameterError(
+                f"min_object_cells must be an integer >= 1, got {self.min_object_cells!r}"
+            )
+        if self.no_return not in ("free", "ignore"):
+            raise ParameterError(f"no_return must be 'free' or 'ignore', got {self.no_return!r}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """The window's ``(H, W)``: ``ceil(size / resolution)`` cells a side."""
+        n = int(math.ceil(self.size / self.resolution - 1e-9))
+        return (n, n)
+
+
+class HitMissMemory:
+    """A per-sensor short-memory occupancy map (see the module docstring).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    decay : float
+        Forgetting factor per update, in (0, 1).
+    occupied_ratio : float
+        Occupied when ``hits / (hits + misses) > occupied_ratio``.
+    min_weight : float
+        Known when ``hits + misses > min_weight``.
+
+    Examples
+    --------
+    >>> mem = HitMissMemory((1, 2), decay=0.5, occupied_ratio=0.25, min_weight=0.5)
+    >>> mem.update(np.array([[0, 0]], np.int8)).tolist()
+    [[0, 0]]
+    >>> mem.update(np.array([[100, -1]], np.int8)).tolist()  # right: weight 0.5, not above 0.5
+    [[100, -1]]
+    >>> mem.update(np.array([[-1, -1]], np.int8)).tolist()   # weights 0.75 and 0.25
+    [[100, -1]]
+    """
+
+    def __init__(self, shape, *, decay: float, occupied_ratio: float, min_weight: float) -> None:
+        self.hits = np.zeros(shape, dtype=np.float32)
+        self.misses = np.zeros(shape, dtype=np.float32)
+        self.decay = float(decay)
+        self.occupied_ratio = float(occupied_ratio)
+        self.min_weight = float(min_weight)
+
+    def update(self, scan_grid: np.ndarray) -> np.ndarray:
+        """Add one scan grid (-1/0/100) and return the sensor grid (int8 -1/0/100)."""
+        self.hits *= self.decay
+        self.misses *= self.decay
+        self.hits += scan_grid == 100
+        self.misses += scan_grid == 0
+        weight = self.hits + self.misses
+        out = np.full(self.hits.shape, -1, dtype=np.int8)
+        known = weight > self.min_weight
+        occupied = self.hits > self.occupied_ratio * weight
+        out[known] = 0
+        out[known & occupied] = 100
+        return out
+
+    def shift(self, drow: int, dcol: int) -> None:
+        """Follow a window move of ``(drow, dcol)`` cells; entering cells have no history."""
+        self.hits = shift_array(self.hits, drow, dcol, fill=0.0)
+        self.misses = shift_array(self.misses, drow, dcol, fill=0.0)
+
+
+@dataclass(frozen=True, eq=False)
+class StepOutput:
+    """What one pipeline step produced.
+
+    Attributes
+    ----------
+    stamp : float
+        The step's sensor stamp (seconds).
+    step : int
+        0-based step index.
+    geometry : GridGeometry
+        The window of this step, in the fixed frame.
+    state : (H, W) ndarray of int8
+        -1 unknown, 0 free, 1 occupied.
+    recently_occupied, recently_free : (H, W) ndarray of bool
+    objects : list of DynamicObject
+        Centroids in the fixed frame.
+    sensor_grids : tuple of (H, W) ndarray of int8
+        The grids the detector got, one per sensor.
+    sensor_poses : tuple of (x, y, yaw) or None
+        Each sensor's pose in the fixed frame (None when it had no scan this step).
+    """
+
+    stamp: float
+    step: int
+    geometry: GridGeometry
+    state: np.ndarray = field(repr=False)
+    recently_occupied: np.ndarray = field(repr=False)
+    recently_free: np.ndarray = field(repr=False)
+    objects: list[DynamicObject] = field(default_factory=list)
+    sensor_grids: tuple = field(default=(), repr=False)
+    sensor_poses: tuple = ()
+
+
+class Pipeline:
+    """Scans and poses in, detector results and objects out, step by step.
+
+    Parameters
+    ----------
+    params : PipelineParams
+
+    Examples
+    --------
+    >>> spec = SensorSpec("/scan")
+    >>> pipe = Pipeline(PipelineParams((spec,), resolution=0.5, size=4.0))
+    >>> scan = Scan(np.full(3, 1.2), angle_min=-0.1, angle_increment=0.1, range_min=0.1,
+    ...             range_max=5.0, stamp=1.0)
+    >>> out = pipe.step(1.0, [scan], [(0.0, 0.0, 0.0)])
+    >>> out.geometry.shape, int((out.state == 1).sum())
+    ((8, 8), 1)
+    """
+
+    def __init__(self, params: PipelineParams) -> None:
+        if not isinstance(params, PipelineParams):
+            raise ParameterError(f"params must be a PipelineParams, got {type(params).__name__}")
+        self.params = params
+        self.detector = DynamicGridDetector(params.detector)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next step starts a new window and a vacuous posterior."""
+        self.detector.reset()
+        self._window: RollingWindow | None = None
+        self._memories: list[HitMissMemory] | None = None
+        self.n_steps = 0
+
+    @property
+    def geometry(self) -> GridGeometry | None:
+        """The current window, or None before the first step."""
+        return None if self._window is None else self._window.geometry
+
+    def step(
+        self,
+        stamp: float,
+        scans: Sequence[Scan | None],
+        sensor_poses: Sequence,
+        *,
+        robot_xy: tuple[float, float] | None = None,
+    ) -> StepOutput:
+        """Process one synchronised set of scans.
+
+        Parameters
+        ----------
+        stamp : float
+            The step's stamp (the first sensor's header stamp), seconds.
+        scans : sequence of Scan or None
+            One per sensor, in ``params.sensors`` order; None when a sensor has no scan within
+            the synchronisation tolerance (its grid is then all unknown).
+        sensor_poses : sequence of (x, y, yaw) or None
+            Each sensor's pose in the fixed frame at its scan's stamp.
+        robot_xy : (x, y), optional, keyword-only
+            Where the window centres; default the first available sensor pose.
+
+        Returns
+        -------
+        StepOutput
+
+        Raises
+        ------
+        InputFormatError
+            A wrong number of scans or poses, a scan without a pose, or a non-finite pose.
+        """
+        p = self.params
+        n = len(p.sensors)
+        if len(scans) != n or len(sensor_poses) != n:
+            raise InputFormatError(
+                f"step needs one scan and one pose per sensor ({n}), got {len(scans)} scans and "
+                f"{len(sensor_poses)} poses"
+            )
+        poses: list[tuple[float, float, float] | None] = []
+        for spec, scan, pose in zip(p.sensors, scans, sensor_poses):
+            if scan is None:
+                poses.append(None)
+                continue
+            if pose is None:
+                raise InputFormatError(f"sensor {spec.topic}: a scan at {stamp:.6f} s has no pose")
+            values = tuple(float(v) for v in np.asarray(pose, dtype=np.float64).reshape(-1))
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise InputFormatError(
+                    f"sensor {spec.topic}: pose at {stamp:.6f} s must be finite (x, y, yaw), "
+                    f"got {pose!r}"
+                )
+            poses.append(values)  # type: ignore[arg-type]
+        if robot_xy is None:
+            first = next((q for q in poses if q is not None), None)
+            if first is None:
+                raise InputFormatError(f"step at {stamp:.6f} s has no scan from any sensor")
+            robot_xy = (first[0], first[1])
+        if self._window is None:
+            geometry = GridGeometry.centered_at(
+                float(robot_xy[0]), float(robot_xy[1]), resolution=p.resolution, shape=p.shape,
+                frame_id=p.fixed_frame,
+            )
+            self._window = RollingWindow(geometry)
+            if p.sensor_grid == "memory":
+                self._memories = [
+                    HitMissMemory(p.shape, decay=p.memory_decay, occupied_ratio=p.occupied_ratio,
+                                  min_weight=p.memory_min_weight)
+                    for _ in p.sensors
+                ]
+        else:
+            drow, dcol = self._window.recenter(float(robot_xy[0]), float(robot_xy[1]))
+            if drow or dcol:
+                self.detector.shift(drow, dcol)
+                for memory in self._memories or ():
+                    memory.shift(drow, dcol)
+        geometry = self._window.geometry
+        grids = []
+        for i, (scan, pose) in enumerate(zip(scans, poses)):
+            if scan is None:
+                grid = np.full(geometry.shape, -1, dtype=np.int8)
+            else:
+                grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
+                                    no_return=p.no_return)
+            if self._memories is not None:
+                grid = self._memories[i].update(grid)
+            grids.append(grid)
+        result = self.detector.step(grids)
+        recently_occupied = result.recently_occupied
+        recently_free = result.recently_free
+        objects = find_objects(recently_occupied, recently_free, geometry,
+                               min_cells=p.min_object_cells)
+        out = StepOutput(
+            stamp=float(stamp), step=self.n_steps, geometry=geometry, state=result.state,
+            recently_occupied=recently_occupied, recently_free=recently_free, objects=objects,
+            sensor_grids=tuple(grids), sensor_poses=tuple(poses),
+        )
+        self.n_steps += 1
+        return out
+
+
+def synchronise(stamps: Sequence, *, tolerance: float) -> np.ndarray:
+    """Pair the messages of several streams by nearest stamp, the first stream being the clock.
+
+    Parameters
+    ----------
+    stamps : sequence of (N_k,) array_like of float
+        Each stream's stamps in seconds, in any order.
+    tolerance : float, keyword-only
+        Largest allowed ``|stamp_k - stamp_0|`` (seconds, >= 0).
+
+    Returns
+    -------
+    (N_0, K) ndarray of int64
+        Row ``i`` holds, for every stream ``k``, the index (into ``stamps[k]``) of the message
+        nearest to ``stamps[0][i]``, or -1 when none is within ``tolerance``. Column 0 is
+        ``0..N_0-1``. Ties go to the earlier message.
+
+    Examples
+    --------
+    >>> synchronise([[0.0, 0.1, 0.2], [0.04, 0.23]], tolerance=0.05).tolist()
+    [[0, 0], [1, -1], [2, 1]]
+    """
+    if not stamps:
+        raise ParameterError("synchronise needs at least one stream")
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise ParameterError(f"tolerance must be finite and >= 0 seconds, got {tolerance!r}")
+    clock = np.asarray(stamps[0], dtype=np.float64).reshape(-1)
+    out = np.full((clock.size, len(stamps)), -1, dtype=np.int64)
+    out[:, 0] = np.arange(clock.size)
+    for k, stream in enumerate(stamps[1:], start=1):
+        s = np.asarray(stream, dtype=np.float64).reshape(-1)
+        if s.size == 0:
+            continue
+        if not (np.isfinite(s).all() and np.isfinite(clock).all()):
+            raise InputFormatError(f"stream {k}: stamps must be finite")
+        order = np.argsort(s, kind="stable")
+        sorted_s = s[order]
+        right = np.clip(np.searchsorted(sorted_s, clock, side="left"), 0, s.size - 1)
+        left = np.clip(right - 1, 0, s.size - 1)
+        pick = np.where(np.abs(sorted_s[left] - clock) <= np.abs(sorted_s[right] - clock),
+                        left, right)
+        ok = np.abs(sorted_s[pick] - clock) <= tolerance
+        out[ok, k] = order[pick[ok]]
+    return out

@@ -1,0 +1,251 @@
+"""``evgrid run`` end to end: real recordings, a synthetic moving robot, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+from rosbag_factory import (
+    LASER_SCAN,
+    POINT_CLOUD2,
+    cloud_msg,
+    moving_robot_messages,
+    scan_msg,
+    typestore_for,
+    write_recording,
+)
+
+from evgrid.cli import main
+from evgrid.io import RECENTLY_FREE_TOPIC, RECENTLY_OCCUPIED_TOPIC, STATE_TOPIC, Recording, read_map
+from evgrid.transforms import inverse, transform_points
+
+STATIONARY = SHARED_DATA / "leg_tracker" / "demo_stationary_simple_environment.bag"
+TWO_LASERS = SHARED_DATA / "obstacle_detector" / "scans_demo.bag"
+INTEL = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
+needs_data = pytest.mark.skipif(not TWO_LASERS.exists(), reason="../shared/data is absent")
+COLUMNS = ["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells"]
+FRONT = "0.23565,-0.0005,0"  # SOURCES.md
+REAR = "-0.23832,0.00542,3.141592"
+
+
+def _rows(out):
+    with open(out / "objects.csv", newline="") as handle:
+        reader = csv.reader(handle)
+        assert next(reader) == COLUMNS
+        return [dict(zip(COLUMNS, row)) for row in reader]
+
+
+def _leftovers(folder):
+    return [p.name for p in folder.iterdir() if ".tmp-" in p.name]
+
+
+@needs_data
+@pytest.mark.realdata
+def test_stationary_bag_subset(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", str(STATIONARY), "--sensor", "/scan", "--max-steps", "60", "--start", "10",
+               "--out", str(out)])
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif", "run.json", "summary.png"]
+    assert _leftovers(tmp_path) == []
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["steps"] == 60 and summary["fixed_frame"] == "map"
+    with Recording(out / "evgrid.bag") as rec:
+        assert {t: i.count for t, i in rec.topics.items()} == {
+            STATE_TOPIC: 60, RECENTLY_OCCUPIED_TOPIC: 60, RECENTLY_FREE_TOPIC: 60}
+        states = rec.read(STATE_TOPIC)
+        flags = rec.read(RECENTLY_OCCUPIED_TOPIC)
+    scans = Recording(STATIONARY)
+    with scans:
+        stamps = [s.stamp for s in scans.read("/scan")]
+    first = int(np.searchsorted(stamps, stamps[0] + 10.0))
+    # header stamp = the step's sensor stamp (to the nanosecond)
+    np.testing.assert_allclose([s.stamp for s in states], stamps[first:first + 60], atol=2e-9)
+    assert states[0].geometry.frame_id == "map"
+    rows = _rows(out)
+    # people walk in front of the laser from about 5 s on: every object row is well formed and
+    # the flagged cells of the bag are those of objects.csv's steps
+    assert len(rows) > 30
+    assert {r["kind"] for r in rows} == {"recently_occupied", "recently_free"}
+    for r in rows[:50]:
+        # the laser is the fixed frame's origin here, so sensor coordinates equal fixed ones
+        assert float(r["sensor_x"]) == pytest.approx(float(r["x"]), abs=1e-4)
+        assert int(r["cells"]) >= 2
+        step = int(r["step"])
+        assert float(r["stamp"]) == pytest.approx(stamps[first + step], abs=1e-8)
+        assert (flags[step].data == 100).sum() >= 1 or r["kind"] == "recently_free"
+    assert "60 steps" in capsys.readouterr().out
+
+
+@needs_data
+@pytest.mark.realdata
+def test_two_laser_bag_to_mcap(tmp_path):
+    out = tmp_path / "two"
+    rc = main(["run", str(TWO_LASERS), "--sensor", f"/front_scan={FRONT}",
+               "--sensor", f"/rear_scan={REAR}", "--fixed-frame", "robot", "--format", "mcap",
+               "--out", str(out)])
+    assert rc == 0
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["steps"] == 331
+    assert [s["topic"] for s in summary["sensors"]] == ["/front_scan", "/rear_scan"]
+    with Recording(out / "evgrid.mcap") as rec:
+        assert rec.topics[STATE_TOPIC].count == 331
+    rows = [r for r in _rows(out) if r["kind"] == "recently_occupied"]
+    # measured: 14 recently occupied objects, all in the two lasers' common view (see
+    # test_pipeline.test_two_laser_bag_flags_the_moving_object)
+    assert len(rows) >= 8
+    front = tuple(float(v) for v in FRONT.split(","))
+    for r in rows:
+        sx, sy = transform_points(inverse(front), [[float(r["x"]), float(r["y"])]])[0]
+        assert (float(r["sensor_x"]), float(r["sensor_y"])) == (pytest.approx(sx, abs=2e-4),
+                                                                pytest.approx(sy, abs=2e-4))
+        assert math.hypot(float(r["x"]), float(r["y"])) < 3.0  # the object, not the far walls
+
+
+@pytest.fixture
+def moving_bag(tmp_path):
+    path = tmp_path / "moving.bag"
+    messages, track = moving_robot_messages(path, steps=40)
+    write_recording(path, messages)
+    return path, track
+
+
+@pytest.mark.parametrize("pose_args", [["--odom", "/odom"], [], ["--odom", "/odom",
+                                                                  "--fixed-frame", "odom"]])
+def test_moving_robot_with_odometry_and_tf(tmp_path, moving_bag, pose_args):
+    path, track = moving_bag
+    out = tmp_path / "moving"
+    rc = main(["run", str(path), "--sensor", "/scan", *pose_args, "--resolution", "0.1",
+               "--size", "8", "--out", str(out)])
+    assert rc == 0
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["fixed_frame"] == "odom"
+    assert summary["pose_source"] == ("tf" if not pose_args else "odometry /odom")
+    with Recording(out / "evgrid.bag") as rec:
+        origins = [s.geometry.origin for s in rec.read(STATE_TOPIC)]
+    # the robot drives 0.5 m/s for 3.9 s: the window's origin follows it along x
+    assert origins[-1][0] - origins[0][0] == pytest.approx(1.95, abs=0.15)
+    assert origins[-1][1] == origins[0][1]
+    rows = [r for r in _rows(out) if r["kind"] == "recently_occupied"]
+    near = 0
+    for r in rows:
+        k = int(r["step"])
+        if math.hypot(float(r["x"]) - track[k, 1], float(r["y"]) - track[k, 2]) < 0.5:
+            near += 1
+            # the laser is 0.2 m ahead of base_link, which is at x = 0.5 t: sensor_x is the
+            # person's distance ahead of the laser
+            laser_x = 0.5 * (track[k, 0] - 1000.0) + 0.2
+            assert float(r["sensor_x"]) == pytest.approx(float(r["x"]) - laser_x, abs=0.01)
+    assert near >= 10  # the crossing person, in the fixed frame, step after step
+
+
+def test_explicit_extrinsic_with_odometry(tmp_path, moving_bag):
+    path, _ = moving_bag
+    out = tmp_path / "explicit"
+    assert main(["run", str(path), "--sensor", "/scan@laser=0.2,0,0", "--odom", "/odom",
+                 "--resolution", "0.1", "--size", "8", "--max-steps", "5", "--out",
+                 str(out)]) == 0
+    assert json.loads((out / "run.json").read_text())["sensors"][0]["extrinsic"] == [0.2, 0, 0]
+
+
+def test_point_cloud_sensor_becomes_a_virtual_scan(tmp_path):
+    path = tmp_path / "cloud.mcap"
+    ts = typestore_for(path)
+    wall = [[2.0, y, 0.0] for y in np.linspace(-1, 1, 41)]
+    msgs = []
+    for k in range(6):
+        box = [[1.0, -0.5 + 0.1 * k + d, 0.1] for d in (0.0, 0.03, 0.06)]
+        high = [[1.5, 0.0, 2.0]]  # above the height band: not seen
+        msgs.append(("/points", POINT_CLOUD2, 1.0 + 0.1 * k,
+                     cloud_msg(ts, 1.0 + 0.1 * k, "lidar", wall + box + high)))
+    write_recording(path, msgs)
+    out = tmp_path / "cloud_out"
+    assert main(["run", str(path), "--sensor", "/points", "--resolution", "0.05", "--size", "6",
+                 "--out", str(out)]) == 0
+    with Recording(out / "evgrid.bag") as rec:
+        last = rec.read(STATE_TOPIC)[-1]
+    x, y = last.geometry.cell_to_world(*np.nonzero(last.data == 100))
+    # the wall at x = 2 and the box at x = 1 are occupied; nothing at the high point (1.5, 0)
+    assert np.any(np.abs(x - 2.0) < 0.1) and np.any(np.abs(x - 1.0) < 0.1)
+    assert not np.any((np.abs(x - 1.5) < 0.1) & (np.abs(y) < 0.1))
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not INTEL.exists(), reason="../shared/data is absent")
+def test_carmen_log_writes_a_map(tmp_path):
+    out = tmp_path / "intel"
+    assert main(["run", str(INTEL), "--max-steps", "30", "--resolution", "0.1", "--size", "20",
+                 "--out", str(out)]) == 0
+    geometry, data = read_map(out / "map.yaml")
+    assert geometry.resolution == pytest.approx(0.1)
+    assert (data == 100).sum() > 500 and (data == 0).sum() > 10 * (data == 100).sum()
+
+
+# ---- bad input: one line, exit 2, nothing left behind -----------------------------------------
+
+
+def _bad_run(tmp_path, capsys, argv):
+    out = tmp_path / "never"
+    rc = main(["run", *argv, "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len([line for line in err if line.startswith("error:")]) == 1
+    assert not out.exists() and _leftovers(tmp_path) == []
+    return next(line for line in err if line.startswith("error:"))
+
+
+def _nan_bag(path, *, angle_increment=0.01, ranges=np.nan):
+    ts = typestore_for(path)
+    msgs = [("/scan", LASER_SCAN, 5.0 + 0.1 * k,
+             scan_msg(ts, 5.0 + 0.1 * k, "laser", np.full(50, ranges), angle_min=-0.25,
+                      angle_increment=angle_increment)) for k in range(3)]
+    return write_recording(path, msgs)
+
+
+@needs_data
+def test_missing_topic(tmp_path, capsys):
+    line = _bad_run(tmp_path, capsys, [str(STATIONARY), "--sensor", "/laser"])
+    assert "'/laser' is not in demo_stationary_simple_environment.bag; topics: /scan" in line
+
+
+@needs_data
+def test_truncated_bag(tmp_path, capsys):
+    cut = tmp_path / "cut.bag"
+    data = STATIONARY.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    assert "truncated or damaged" in _bad_run(tmp_path, capsys, [str(cut), "--sensor", "/scan"])
+
+
+def test_unknown_frame(tmp_path, capsys, moving_bag):
+    path, _ = moving_bag
+    line = _bad_run(tmp_path, capsys, [str(path), "--sensor", "/scan", "--fixed-frame", "map"])
+    assert "unknown frame 'map' in tf; known frames: base_link, laser, odom" in line
+    line = _bad_run(tmp_path, capsys, [str(path), "--sensor", "/scan@lidar", "--odom", "/odom"])
+    assert "unknown frame 'lidar'" in line
+
+
+def test_nan_ranges(tmp_path, capsys):
+    line = _bad_run(tmp_path, capsys, [str(_nan_bag(tmp_path / "nan.bag")), "--sensor", "/scan"])
+    assert "every range of all 3 scans is NaN" in line
+    bad_angles = _nan_bag(tmp_path / "angles.bag", angle_increment=np.nan, ranges=1.0)
+    line = _bad_run(tmp_path, capsys, [str(bad_angles), "--sensor", "/scan"])
+    assert "angle_increment must be finite" in line
+
+
+@needs_data
+def test_two_sensors_without_tf_need_extrinsics_and_old_output_survives(tmp_path, capsys):
+    out = tmp_path / "kept"
+    out.mkdir()
+    (out / "objects.csv").write_text("old\n")
+    rc = main(["run", str(TWO_LASERS), "--sensor", "/front_scan", "--sensor", "/rear_scan",
+               "--out", str(out)])
+    assert rc == 2
+    assert "no tf and no odometry" in capsys.readouterr().err
+    assert (out / "objects.csv").read_text() == "old\n" and _leftovers(tmp_path) == []
+    line = _bad_run(tmp_path, capsys, [str(TWO_LASERS), "--sensor", "/front_scan=1,2"])
+    assert "three numbers x,y,yaw" in line

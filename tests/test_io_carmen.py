@@ -1,0 +1,97 @@
+"""evgrid.io.carmen: FLASER and ODOM lines, plain and gzip; the Intel Research Lab log."""
+
+from __future__ import annotations
+
+import gzip
+import math
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+
+from evgrid.errors import InputFormatError
+from evgrid.io import read_carmen
+
+INTEL = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
+
+LOG = """# CARMEN Logfile
+PARAM robot_frontlaser_offset 0.0 nohost 0
+ODOM 0.5 0.25 0.1 0 0 0 10.0 host 10.0
+FLASER 180 {ranges} 1.0 2.0 0.5 1.1 2.1 0.6 10.5 host 10.5
+NEFF 15
+ODOM 0.6 0.25 0.1 0 0 0 10.7 host 10.7
+"""
+
+
+def _ranges():
+    values = [f"{1.0 + 0.01 * i:.2f}" for i in range(180)]
+    values[3] = "81.83"  # SICK no-return value
+    values[4] = "nan"
+    return " ".join(values)
+
+
+@pytest.mark.parametrize("gz", [False, True])
+def test_small_log_by_hand(tmp_path, gz):
+    text = LOG.format(ranges=_ranges())
+    path = tmp_path / ("a.log.gz" if gz else "a.log")
+    if gz:
+        with gzip.open(path, "wt") as handle:
+            handle.write(text)
+    else:
+        path.write_text(text)
+    log = read_carmen(path)
+    assert len(log.scans) == 1
+    scan = log.scans[0]
+    # 180 readings: -90 deg in 1 deg steps, the last at +89 deg (CARMEN's guess for old logs)
+    assert scan.n_beams == 180
+    assert scan.angle_min == pytest.approx(-math.pi / 2)
+    assert scan.angle_increment == pytest.approx(math.radians(1.0))
+    assert scan.angle_max == pytest.approx(math.radians(89.0))
+    assert scan.stamp == 10.5 and scan.range_max == 80.0 and scan.frame_id == "laser"
+    assert np.isposinf(scan.ranges[3]) and np.isnan(scan.ranges[4])
+    assert scan.ranges[0] == 1.0 and scan.ranges[179] == pytest.approx(2.79)
+    np.testing.assert_allclose(log.laser_poses, [[1.0, 2.0, 0.5]])
+    np.testing.assert_allclose(log.odom_poses, [[1.1, 2.1, 0.6]])
+    np.testing.assert_allclose(log.odom_stamps, [10.0, 10.7])
+    np.testing.assert_allclose(log.odom, [[0.5, 0.25, 0.1], [0.6, 0.25, 0.1]])
+    assert log.params == {"robot_frontlaser_offset": "0.0"}
+
+
+def test_malformed_lines_name_their_number(tmp_path):
+    path = tmp_path / "bad.log"
+    path.write_text("ODOM 0 0 0 0 0 0 1.0 host 1.0\nFLASER 180 1 2 3\n")
+    with pytest.raises(InputFormatError, match="bad.log line 2: malformed FLASER"):
+        read_carmen(path)
+    path.write_text("ODOM 0 0 0 0 0 0 1.0 host 1.0\n")
+    with pytest.raises(InputFormatError, match="no FLASER line"):
+        read_carmen(path)
+    with pytest.raises(InputFormatError, match="does not exist"):
+        read_carmen(tmp_path / "none.log")
+
+
+def test_truncated_gzip_is_an_input_error(tmp_path):
+    if not INTEL.exists():
+        pytest.skip("../shared/data is absent")
+    cut = tmp_path / "cut.log.gz"
+    data = INTEL.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputFormatError, match="cannot read CARMEN log"):
+        read_carmen(cut)
+
+
+def test_intel_log_reads_as_sources_md_describes():
+    if not INTEL.exists():
+        pytest.skip("../shared/data is absent")
+    log = read_carmen(INTEL)
+    # SOURCES.md: 910 FLASER lines with 180 beams, 14541 ODOM lines, about 2650 s
+    assert len(log.scans) == 910 and {s.n_beams for s in log.scans} == {180}
+    assert len(log.odom) == 14541
+    stamps = log.stamps
+    assert stamps[-1] - stamps[0] == pytest.approx(2650, abs=50)
+    ranges = np.concatenate([s.ranges for s in log.scans])
+    # measured: 2.5 % of the readings are the 81.83 m no-return value
+    assert np.isposinf(ranges).mean() == pytest.approx(0.0255, abs=0.002)
+    assert not np.isnan(ranges).any() and ranges.min() == pytest.approx(0.23)
+    assert log.params["robot_frontlaser_offset"] == "0.0"
+    # corrected log: the laser poses and the odometry columns are the same here
+    np.testing.assert_allclose(log.laser_poses, log.odom_poses)
