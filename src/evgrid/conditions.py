@@ -18,7 +18,11 @@ __all__ = ["explicit_cases", "paper_listed_cases", "two_conditions"]
 
 
 def two_conditions(
-    sensor_masses: Sequence[np.ndarray], perception: np.ndarray, prediction: np.ndarray
+    sensor_masses: Sequence[np.ndarray],
+    perception: np.ndarray,
+    prediction: np.ndarray,
+    *,
+    tolerance: float = 1e-9,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The explicit rule: some element D has (a) every sensor above 0.5 on D, and (b) the
     perception above 0.5 on D while the prediction is above 0.5 on another element.
@@ -31,6 +35,8 @@ def two_conditions(
         ``m_perc``, eq. (6).
     prediction : (..., 2**n) ndarray
         ``m_pred``, eq. (8).
+    tolerance : float
+        "Above 0.5" means ``> 0.5 + tolerance``, as the detector's step 4 reads it.
 
     Returns
     -------
@@ -45,11 +51,12 @@ def two_conditions(
     """
     n = int(perception.shape[-1]).bit_length() - 1
     singles = [1 << k for k in range(n)]
+    above = 0.5 + tolerance
     agree = np.ones(perception.shape[:-1] + (n,), dtype=bool)
     for m in sensor_masses:
-        agree &= m[..., singles] > 0.5
-    perc_supports = perception[..., singles] > 0.5
-    pred_supports = prediction[..., singles] > 0.5
+        agree &= m[..., singles] > above
+    perc_supports = perception[..., singles] > above
+    pred_supports = prediction[..., singles] > above
     dynamic = np.zeros(perception.shape[:-1], dtype=bool)
     element = np.full(perception.shape[:-1], -1, dtype=np.int8)
     for d in range(n):

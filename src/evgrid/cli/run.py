@@ -409,8 +409,6 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
-    if not out.resolve().parent.is_dir():
-        raise ParameterError(f"the folder that should hold --out {str(out)!r} does not exist")
     specs = [parse_sensor(text) for text in args.sensor]
     loaded = _load_carmen(path, args, specs) if _is_carmen(path) else _load_bag(path, args, specs)
     pairs = _select_steps(args, loaded)
@@ -438,6 +436,7 @@ def run(args: argparse.Namespace) -> int:
     canvas_state = np.full(canvas.shape, -1, dtype=np.int8)
     flag_counts = np.zeros(canvas.shape, dtype=np.int32)
 
+    out.resolve().parent.mkdir(parents=True, exist_ok=True)
     tmp = out.resolve().parent / f".{out.resolve().name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:

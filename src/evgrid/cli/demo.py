@@ -1,0 +1,206 @@
+"""``evgrid demo``: the paper's experiment (or another scenario) simulated, scored and drawn.
+
+Writes, under ``--out`` (default ``evgrid-out/demo``):
+
+* ``frames/frame_NNN.png``: laser grid, camera grid, the paper's result and the ground truth;
+* ``run.gif``: the frames as an animation;
+* ``conflict_pairs.png``: the conflict pairs of the scenario's named cells and the evolution of
+  every scored event;
+* ``metrics.json``: per method, cell-level precision / recall / F1 of recently occupied (against
+  "entered") and recently free (against "left"), with counts and object-level scores.
+
+Everything is written into a temporary folder beside ``--out`` and moved into place at the end, so
+an interrupted run leaves the previous output as it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from evgrid.cli._progress import progress
+
+DEFAULT_OUT = Path("evgrid-out") / "demo"
+DEFAULT_SCENARIO = "paper"
+
+
+def register(subparsers) -> None:
+    from evgrid.sim import SCENARIOS
+
+    p = subparsers.add_parser(
+        "demo",
+        help="simulate the paper's experiment, score the method against baselines, draw it",
+        description=(
+            "Simulate a scene with ground truth (default: the paper's experiment, Fig. 2), run the "
+            "paper's method and four alternatives on the same laser and camera grids, and write "
+            "frames, a GIF and metrics.json."
+        ),
+    )
+    p.add_argument(
+        "--scenario",
+        choices=SCENARIOS,
+        default=DEFAULT_SCENARIO,
+        help=f"scene to simulate (default: {DEFAULT_SCENARIO})",
+    )
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+    )
+    p.add_argument(
+        "--steps", type=int, default=None, help="number of steps (default: the scenario's, 40)"
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="random seed of the scene and the sensor noise (default: 0)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("map", "scan"),
+        default="map",
+        help="sensor grids as persistent per-sensor maps like gmapping (default), "
+        "or as the current scan only",
+    )
+    p.set_defaults(func=run)
+
+
+def _format(value: float | None) -> str:
+    return (
+        "   -  "
+        if value is None or (isinstance(value, float) and math.isnan(value))
+        else f"{value:6.3f}"
+    )
+
+
+def metrics_table(metrics: dict) -> str:
+    """The methods x metrics table printed at the end of a demo."""
+    header = (
+        f"{'method':<20}  {'recently occupied':^22}  {'recently free':^22}  {'objects F1':^15}\n"
+        f"{'':<20}  {'prec':>6} {'recall':>7} {'F1':>6}   {'prec':>6} {'recall':>7} {'F1':>6}"
+        f"   {'occ':>6} {'free':>6}"
+    )
+    lines = [header]
+    for name, m in metrics["methods"].items():
+        ro, rf, ob = m["recently_occupied"], m["recently_free"], m["objects"]
+        lines.append(
+            f"{name:<20}  {_format(ro['precision'])} {_format(ro['recall']):>7} {_format(ro['f1'])}"
+            f"   {_format(rf['precision'])} {_format(rf['recall']):>7} {_format(rf['f1'])}"
+            f"   {_format(ob['recently_occupied']['f1'])} {_format(ob['recently_free']['f1'])}"
+        )
+    return "\n".join(lines)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """Replace ``out`` by ``tmp``: the old folder is moved aside first, removed last."""
+    old = None
+    if out.exists():
+        if not out.is_dir():
+            raise FileExistsError(f"--out {out} exists and is not a folder")
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, old / out.name)
+    os.replace(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def run_demo(
+    scenario_name: str, out: Path, *, steps: int | None, seed: int, mode: str, stream=None
+) -> dict:
+    """Run one demo into ``out``; returns the metrics dict (as written to ``metrics.json``)."""
+    from evgrid import viz
+    from evgrid.errors import ParameterError
+    from evgrid.evaluation import evaluate
+    from evgrid.sim import scenario
+
+    if steps is not None and steps < 1:
+        raise ParameterError(f"--steps must be >= 1, got {steps}")
+    stream = sys.stderr if stream is None else stream
+    sc = scenario(scenario_name, seed=seed)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        (tmp / "frames").mkdir()
+        view = viz.view_of(sc)
+        palette = viz.Palette()
+        legend = palette.legend()
+        titles = [["laser grid", "camera grid", "result (conflict_pair)", "ground truth"]]
+        renderer = viz.FrameRenderer(titles, view, legend=legend, label_panels=(2, 3))
+        gif_frames: list[np.ndarray] = []
+        n_steps = sc.steps if steps is None else steps
+        named = {v: k for k, v in sc.key_steps.items()}
+
+        def on_step(record) -> None:
+            k = record.sim.index
+            res = record.result
+            panels = [
+                viz.occupancy_rgb(record.sim.grids[0]),
+                viz.occupancy_rgb(record.sim.grids[1]),
+                viz.state_rgb(res.state, res.dynamic, palette),
+                viz.truth_rgb(record.sim.truth),
+            ]
+            label = f" ({named[k]})" if k in named else ""
+            title = (
+                f"{sc.name}: step {k}/{n_steps - 1}{label}, t = {record.sim.time:.1f} s, "
+                f"{mode} mode"
+            )
+            pixels = renderer.render(panels, title=title)
+            viz.save_image(tmp / "frames" / f"frame_{k:03d}.png", pixels)
+            gif_frames.append(pixels[::2, ::2])
+
+        def bar(iterable, total):
+            return progress(iterable, total=total, desc=f"demo {sc.name}", stream=stream)
+
+        try:
+            ev = evaluate(sc, steps=steps, seed=seed, mode=mode, on_step=on_step, progress=bar)
+        finally:
+            renderer.close()
+        viz.save_gif(tmp / "run.gif", gif_frames, fps=1.0 / sc.dt)
+        viz.plot_conflict_pairs(
+            tmp / "conflict_pairs.png",
+            ev.cell_traces,
+            ev.evolution_samples,
+            ev.thresholds,
+            dt=sc.dt,
+            key_steps=sc.key_steps,
+            title=f"{sc.name}: conflict pairs and their evolution",
+        )
+        metrics = ev.as_dict()
+        metrics["description"] = sc.description
+        with open(tmp / "metrics.json", "w", encoding="utf-8") as f:
+            json.dump(metrics, f, indent=2)
+            f.write("\n")
+        _move_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode)
+    print(
+        f"scenario {metrics['scenario']} ({metrics['mode']} mode), {metrics['steps']} steps, "
+        f"seed {metrics['seed']}; scored: {metrics['n_scored_cells']} cells in both sensors' view"
+    )
+    print(metrics_table(metrics))
+    print(
+        f"wrote {args.out}/frames/*.png, {args.out}/run.gif, {args.out}/conflict_pairs.png, "
+        f"{args.out}/metrics.json"
+    )
+    return 0

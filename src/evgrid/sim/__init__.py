@@ -1,0 +1,65 @@
+"""Seeded 2-D scenes with ground truth: floor plans, moving agents, simulated laser and RGB-D scans.
+
+* :mod:`evgrid.sim.scene`: static objects and agents (footprint, height interval, track, class),
+  rasterised on a :class:`~evgrid.grid.GridGeometry`, and the per-step ground truth;
+* :mod:`evgrid.sim.rangefinder`: range sensors with a horizontal field of view, an angular step,
+  range limits and a vertical model, cast exactly through the grid into
+  :class:`evgrid.sensors.Scan` readings with optional noise and dropouts;
+* :mod:`evgrid.sim.run`: stepping a scenario into scans, sensor grids ("map" or "scan" mode,
+  through :func:`evgrid.sensors.scan_to_grid`) and ground truth;
+* :mod:`evgrid.sim.scenarios`: the built-in ``paper``, ``crossing``, ``door`` and ``random``.
+"""
+
+from evgrid.sim.rangefinder import (
+    RangeSensor,
+    blocked_cells,
+    cast_ranges,
+    common_field_of_view,
+    field_of_view,
+    laser,
+    rgbd_camera,
+    simulate_scan,
+)
+from evgrid.sim.run import GridMode, Scenario, SimStep, accumulate_map, simulate
+from evgrid.sim.scenarios import PAPER_GEOMETRY, SCENARIOS, scenario
+from evgrid.sim.scene import (
+    Agent,
+    GroundTruth,
+    Scene,
+    StaticObject,
+    Track,
+    box,
+    circle,
+    ground_truth,
+    polygon_mask,
+    rectangle,
+)
+
+__all__ = [
+    "PAPER_GEOMETRY",
+    "SCENARIOS",
+    "Agent",
+    "GridMode",
+    "GroundTruth",
+    "RangeSensor",
+    "Scenario",
+    "Scene",
+    "SimStep",
+    "StaticObject",
+    "Track",
+    "accumulate_map",
+    "blocked_cells",
+    "box",
+    "cast_ranges",
+    "circle",
+    "common_field_of_view",
+    "field_of_view",
+    "ground_truth",
+    "laser",
+    "polygon_mask",
+    "rectangle",
+    "rgbd_camera",
+    "scenario",
+    "simulate",
+    "simulate_scan",
+]
