@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 
+from evgrid._kernels import detector as _kernels
 from evgrid.belief import (
     BINARY,
     Frame,
@@ -349,9 +350,11 @@ class StepResult:
     """What one detector step produced.
 
     ``state`` and ``dynamic`` are always computed. The heavy fields (``posterior``, the pairs,
-    ``evolution``, and the intermediate masses) are computed on first access when the step ran on
-    the categorical fast path; they are then derived from that step's inputs, which evgrid holds
-    by reference and never writes to (so don't overwrite an input buffer before reading them).
+    ``evolution``, and the intermediate masses) are computed on first access, by the NumPy twin
+    :func:`algorithm1`: the compiled paths (the categorical fast path and the fused float kernels)
+    write only ``state``, ``dynamic`` and, for the graded decision, ``posterior``. They are then
+    derived from that step's inputs, which evgrid holds by reference and never writes to (so
+    don't overwrite an input buffer before reading them).
 
     Attributes
     ----------
@@ -425,8 +428,9 @@ class StepResult:
 
 @dataclass
 class _Inputs:
-    masses: list[np.ndarray] | None  # float inputs, validated and converted
-    categories: list[np.ndarray] | None  # categorical inputs: -1/0/100 int8
+    masses: list[np.ndarray] | None  # float inputs, converted (validated unless in `unchecked`)
+    categories: list[np.ndarray] | None  # categorical inputs: OccupancyGrid int8, checked by the kernel
+    unchecked: tuple[int, ...] = ()  # float64 mass inputs whose checks the fused kernel does
 
 
 class DynamicGridDetector:
@@ -471,6 +475,8 @@ class DynamicGridDetector:
         self.thresholds = self.params.resolved_thresholds(frame.n)
         self._table: tuple[np.ndarray, np.ndarray] | None = None
         self._lut: np.ndarray | None = None
+        self._packed: tuple[np.ndarray, ...] | None = None
+        self._constants: tuple | None = None
         self.reset()
 
     # ---- state -------------------------------------------------------------------------------
@@ -561,8 +567,12 @@ class DynamicGridDetector:
         if categorical:
             return _Inputs(masses=None, categories=[_as_int8(a, i) for i, a in enumerate(arrays)])
         masses = []
+        unchecked = []
         for i, a in enumerate(arrays):
-            if a.ndim == 2:
+            if a.ndim == 3 and a.dtype == np.float64:
+                masses.append(a)  # the fused kernel checks it in its single pass
+                unchecked.append(i)
+            elif a.ndim == 2:
                 masses.append(
                     occupancy_to_masses(
                         a,
@@ -579,7 +589,15 @@ class DynamicGridDetector:
                     masses.append(validate_masses(a, frame=self.frame))
                 except MassError as err:
                     raise MassError(f"sensor {i}: {err}") from None
-        return _Inputs(masses=masses, categories=None)
+        return _Inputs(masses=masses, categories=None, unchecked=tuple(unchecked))
+
+    def _check_masses(self, masses: Sequence[np.ndarray], unchecked: Sequence[int]) -> None:
+        """Raise :func:`~evgrid.belief.validate_masses`' error for the first bad float input."""
+        for i in unchecked:
+            try:
+                validate_masses(masses[i], frame=self.frame)
+            except MassError as err:
+                raise MassError(f"sensor {i}: {err}") from None
 
     def _category_masses(self, codes: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Eq. (5) masses of category codes (0 unknown, 1 free, 2 occupied)."""
@@ -658,13 +676,119 @@ class DynamicGridDetector:
             self._table = (out["state"].reshape(shape), out["dynamic"].reshape(shape))
         return self._table
 
+    def _packed_tables(self) -> tuple[np.ndarray, ...]:
+        """The transition table in the kernels' packed layout (see :mod:`evgrid._kernels.detector`).
+
+        ``general``: ``(n + 1, 4, ..., 4)`` indexed by category codes, invalid code 3 flagged;
+        for one and two sensors also ``direct``: indexed by the raw values, the category look-up
+        folded in (``(n + 1) * 256`` and ``(n + 1) * 65536`` entries).
+        """
+        if self._packed is None:
+            state_table, dynamic_table = self.transition_table()
+            n_sensors = self.params.n_sensors
+            general = np.full((self.frame.n + 1,) + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8)
+            general[(slice(None),) + (slice(0, 3),) * n_sensors] = (
+                (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
+            )
+            lut = self.category_lut
+            if n_sensors == 1:
+                direct = general[:, lut]
+            elif n_sensors == 2:
+                direct = general[:, lut[:, None], lut[None, :]]
+            else:
+                direct = general
+            self._packed = (np.ascontiguousarray(general).ravel(), np.ascontiguousarray(direct).ravel())
+        return self._packed
+
     def _apply_table(
         self, prev: np.ndarray, grids: Sequence[np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The categorical fast path: look every cell's case up in the transition table."""
-        state_table, dynamic_table = self.transition_table()
-        index = (prev.astype(np.intp) + 1,) + tuple(c.astype(np.intp) for c in self._codes(grids))
-        return state_table[index], dynamic_table[index]
+        """The categorical fast path: look every cell's case up in the transition table.
+
+        One compiled pass reads the int8 inputs and the previous state and writes only ``state``
+        and ``dynamic``; it also flags invalid values, which then raise the one-line error.
+        """
+        general, direct = self._packed_tables()
+        shape = prev.shape
+        state = np.empty(shape, np.int8)
+        dynamic = np.empty(shape, np.bool_)
+        flat = [np.ascontiguousarray(g).reshape(-1).view(np.uint8) for g in grids]
+        prev_flat = np.ascontiguousarray(prev).reshape(-1).view(np.uint8)
+        out_state, out_dynamic = state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8)
+        if len(flat) == 2:
+            seen = _kernels.categorical_2(flat[0], flat[1], prev_flat, direct, out_state, out_dynamic)
+        elif len(flat) == 1:
+            seen = _kernels.categorical_1(flat[0], prev_flat, direct, out_state, out_dynamic)
+        else:
+            seen = _kernels.categorical_n(
+                tuple(flat), prev_flat, self.category_lut, general, out_state, out_dynamic
+            )
+        if seen & _kernels.INVALID_BIT:
+            self._codes(grids)  # raises the error that names the sensor and the values
+        return state, dynamic
+
+    def _kernel_constants(self) -> tuple:
+        """Thresholds with the tolerance folded in, exactly as :func:`algorithm1` forms them."""
+        p, t = self.params, self.thresholds
+        key = (t, p.temporal_conflict, p.tolerance, p.alpha_pred)
+        if self._constants is None or self._constants[0] != key:
+            tol = p.tolerance
+            liu = p.temporal_conflict == "liu"
+            eps = (t.epsilon[0] + tol, t.epsilon[1] + tol) if liu else (t.epsilon[0] - tol, t.epsilon[1] - tol)
+            values = (float(p.alpha_pred), eps[0], eps[1], t.eta[0] + tol, t.eta[1] + tol,
+                      t.delta[0] + tol, t.delta[1] + tol, 0.5 + tol, liu)
+            self._constants = (key, values)
+        return self._constants[1]
+
+    def _fused_float_step(
+        self, masses: Sequence[np.ndarray], unchecked: Sequence[int], first: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The float path in one compiled pass: ``state``, ``dynamic`` and (graded) the posterior.
+
+        Same results as :func:`algorithm1` (bit for bit in the binary frame; to rounding in
+        larger frames, whose pignistic transform NumPy computes through BLAS).
+        """
+        p, n, size = self.params, self.frame.n, self.frame.size
+        shape = masses[0].shape[:2]
+        cells = shape[0] * shape[1]
+        sensors = tuple(np.ascontiguousarray(m).reshape(cells, size) for m in masses)
+        no_masses = _NO_MASSES.get(size)
+        if no_masses is None:
+            no_masses = _NO_MASSES[size] = np.empty((0, size))
+        prior_masses, prior_state = no_masses, _NO_STATE
+        if first:
+            mode = _kernels.PRIOR_VACUOUS
+        elif p.decision == "categorical":
+            mode = _kernels.PRIOR_STATE
+            prior_state = self._prev_state.reshape(-1)
+        else:
+            mode = _kernels.PRIOR_MASSES
+            prior_masses = np.ascontiguousarray(self._prev_posterior).reshape(cells, size)
+        state = np.empty(shape, np.int8)
+        dynamic = np.empty(shape, np.bool_)
+        graded = p.decision == "graded"
+        posterior = np.empty(shape + (size,)) if graded else None
+        out_posterior = posterior.reshape(cells, size) if graded else no_masses
+        constants = self._kernel_constants()
+        if n == 2 and len(sensors) == 2:
+            n_bad = _kernels.binary_step_2(
+                sensors[0], sensors[1], prior_masses, prior_state, mode, *constants, _MASS_ATOL,
+                state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
+            )
+        elif n == 2:
+            n_bad = _kernels.binary_step(
+                sensors, prior_masses, prior_state, mode, *constants, _MASS_ATOL,
+                state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
+            )
+        else:
+            n_bad = _kernels.frame_step(
+                sensors, prior_masses, prior_state, mode, n, _subset_weights(n),
+                p.agreement == "coarse", _coarse_targets(n, self._free_mask), *constants,
+                _MASS_ATOL, state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
+            )
+        if n_bad:
+            self._check_masses(masses, unchecked)
+        return state, dynamic, posterior
 
     def step(self, grids: Sequence) -> StepResult:
         """Run Algorithm 1 on one grid per sensor.
@@ -698,16 +822,33 @@ class DynamicGridDetector:
             self._prev_state = state
         else:
             shape = inputs.masses[0].shape[:2]
+            masses = inputs.masses
             if first:
-                prior = vacuous(shape, self.frame)
+                prior = None
+            elif p.decision == "categorical":
+                prior = self._prev_state
             else:
-                prior = self._prior()
-            out = self._float_step(inputs.masses, prior)
-            result = StepResult(out["state"], out["dynamic"], self.frame, out)
+                prior = self._prev_posterior
+            state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
+
+            def heavy() -> dict[str, np.ndarray]:
+                # The NumPy twin recomputes the heavy fields from the same inputs and prior.
+                if prior is None:
+                    prior_masses = vacuous(shape, self.frame)
+                elif p.decision == "categorical":
+                    prior_masses = categorical_posterior(prior, n)
+                else:
+                    prior_masses = prior
+                out = self._float_step(masses, prior_masses)
+                if posterior is not None:
+                    out["posterior"] = posterior  # the one stored for the next step
+                return out
+
+            result = StepResult(state, dynamic, self.frame, heavy)
             if p.decision == "categorical":
-                self._prev_state = out["state"]
+                self._prev_state = state
             else:
-                self._prev_posterior = out["posterior"]
+                self._prev_posterior = posterior
         self._shape = shape
         self.n_steps += 1
         return result
@@ -717,6 +858,37 @@ class DynamicGridDetector:
 
 
 _INVALID = 3
+_MASS_ATOL = 1e-6  # validate_masses' default tolerance
+_NO_STATE = np.empty(0, np.int8)  # placeholders for the kernels' unused arguments
+_NO_MASSES: dict[int, np.ndarray] = {}
+
+
+def _subset_weights(n: int) -> np.ndarray:
+    """(2**n,) float64: ``1 / |A|`` per subset ``A`` (0 for the empty set), eq. (3)'s weights."""
+    weights = _SUBSET_WEIGHTS.get(n)
+    if weights is None:
+        sizes = np.array([bin(a).count("1") for a in range(1 << n)], dtype=np.float64)
+        weights = np.divide(1.0, sizes, out=np.zeros_like(sizes), where=sizes > 0)
+        _SUBSET_WEIGHTS[n] = weights
+    return weights
+
+
+_SUBSET_WEIGHTS: dict[int, np.ndarray] = {}
+
+
+def _coarse_targets(n: int, free_mask: int) -> np.ndarray:
+    """(2**n,) int64: each subset's index in the coarsening {free, obstacle} (as :func:`coarsen`)."""
+    key = (n, free_mask)
+    targets = _COARSE_TARGETS.get(key)
+    if targets is None:
+        subsets = np.arange(1 << n)
+        targets = np.where(subsets & free_mask, 1, 0) | np.where(subsets & ~free_mask, 2, 0)
+        targets = targets.astype(np.int64)
+        _COARSE_TARGETS[key] = targets
+    return targets
+
+
+_COARSE_TARGETS: dict[tuple[int, int], np.ndarray] = {}
 _CODE_VALUE = np.array([-1, 0, 100], dtype=np.int8)  # category code -> OccupancyGrid value
 _VALUE_CODE = np.full(256, _INVALID, dtype=np.uint8)  # -1/0/100 (as uint8) -> category code
 _VALUE_CODE[_CODE_VALUE.view(np.uint8)] = (0, 1, 2)

@@ -1,0 +1,697 @@
+"""evgrid's speed, against its peers and against the machine's memory bandwidth.
+
+Run from the repository root::
+
+    python benchmarks/run.py            # full run, a few minutes
+    python benchmarks/run.py --quick    # fewer repeats, no 4096^2 float grids
+
+Writes ``benchmarks/RESULTS.md`` (``--out`` to change). Everything runs on one thread
+(``NUMBA_NUM_THREADS=1``, ``torch.set_num_threads(1)``); every figure is the median of repeats.
+See ``benchmarks/README.md`` for what each row means.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba is imported
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import textwrap  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import evgrid  # noqa: E402
+from evgrid import DetectorParams, DynamicGridDetector, Frame  # noqa: E402
+from evgrid._kernels import detector as kernels  # noqa: E402
+
+import peers  # noqa: E402
+
+FOUR = Frame(("free", "human", "robot", "other"))
+CATEGORICAL_VALUES = np.array([-1, 0, 100], np.int8)
+
+# Bytes each path must move per cell (two sensors), reads + writes, float64 masses:
+BYTES_PER_CELL = {
+    # 2 sensor bytes + 1 previous-state byte read; 1 state + 1 dynamic byte written.
+    "categorical": 2 + 1 + 1 + 1,
+    # 2 sensors x 4 x 8 B + prior 4 x 8 B read; posterior 4 x 8 B + state + dynamic written.
+    "graded binary": 2 * 4 * 8 + 4 * 8 + 4 * 8 + 1 + 1,
+    # 2 sensors x 16 x 8 B + prior 16 x 8 B read; posterior 16 x 8 B + state + dynamic written.
+    "graded 4-element": 2 * 16 * 8 + 16 * 8 + 16 * 8 + 1 + 1,
+}
+
+
+def median_time(fn, repeats: int, *, min_time: float = 0.0) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` calls (at least ``min_time`` s in all)."""
+    times = []
+    start = time.perf_counter()
+    while len(times) < repeats or time.perf_counter() - start < min_time:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+        if len(times) >= 10 * repeats:
+            break
+    return float(np.median(times))
+
+
+# --------------------------------------------------------------------------------------------
+# Machine, versions, bandwidth
+# --------------------------------------------------------------------------------------------
+
+
+def machine() -> dict:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = "unknown"
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem = f"{int(line.split()[1]) / 2**20:.1f} GiB"
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        commit += " (+ uncommitted changes)" if dirty else ""
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    import numba
+
+    try:
+        load = " / ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:
+        load = "unknown"
+    return {
+        "CPU": cpu,
+        "cores": str(os.cpu_count()),
+        "memory": mem,
+        "load average (1/5/15 min) at start": load,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "evgrid": evgrid.__version__,
+        "git commit": commit,
+        "threads": "1 (NUMBA_NUM_THREADS=1; the kernels are not parallel)",
+    }
+
+
+def _numba_copy():
+    from numba import njit
+
+    @njit(cache=False)
+    def copy(src, dst):
+        for i in range(src.size):
+            dst[i] = src[i]
+
+    return copy
+
+
+def bandwidth(repeats: int) -> dict:
+    """Copy bandwidth, (bytes read + bytes written) / s, on 256 MiB arrays."""
+    src = np.ones(256 << 20, np.uint8)
+    dst = np.empty_like(src)
+    np.copyto(dst, src)
+    numpy_bw = 2 * src.nbytes / median_time(lambda: np.copyto(dst, src), repeats)
+    copy = _numba_copy()
+    s64, d64 = src.view(np.float64), dst.view(np.float64)
+    copy(s64[:8], d64[:8])
+    numba_bw = 2 * src.nbytes / median_time(lambda: copy(s64, d64), repeats)
+    return {"numpy": numpy_bw, "numba": numba_bw}
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------------
+
+
+def categorical_inputs(rng, side):
+    return [rng.choice(CATEGORICAL_VALUES, size=(side, side)) for _ in range(2)]
+
+
+def _tile(tile: np.ndarray, side: int) -> np.ndarray:
+    reps = -(-side // tile.shape[0])
+    return np.ascontiguousarray(np.tile(tile, (reps, reps, 1))[:side, :side])
+
+
+def mass_inputs(rng, side, n):
+    """Two sensors' graded masses: sensor-like cells (a singleton + Omega) and arbitrary ones."""
+    out = []
+    tile_side = min(side, 512)
+    for _ in range(2):
+        size = 1 << n
+        m = rng.dirichlet(np.ones(size), size=(tile_side, tile_side))
+        m[..., 0] = 0.0
+        sharp = rng.random((tile_side, tile_side)) < 0.6
+        k = rng.integers(0, n, size=(tile_side, tile_side))
+        m[sharp] = 0.0
+        idx = np.nonzero(sharp)
+        m[idx + ((1 << k[sharp]),)] = 0.95
+        m[idx + (size - 1,)] += 0.05
+        m /= m.sum(-1, keepdims=True)
+        out.append(_tile(m, side))
+    return out
+
+
+def mem_available() -> float:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable"):
+                return int(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float("inf")
+
+
+# --------------------------------------------------------------------------------------------
+# Measurements
+# --------------------------------------------------------------------------------------------
+
+
+def measure_categorical(rng, sides, repeats):
+    rows = []
+    for side in sides:
+        grids = categorical_inputs(rng, side)
+        det = DynamicGridDetector()
+        det.step(grids)
+        det.step(grids)
+        step = median_time(lambda: det.step(grids), repeats, min_time=0.3)
+        # The kernel alone, outputs preallocated (no page faults, no Python).
+        general, direct = det._packed_tables()
+        prev = det.step(grids).state.reshape(-1).view(np.uint8)
+        raw = [g.reshape(-1).view(np.uint8) for g in grids]
+        st, dy = np.empty_like(raw[0]), np.empty_like(raw[0])
+        kern = median_time(lambda: kernels.categorical_2(raw[0], raw[1], prev, direct, st, dy),
+                           repeats, min_time=0.3)
+        rows.append({"side": side, "step_s": step, "kernel_s": kern})
+    return rows
+
+
+def measure_twin_categorical(rng, side, repeats):
+    """The NumPy twin on the same categorical inputs: eq. (5) masses, then algorithm1."""
+    grids = categorical_inputs(rng, side)
+    det = DynamicGridDetector()
+    prev = det.step(grids).state
+
+    def twin():
+        masses = det._category_masses(det._codes(grids))
+        det._float_step(masses, evgrid.detector.categorical_posterior(prev, 2))
+
+    return median_time(twin, repeats)
+
+
+def measure_float(rng, sides, repeats, n, *, twin_max_side):
+    frame = evgrid.BINARY if n == 2 else FOUR
+    rows = []
+    for side in sides:
+        need = (side * side) * (1 << n) * 8 * 6
+        if need > 0.6 * mem_available():
+            rows.append({"side": side, "skipped": f"needs ~{need / 2**30:.1f} GiB"})
+            continue
+        masses = mass_inputs(rng, side, n)
+        det = DynamicGridDetector(DetectorParams(decision="graded"), frame=frame)
+        det.step(masses)
+        if side * side * (1 << n) > 1 << 28:  # seconds per step: keep the run in minutes
+            repeats = 3
+        step = median_time(lambda: det.step(masses), repeats, min_time=0.3)
+        row = {"side": side, "step_s": step}
+        # The kernel alone, outputs preallocated.
+        cells, size = side * side, 1 << n
+        flat = [m.reshape(cells, size) for m in masses]
+        prior = det.posterior.reshape(cells, size)
+        st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, size))
+        constants = det._kernel_constants()
+        if n == 2:
+            def kern():
+                kernels.binary_step_2(flat[0], flat[1], prior, np.empty(0, np.int8),
+                                      kernels.PRIOR_MASSES, *constants, 1e-6, st, dy, post, True)
+        else:
+            weights = evgrid.detector._subset_weights(n)
+            targets = evgrid.detector._coarse_targets(n, det._free_mask)
+
+            def kern():
+                kernels.frame_step(tuple(flat), prior, np.empty(0, np.int8), kernels.PRIOR_MASSES,
+                                   n, weights, False, targets, *constants, 1e-6, st, dy, post, True)
+        row["kernel_s"] = median_time(kern, repeats, min_time=0.3)
+        if side <= twin_max_side:
+            prior_grid = det.posterior
+            row["twin_s"] = median_time(lambda: det._float_step(masses, prior_grid), max(3, repeats // 3))
+        rows.append(row)
+        del masses, det, flat, prior, st, dy, post
+    return rows
+
+
+def measure_pyds(rng, side, repeats):
+    grids = categorical_inputs(rng, side)
+    prev = rng.integers(-1, 2, size=(side, side)).astype(np.int8)
+    params = DetectorParams()
+    kw = dict(alpha_sensors=params.alpha_sensors, alpha_pred=params.alpha_pred,
+              thresholds=evgrid.paper_thresholds(params.alpha_pred))
+    state, dynamic = peers.pyds_step(grids, prev, **kw)
+    det = DynamicGridDetector()
+    ours = det._apply_table(prev, grids)
+    agree = bool((state == ours[0]).all() and (dynamic == ours[1]).all())
+    t = median_time(lambda: peers.pyds_step(grids, prev, **kw), repeats)
+    return {"side": side, "time_s": t, "agrees": agree}
+
+
+def measure_torchbelief(rng, sides, repeats, n):
+    reason = peers.torchbelief_available()
+    if reason is not None:
+        return {"unavailable": reason}
+    import torch
+
+    torch.set_num_threads(1)
+    frame = evgrid.BINARY if n == 2 else FOUR
+    rows = []
+    for side in sides:
+        masses = mass_inputs(rng, side, n)
+        det = DynamicGridDetector(DetectorParams(decision="graded"), frame=frame)
+        det.step(masses)
+        prior = det.posterior
+        res = det.step(masses)
+        t_masses = [torch.from_numpy(m) for m in masses]
+        t_prior = torch.from_numpy(prior)
+        kw = dict(alpha_pred=0.2, thresholds=det.thresholds, n=n)
+        state, dynamic, _ = peers.torchbelief_step(t_masses, t_prior, **kw)
+        agree = float(((state.numpy() == res.state) & (dynamic.numpy() == res.dynamic)).mean())
+        t = median_time(lambda: peers.torchbelief_step(t_masses, t_prior, **kw), repeats)
+        rows.append({"side": side, "time_s": t, "agree_fraction": agree})
+    return {"rows": rows, "version": f"torch {torch.__version__}, torchbelief "
+            + __import__("importlib.metadata").metadata.version("torchbelief")}
+
+
+def measure_raycast(rng, repeats):
+    from evgrid.grid import GridGeometry
+    from evgrid.sensors import Scan, scan_to_grid
+
+    n_beams, max_range, resolution = 1081, 30.0, 0.05
+    side = int(round(2 * max_range / resolution))
+    geometry = GridGeometry(resolution=resolution, shape=(side, side),
+                            origin=(-max_range, -max_range))
+    ranges = rng.uniform(0.5, max_range, n_beams)
+    ranges[rng.random(n_beams) < 0.1] = np.inf  # some beams without a return
+    scan = Scan(ranges=ranges, angle_min=-3 * np.pi / 4, angle_increment=1.5 * np.pi / (n_beams - 1),
+                range_min=0.05, range_max=max_range)
+    pose = (0.0, 0.0, 0.1)
+    scan_to_grid(scan, geometry, pose)
+    t = median_time(lambda: scan_to_grid(scan, geometry, pose), repeats, min_time=0.5)
+    return {"beams": n_beams, "grid": side, "time_s": t}
+
+
+_SUBPROCESS_COLD = textwrap.dedent(
+    """
+    import os, time, json
+    t0 = time.perf_counter()
+    import numpy as np, evgrid
+    t1 = time.perf_counter()
+    det = evgrid.DynamicGridDetector()
+    g = np.zeros((160, 160), np.int8)
+    det.step([g, g])
+    t2 = time.perf_counter()
+    m = evgrid.vacuous((160, 160))
+    evgrid.DynamicGridDetector(evgrid.DetectorParams(decision="graded")).step([m, m])
+    t3 = time.perf_counter()
+    print(json.dumps({"import_s": t1 - t0, "first_categorical_s": t2 - t1,
+                      "first_graded_s": t3 - t2}))
+    """
+)
+
+
+def measure_cold_start() -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = {}
+        for label in ("empty cache", "warm cache"):
+            proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_COLD], env=env, capture_output=True,
+                                  text=True, check=True)
+            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+        out["cache files"] = sum(1 for _ in Path(cache).rglob("*.nbc"))
+    return out
+
+
+_SUBPROCESS_MEMORY = textwrap.dedent(
+    """
+    import json, tracemalloc, numpy as np, evgrid
+    from evgrid import DetectorParams, DynamicGridDetector
+    kind, side = {kind!r}, {side}
+    rng = np.random.default_rng(0)
+    if kind == "categorical":
+        det = DynamicGridDetector()
+        grids = [rng.choice(np.array([-1, 0, 100], np.int8), size=(side, side)) for _ in range(2)]
+    else:
+        det = DynamicGridDetector(DetectorParams(decision="graded"))
+        tile = rng.dirichlet(np.ones(4), size=(256, 256))
+        grids = [np.ascontiguousarray(np.tile(tile, (side // 256, side // 256, 1))) for _ in range(2)]
+    det.step(grids)
+    inputs = sum(g.nbytes for g in grids)
+    tracemalloc.start()
+    res = det.step(grids)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    # VmHWM: this process's peak RSS (ru_maxrss would include the forking parent's).
+    rss = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM")][0]
+    print(json.dumps({{"step_peak_bytes": peak, "inputs_bytes": inputs, "max_rss_bytes": rss}}))
+    """
+)
+
+
+def measure_memory(kind: str, side: int) -> dict:
+    code = _SUBPROCESS_MEMORY.format(kind=kind, side=side)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+_SUBPROCESS_PIPELINE = textwrap.dedent(
+    """
+    import json, sys, time
+    import evgrid.pipeline as pipeline
+    times = []
+    original = pipeline.Pipeline.step
+    def timed(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = original(self, *args, **kwargs)
+        times.append(time.perf_counter() - t0)
+        return out
+    pipeline.Pipeline.step = timed
+    from evgrid.cli import main
+    t0 = time.perf_counter()
+    rc = main(sys.argv[1:])
+    total = time.perf_counter() - t0
+    print(json.dumps({{"rc": rc, "steps": len(times), "total_s": total,
+                      "step_median_s": sorted(times)[len(times) // 2] if times else None}}))
+    """
+)
+
+
+def measure_pipeline(bag: Path) -> dict:
+    if not (REPO / "src" / "evgrid" / "pipeline.py").exists():
+        return {"skipped": "src/evgrid/pipeline.py does not exist"}
+    if not bag.exists():
+        return {"skipped": f"{bag} not found"}
+    with tempfile.TemporaryDirectory() as out:
+        args = ["run", str(bag), "--sensor", "/front_scan@front_scanner=0.23565,-0.0005,0",
+                "--sensor", "/rear_scan@rear_scanner=-0.23832,0.00542,3.141592", "--out", out]
+        proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_PIPELINE.format(), *args],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            return {"skipped": "evgrid run failed: " + (proc.stderr.strip().splitlines() or ["?"])[-1]}
+        result = json.loads(proc.stdout.strip().splitlines()[-1])
+    result["command"] = "evgrid " + " ".join(a if a != out else "OUT" for a in args)
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------------
+
+
+def _rate(x: float) -> str:
+    for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if x >= scale:
+            return f"{x / scale:.3g} {unit}"
+    return f"{x:.3g} "
+
+
+def _t(seconds: float) -> str:
+    if seconds < 1e-3:
+        return f"{seconds * 1e6:.1f} µs"
+    if seconds < 1:
+        return f"{seconds * 1e3:.2f} ms"
+    return f"{seconds:.2f} s"
+
+
+def report(results: dict, quick: bool) -> str:
+    bw = results["bandwidth"]
+    bound_bw = bw["numba"]
+    lines = ["# evgrid benchmark results", "",
+             f"Produced by `python benchmarks/run.py{' --quick' if quick else ''}` on "
+             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(results['started']))}; "
+             f"{results['elapsed']:.0f} s. Medians over repeats, one thread. "
+             "See `benchmarks/README.md` for what each row means.", "", "## Machine and versions", "",
+             "| | |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in results["machine"].items()]
+    lines += ["", "## Memory bandwidth (the bound)", "",
+              "Copy of a 256 MiB array, counted as bytes read + bytes written per second.", "",
+              "| copy | GB/s |", "|---|---|",
+              f"| `np.copyto` (glibc memcpy, non-temporal stores) | {bw['numpy'] / 1e9:.2f} |",
+              f"| numba loop (`dst[i] = src[i]`, ordinary stores, as the kernels) | {bw['numba'] / 1e9:.2f} |",
+              "",
+              f"A path's **bound** is numba-loop bandwidth / bytes per cell (the kernels use ordinary "
+              f"stores, like that loop); the stricter memcpy bound is shown too.", "",
+              "| path (2 sensors) | bytes per cell | bound, cells/s (numba copy) | bound (memcpy) |",
+              "|---|---|---|---|"]
+    for path, b in BYTES_PER_CELL.items():
+        lines.append(f"| {path} | {b} | {_rate(bound_bw / b)} | {_rate(bw['numpy'] / b)} |")
+
+    # The main table.
+    lines += ["", "## Detector step, cells/s", "",
+              "`step` is `DynamicGridDetector.step` (the public call: checks, fresh output arrays, "
+              "kernel); `kernel` is the compiled kernel alone with preallocated outputs. "
+              "Fractions are of the path's bound (numba copy; memcpy in brackets).", "",
+              "| path | grid | step | cells/s | fraction of bound | kernel cells/s | kernel fraction | "
+              "NumPy twin cells/s | step / twin |", "|---|---|---|---|---|---|---|---|---|"]
+    twin_cat = results.get("twin_categorical")
+    for path, rows in (("categorical", results["categorical"]),
+                       ("graded binary", results["graded binary"]),
+                       ("graded 4-element", results["graded 4-element"])):
+        b = BYTES_PER_CELL[path]
+        for row in rows:
+            side = row["side"]
+            cells = side * side
+            if "skipped" in row:
+                lines.append(f"| {path} | {side}² | not measured ({row['skipped']}) | | | | | | |")
+                continue
+            rate = cells / row["step_s"]
+            krate = cells / row["kernel_s"]
+            twin = ""
+            ratio = ""
+            twin_s = row.get("twin_s")
+            if path == "categorical" and twin_cat and twin_cat["side"] == side:
+                twin_s = twin_cat["time_s"]
+            if twin_s:
+                twin = _rate(cells / twin_s)
+                ratio = f"{twin_s / row['step_s']:.0f}×"
+            lines.append(
+                f"| {path} | {side}² | {_t(row['step_s'])} | {_rate(rate)} | "
+                f"{rate * b / bound_bw:.2f} ({rate * b / bw['numpy']:.2f}) | {_rate(krate)} | "
+                f"{krate * b / bound_bw:.2f} | {twin} | {ratio} |")
+
+    # Peers.
+    lines += ["", "## Peers", ""]
+    py = results["pyds"]
+    pyds_rate = py["side"] ** 2 / py["time_s"]
+    cat_rows = {r["side"]: r["side"] ** 2 / r["step_s"] for r in results["categorical"]}
+    lines += ["| peer | what | grid | cells/s | evgrid path | evgrid cells/s | evgrid / peer | agrees |",
+              "|---|---|---|---|---|---|---|---|"]
+    for side, rate in cat_rows.items():
+        lines.append(f"| py-dempster-shafer {results['pyds_version']} | per-cell Algorithm 1, categorical "
+                     f"inputs (`benchmarks/peers.py`) | {py['side']}² | {_rate(pyds_rate)} | "
+                     f"categorical {side}² | {_rate(rate)} | {rate / pyds_rate:,.0f}× | "
+                     f"{'yes' if py['agrees'] else 'NO'} |")
+    tb = results["torchbelief"]
+    if "unavailable" in tb:
+        lines.append(f"| torchbelief | not measured: {tb['unavailable']} | | | | | | |")
+    else:
+        for n_label, key in (("binary", "graded binary"), ("4-element", "graded 4-element")):
+            ours = {r["side"]: r for r in results[key] if "skipped" not in r}
+            for row in tb[n_label]["rows"]:
+                side = row["side"]
+                if side not in ours:
+                    continue
+                rate = side ** 2 / row["time_s"]
+                our = side ** 2 / ours[side]["step_s"]
+                lines.append(f"| torchbelief ({tb[n_label]['version']}, CPU, 1 thread) | vectorised "
+                             f"Algorithm 1, graded {n_label} | {side}² | {_rate(rate)} | graded {n_label} "
+                             f"{side}² | {_rate(our)} | {our / rate:.1f}× | "
+                             f"{row['agree_fraction'] * 100:.2f} % of cells |")
+    lines += ["", "The NumPy twin (`evgrid.algorithm1`, plain vectorised NumPy) is in the step table above."]
+
+    # Ray casting, pipeline, memory, cold start.
+    rc = results["raycast"]
+    lines += ["", "## Ray casting", "",
+              f"`evgrid.sensors.scan_to_grid`: one {rc['beams']}-beam scan, ranges uniform in "
+              f"0.5..30 m (10 % no return, cleared to 30 m), into a {rc['grid']}² grid at 0.05 m.", "",
+              "| time per scan | beams/s | target |", "|---|---|---|",
+              f"| {_t(rc['time_s'])} | {_rate(rc['beams'] / rc['time_s'])} | ≤ 1 ms: "
+              f"{'met' if rc['time_s'] <= 1e-3 else 'MISSED'} |"]
+    pl = results["pipeline"]
+    lines += ["", "## `evgrid run` pipeline", ""]
+    if "skipped" in pl:
+        lines.append(f"Not measured: {pl['skipped']}.")
+    else:
+        lines += [f"`{pl['command']}` (two lasers, 10 Hz): {pl['steps']} steps.", "",
+                  "| per scan, `Pipeline.step` (median) | per scan, whole command (reading, writing, "
+                  "pictures) | steps/s of the whole command |", "|---|---|---|",
+                  f"| {_t(pl['step_median_s'])} | {_t(pl['total_s'] / pl['steps'])} | "
+                  f"{pl['steps'] / pl['total_s']:.0f} |"]
+    lines += ["", "## Memory peak of one 4096² step", "",
+              "`tracemalloc` peak during one `step` (NumPy's allocations, inputs excluded), and the "
+              "process's peak RSS (`VmHWM`: interpreter, NumPy, numba and the inputs included).", "", "| path | inputs | step peak | max RSS |", "|---|---|---|---|"]
+    for kind, m in results["memory"].items():
+        if "skipped" in m:
+            lines.append(f"| {kind} | not measured ({m['skipped']}) | | |")
+            continue
+        lines.append(f"| {kind} | {m['inputs_bytes'] / 2**20:.0f} MiB | {m['step_peak_bytes'] / 2**20:.0f} MiB | "
+                     f"{m['max_rss_bytes'] / 2**20:.0f} MiB |")
+    cs = results["cold_start"]
+    lines += ["", "## JIT cold start", "",
+              "A fresh interpreter: `import evgrid`, then a first 160² step, with `NUMBA_CACHE_DIR` "
+              "pointing to an empty temporary folder, then again with the cache it left "
+              f"({cs['cache files']} compiled kernels). With a warm cache, the first step's time is "
+              "numba's one-off start-up in a process (its target registries: "
+              "`numba.core.cpu.load_additional_registries` imports `numba.np.*`, ~0.4 s under "
+              "cProfile), not compilation.", "",
+              "| cache | import evgrid | first categorical step | first graded step |",
+              "|---|---|---|---|"]
+    for label in ("empty cache", "warm cache"):
+        c = cs[label]
+        lines.append(f"| {label} | {_t(c['import_s'])} | {_t(c['first_categorical_s'])} | "
+                     f"{_t(c['first_graded_s'])} |")
+
+    # Targets.
+    lines += ["", "## Targets", "", "| target | measured | met |", "|---|---|---|"]
+    cat = {r["side"]: r for r in results["categorical"]}
+    graded = {r["side"]: r for r in results["graded binary"] if "skipped" not in r}
+
+    def frac(row, path):
+        return row["side"] ** 2 / row["step_s"] * BYTES_PER_CELL[path] / bound_bw
+
+    if 4096 in cat:
+        f = frac(cat[4096], "categorical")
+        lines.append(f"| categorical 4096² ≥ 0.4 of its bound | {f:.2f} of the numba-copy bound "
+                     f"({cat[4096]['side'] ** 2 / cat[4096]['step_s'] / 1e9:.2f} G cells/s); "
+                     f"{frac(cat[4096], 'categorical') * bound_bw / bw['numpy']:.2f} of memcpy's | "
+                     f"{'yes' if f >= 0.4 else 'no'} |")
+    twin_rows = [r for r in graded.values() if "twin_s" in r]
+    if twin_rows:
+        r = max(twin_rows, key=lambda r: r["side"])
+        ratio = r["twin_s"] / r["step_s"]
+        lines.append(f"| graded binary ≥ 10× the NumPy twin | {ratio:.1f}× at {r['side']}² | "
+                     f"{'yes' if ratio >= 10 else 'no'} |")
+    if graded:
+        big = graded[max(graded)]
+        f = frac(big, "graded binary")
+        lines.append(f"| graded binary ≥ 0.5 of its bound | {f:.2f} at {big['side']}² (kernel alone "
+                     f"{big['side'] ** 2 / big['kernel_s'] * BYTES_PER_CELL['graded binary'] / bound_bw:.2f}) | "
+                     f"{'yes' if f >= 0.5 else 'no'} |")
+    if 160 in cat:
+        lines.append(f"| 160² step ≤ 100 µs | {_t(cat[160]['step_s'])} | "
+                     f"{'yes' if cat[160]['step_s'] <= 1e-4 else 'no'} |")
+    lines.append(f"| 1081-beam scan ≤ 1 ms | {_t(rc['time_s'])} | {'yes' if rc['time_s'] <= 1e-3 else 'no'} |")
+    if 4096 in cat:
+        ratio = cat_rows[4096] / pyds_rate
+        lines.append(f"| categorical ≥ 1000× pyds | {ratio:,.0f}× (4096²) | {'yes' if ratio >= 1000 else 'no'} |")
+    # What bounds each path: a kernel whose in-cache rate (160², inputs in L1/L2) is no better
+    # than its rate at 4096² (inputs in DRAM) is bound by its arithmetic, not by memory.
+    for path in ("categorical", "graded binary", "graded 4-element"):
+        rows = {r["side"]: r for r in results[path] if "skipped" not in r}
+        if 160 in rows and len(rows) > 1:
+            big = rows[max(rows)]
+            small_rate = 160 ** 2 / rows[160]["kernel_s"]
+            big_rate = big["side"] ** 2 / big["kernel_s"]
+            fraction = big_rate * BYTES_PER_CELL[path] / bound_bw
+            if fraction >= 0.7:
+                kind = "bandwidth-bound at the large grid"
+            elif small_rate < 1.3 * big_rate:
+                kind = "arithmetic-bound (the in-cache rate is not higher than the DRAM one)"
+            else:
+                kind = (f"slower out of cache yet at {fraction:.2f} of the bandwidth bound: arithmetic "
+                        "plus cache/TLB misses, not bandwidth")
+            results["notes"].append(
+                f"{path}: kernel {_rate(small_rate)}cells/s at 160² (in cache) vs {_rate(big_rate)}"
+                f"cells/s at {big['side']}²: {kind}; the step's extra time over the kernel at "
+                f"{big['side']}² ({_t(big['step_s'] - big['kernel_s'])}) is paging in fresh output arrays "
+                "and the Python wrapper.")
+    if results.get("notes"):
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in results["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats; no 4096² float grids")
+    parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    parser.add_argument("--bag", type=Path,
+                        default=REPO / ".." / "shared" / "data" / "obstacle_detector" / "scans_demo.bag")
+    args = parser.parse_args(argv)
+    repeats = 5 if args.quick else 11
+    rng = np.random.default_rng(2019)
+    started = time.time()
+    results = {"started": started, "machine": machine(), "notes": []}
+
+    def log(msg):
+        print(f"[{time.time() - started:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    log("bandwidth")
+    results["bandwidth"] = bandwidth(repeats)
+    log("categorical path")
+    results["categorical"] = measure_categorical(rng, (160, 1024, 4096), repeats)
+    results["twin_categorical"] = {"side": 1024, "time_s": measure_twin_categorical(rng, 1024, 3)}
+    float_sides = (160, 1024) if args.quick else (160, 1024, 4096)
+    log("graded binary")
+    results["graded binary"] = measure_float(rng, float_sides, repeats, 2, twin_max_side=1024)
+    log("graded 4-element")
+    results["graded 4-element"] = measure_float(rng, float_sides, max(3, repeats // 2), 4,
+                                                twin_max_side=1024)
+    log("pyds peer")
+    import importlib.metadata
+
+    results["pyds_version"] = importlib.metadata.version("py-dempster-shafer")
+    results["pyds"] = measure_pyds(rng, 32, 3)
+    log("torchbelief peer")
+    tb = {}
+    for n, label in ((2, "binary"), (4, "4-element")):
+        got = measure_torchbelief(rng, (160, 1024), max(3, repeats // 2), n)
+        if "unavailable" in got:
+            tb = got
+            break
+        tb[label] = got
+    results["torchbelief"] = tb
+    log("ray casting")
+    results["raycast"] = measure_raycast(rng, repeats)
+    log("pipeline")
+    results["pipeline"] = measure_pipeline(args.bag.resolve())
+    log("memory")
+    results["memory"] = {"categorical": measure_memory("categorical", 4096)}
+    if mem_available() > 6 * 2**30:
+        results["memory"]["graded binary"] = measure_memory("graded", 4096)
+    else:
+        results["memory"]["graded binary"] = {"skipped": "less than 6 GiB available"}
+    log("cold start")
+    results["cold_start"] = measure_cold_start()
+    results["elapsed"] = time.time() - started
+    text = report(results, args.quick)
+    tmp = args.out.with_suffix(".md.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, args.out)
+    raw = args.out.with_suffix(".json")
+    raw.write_text(json.dumps(results, indent=1, default=str))
+    log(f"wrote {args.out}")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

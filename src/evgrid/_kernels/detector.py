@@ -1,0 +1,580 @@
+"""Compiled kernels of :class:`evgrid.detector.DynamicGridDetector`: no checks, no I/O.
+
+Private. The checked wrapper is :meth:`evgrid.detector.DynamicGridDetector.step`; the plain NumPy
+twin is :func:`evgrid.detector.algorithm1` and the per-cell reference is ``tests/reference.py``.
+Grids arrive flattened: ``(N,)`` int8 for categorical grids and states, ``(N, 2**n)`` float64 for
+masses, all C-contiguous.
+
+Two families:
+
+* **The categorical fast path.** A cell's update is a pure function of its sensor categories and
+  its previous state, tabulated once from the float path. The tables hold packed entries
+  ``state + 1 | dynamic << 4 | invalid << 7``; the kernels return the OR of every entry they read,
+  so bit 7 says that some input value was invalid (the wrapper then raises).
+* **Fused float kernels.** Algorithm 1 on mass arrays, one cell at a time in registers, in the
+  same operation order as :func:`evgrid.detector.algorithm1` (binary frame: bit for bit).
+  They return the number of sensor cells that failed the mass checks (the wrapper then raises
+  through :func:`evgrid.belief.validate_masses`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: Packed-entry layout of the categorical tables.
+STATE_MASK = 0x0F
+DYNAMIC_SHIFT = 4
+INVALID_BIT = 0x80
+
+#: Below this, ``1 - K`` counts as 0 (keep equal to ``evgrid.belief.TOTAL_CONFLICT_TOL``).
+_TOTAL = 1e-12
+
+# Prior modes of the float kernels.
+PRIOR_VACUOUS = 0  # the first step (convention 7)
+PRIOR_STATE = 1  # categorical decision: the previous state says it all (convention 4)
+PRIOR_MASSES = 2  # graded decision: the stored posterior
+
+
+# --------------------------------------------------------------------------------------------
+# The categorical fast path
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def categorical_1(x, prev, table, state, dynamic):
+    """One sensor: ``table[(prev + 1) * 256 + uint8(x)]``.
+
+    Parameters
+    ----------
+    x : (N,) uint8
+        The sensor grid's int8 OccupancyGrid values, viewed as uint8.
+    prev : (N,) uint8
+        The previous state (int8 -1..n-1) viewed as uint8.
+    table : ((n + 1) * 256,) uint8
+        Packed entries.
+    state, dynamic : (N,) uint8
+        Outputs: the new state (int8 viewed as uint8) and the dynamic flag (bool viewed as uint8).
+
+    Returns
+    -------
+    uint8
+        The OR of every entry read.
+    """
+    seen = np.uint8(0)
+    for i in range(x.size):
+        p = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
+        e = table[(p << np.uint32(8)) | np.uint32(x[i])]
+        seen |= e
+        state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
+        dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
+    return seen
+
+
+@njit(cache=True)
+def categorical_2(x0, x1, prev, table, state, dynamic):
+    """Two sensors: ``table[(prev + 1) * 65536 + uint8(x0) * 256 + uint8(x1)]``.
+
+    The table folds the category look-up of both values into one read, so a cell costs three
+    input loads, one table load and two stores. See :func:`categorical_1` for the arguments.
+    """
+    seen = np.uint8(0)
+    for i in range(x0.size):
+        p = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
+        e = table[(p << np.uint32(16)) | (np.uint32(x0[i]) << np.uint32(8)) | np.uint32(x1[i])]
+        seen |= e
+        state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
+        dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
+    return seen
+
+
+@njit(cache=True)
+def categorical_n(sensors, prev, category_lut, table, state, dynamic):
+    """Any number of sensors: ``table[prev + 1, code_0, ..., code_{S-1}]`` in base 4.
+
+    Parameters
+    ----------
+    sensors : tuple of (N,) uint8
+        The sensor grids' int8 values viewed as uint8.
+    prev : (N,) uint8
+    category_lut : (256,) uint8
+        Value to category code: 0 unknown, 1 free, 2 occupied, 3 invalid.
+    table : ((n + 1) * 4**S,) uint8
+        Packed entries; every entry with a code 3 has the invalid bit.
+    state, dynamic : (N,) uint8
+
+    Returns
+    -------
+    uint8
+        The OR of every entry read.
+    """
+    seen = np.uint8(0)
+    for i in range(prev.size):
+        index = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
+        for s in sensors:
+            index = (index << np.uint32(2)) | np.uint32(category_lut[s[i]])
+        e = table[index]
+        seen |= e
+        state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
+        dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
+    return seen
+
+
+# --------------------------------------------------------------------------------------------
+# Fused float kernels: the binary frame in closed form
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2):
+    # The closed form of evgrid.belief._conjunctive_binary, in its operation order.
+    c1 = f1 * (f2 + u2) + u1 * f2
+    c2 = o1 * (o2 + u2) + u1 * o2
+    c3 = u1 * u2
+    c0 = e1 * (e2 + f2 + o2 + u2) + e2 * (f1 + o1 + u1) + f1 * o2 + o1 * f2
+    return c0, c1, c2, c3
+
+
+@njit(cache=True, inline="always")
+def _normalise2(c0, c1, c2, c3):
+    # Branch-free (selects), so that the cell loop has no unpredictable jumps.
+    denom = 1.0 - c0
+    total = denom <= _TOTAL
+    safe = 1.0 if total else denom
+    a1, a2, a3 = c1 / safe, c2 / safe, c3 / safe
+    return 0.0, (0.0 if total else a1), (0.0 if total else a2), (1.0 if total else a3)
+
+
+@njit(cache=True, inline="always")
+def _pignistic2(e, f, o, u):
+    half = 0.5 * u
+    denom = 1.0 - e
+    empty = denom <= _TOTAL
+    safe = 1.0 if empty else denom
+    bf, bo = (f + half) / safe, (o + half) / safe
+    return (0.5 if empty else bf), (0.5 if empty else bo)
+
+
+@njit(cache=True, inline="always")
+def _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2):
+    pf1, po1 = _pignistic2(e1, f1, o1, u1)
+    pf2, po2 = _pignistic2(e2, f2, o2, u2)
+    return 0.5 * (abs(pf1 - pf2) + abs(po1 - po2))
+
+
+@njit(cache=True, inline="always")
+def _mass_bad(m, atol, k_size):
+    # validate_masses' tests on one cell: finite, >= -atol, sums to 1 within atol (NaN fails).
+    total = 0.0
+    bad = False
+    for k in range(k_size):
+        v = m[k]
+        if not v >= -atol:
+            bad = True
+        total += v
+    if not abs(total - 1.0) <= atol:
+        bad = True
+    return bad
+
+
+@njit(cache=True)
+def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0, eps1, eta0,
+                eta1, delta0, delta1, half_tol, liu, atol, state, dynamic, posterior,
+                write_posterior):
+    """Algorithm 1 on binary-frame masses (eqs. 6-11), fused: one pass, no temporaries.
+
+    Parameters
+    ----------
+    sensors : tuple of (N, 4) float64
+        Discounted sensor masses (eq. 5).
+    prior_masses : (N, 4) float64
+        The stored posterior (``prior_mode == PRIOR_MASSES``); otherwise unused.
+    prior_state : (N,) int8
+        The previous state (``prior_mode == PRIOR_STATE``); otherwise unused.
+    prior_mode : int
+        PRIOR_VACUOUS, PRIOR_STATE or PRIOR_MASSES.
+    alpha_pred : float
+        Eq. (8).
+    eps0, eps1 : float
+        ``epsilon - tol`` (paper) or ``epsilon + tol`` (Liu), as :func:`algorithm1` forms them.
+    eta0, eta1, delta0, delta1 : float
+        ``eta + tol`` and ``delta + tol``.
+    half_tol : float
+        ``0.5 + tol``: the decision level of step 4.
+    liu : bool
+        Step 3's reading (convention 3).
+    atol : float
+        Tolerance of the mass checks.
+    state : (N,) int8
+    dynamic : (N,) bool
+    posterior : (N, 4) float64
+        Written when ``write_posterior``: the masses after step 3 (graded decision).
+    write_posterior : bool
+
+    Returns
+    -------
+    int
+        Number of sensor cells that fail the mass checks.
+    """
+    n_sensors = len(sensors)
+    keep_pred = 1.0 - alpha_pred
+    n_bad = 0
+    for i in range(state.size):
+        # Step 1: perception, eqs. (6)-(7) (convention 8 for S sensors).
+        m = sensors[0]
+        e, f, o, u = m[i, 0], m[i, 1], m[i, 2], m[i, 3]
+        n_bad += _mass_bad(m[i], atol, 4)
+        for s in range(1, n_sensors):
+            q = sensors[s]
+            n_bad += _mass_bad(q[i], atol, 4)
+            e, f, o, u = _conjunctive2(e, f, o, u, q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+        k_perc = e if n_sensors > 1 else 0.0
+        pe, pf, po, pu = _normalise2(e, f, o, u)
+        dif_perc = 0.0
+        for s in range(n_sensors):
+            a = sensors[s]
+            for t in range(s + 1, n_sensors):
+                b = sensors[t]
+                d = _difbetp2(a[i, 0], a[i, 1], a[i, 2], a[i, 3], b[i, 0], b[i, 1], b[i, 2], b[i, 3])
+                if d > dif_perc:
+                    dif_perc = d
+        # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
+        if prior_mode == PRIOR_MASSES:
+            r0, r1, r2, r3 = (prior_masses[i, 0], prior_masses[i, 1], prior_masses[i, 2],
+                              prior_masses[i, 3])
+        else:
+            r0, r1, r2, r3 = 0.0, 0.0, 0.0, 1.0
+            if prior_mode == PRIOR_STATE:
+                if prior_state[i] == 0:
+                    r1, r3 = 1.0, 0.0
+                elif prior_state[i] == 1:
+                    r2, r3 = 1.0, 0.0
+        de, df, do, du = r0 * keep_pred, r1 * keep_pred, r2 * keep_pred, r3 * keep_pred + alpha_pred
+        t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
+        dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
+        # Step 3.
+        if liu:
+            keep = not (t0 > eps0 and dif_apost > eps1)
+        else:
+            keep = t0 < eps0 and dif_apost < eps1
+        if keep:
+            g0, g1, g2, g3 = _normalise2(t0, t1, t2, t3)
+        elif k_perc <= eta0 and dif_perc <= eta1:
+            g0, g1, g2, g3 = pe, pf, po, pu
+        else:
+            g0, g1, g2, g3 = 0.0, 0.0, 0.0, 1.0
+        # Step 4: decide; eq. (11) against delta.
+        if g1 > half_tol:
+            cell = 0
+        elif g2 > half_tol:
+            cell = 1
+        else:
+            cell = -1
+        state[i] = cell
+        dynamic[i] = cell >= 0 and k_perc - t0 <= delta0 and dif_perc - dif_apost <= delta1
+        if write_posterior:
+            posterior[i, 0] = g0
+            posterior[i, 1] = g1
+            posterior[i, 2] = g2
+            posterior[i, 3] = g3
+    return n_bad
+
+
+@njit(cache=True)
+def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, alpha_pred, eps0, eps1, eta0,
+                  eta1, delta0, delta1, half_tol, liu, atol, state, dynamic, posterior,
+                  write_posterior):
+    """:func:`binary_step` for exactly two sensors ``m0``, ``m1`` ``(N, 4)``: no inner loops and
+    selects instead of branches, so that a cell costs its arithmetic and little else."""
+    keep_pred = 1.0 - alpha_pred
+    n_bad = 0
+    for i in range(state.size):
+        e1, f1, o1, u1 = m0[i, 0], m0[i, 1], m0[i, 2], m0[i, 3]
+        e2, f2, o2, u2 = m1[i, 0], m1[i, 1], m1[i, 2], m1[i, 3]
+        ok = ((e1 >= -atol) & (f1 >= -atol) & (o1 >= -atol) & (u1 >= -atol)
+              & (abs(((e1 + f1) + o1) + u1 - 1.0) <= atol)
+              & (e2 >= -atol) & (f2 >= -atol) & (o2 >= -atol) & (u2 >= -atol)
+              & (abs(((e2 + f2) + o2) + u2 - 1.0) <= atol))
+        n_bad += not ok
+        # Step 1.
+        k_perc, f, o, u = _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2)
+        pe, pf, po, pu = _normalise2(k_perc, f, o, u)
+        dif_perc = _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2)
+        dif_perc = dif_perc if dif_perc > 0.0 else 0.0  # np.maximum(0, d)
+        # Step 2.
+        if prior_mode == PRIOR_MASSES:
+            r0, r1, r2, r3 = (prior_masses[i, 0], prior_masses[i, 1], prior_masses[i, 2],
+                              prior_masses[i, 3])
+        elif prior_mode == PRIOR_STATE:
+            previous = prior_state[i]
+            r0 = 0.0
+            r1 = 1.0 if previous == 0 else 0.0
+            r2 = 1.0 if previous == 1 else 0.0
+            r3 = 1.0 if previous < 0 else 0.0
+        else:
+            r0, r1, r2, r3 = 0.0, 0.0, 0.0, 1.0
+        de, df, do, du = r0 * keep_pred, r1 * keep_pred, r2 * keep_pred, r3 * keep_pred + alpha_pred
+        t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
+        dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
+        # Step 3.
+        if liu:
+            keep = not ((t0 > eps0) & (dif_apost > eps1))
+        else:
+            keep = (t0 < eps0) & (dif_apost < eps1)
+        agree = (k_perc <= eta0) & (dif_perc <= eta1)
+        a0, a1, a2, a3 = _normalise2(t0, t1, t2, t3)
+        g1 = a1 if keep else (pf if agree else 0.0)
+        g2 = a2 if keep else (po if agree else 0.0)
+        g3 = a3 if keep else (pu if agree else 1.0)
+        # Step 4.
+        free = g1 > half_tol
+        occupied = g2 > half_tol
+        state[i] = 0 if free else (1 if occupied else -1)
+        dynamic[i] = (free | occupied) & (k_perc - t0 <= delta0) & (dif_perc - dif_apost <= delta1)
+        if write_posterior:
+            posterior[i, 0] = 0.0
+            posterior[i, 1] = g1
+            posterior[i, 2] = g2
+            posterior[i, 3] = g3
+    return n_bad
+
+
+# --------------------------------------------------------------------------------------------
+# Fused float kernels: frames of n elements, through commonalities
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _zeta(q, n):
+    # Superset sums in place, in evgrid.belief._commonality's order. Each pass visits the
+    # subsets without bit i by inserting a 0 bit into j: no test, no branch.
+    half = 1 << (n - 1)
+    for bit_i in range(n):
+        bit = 1 << bit_i
+        low = bit - 1
+        for j in range(half):
+            k = ((j & ~low) << 1) | (j & low)
+            q[k] += q[k | bit]
+
+
+@njit(cache=True, inline="always")
+def _moebius(q, n):
+    half = 1 << (n - 1)
+    for bit_i in range(n):
+        bit = 1 << bit_i
+        low = bit - 1
+        for j in range(half):
+            k = ((j & ~low) << 1) | (j & low)
+            q[k] -= q[k | bit]
+
+
+@njit(cache=True, inline="always")
+def _normalise_n(conj, out, size):
+    denom = 1.0 - conj[0]
+    if denom <= _TOTAL:
+        for k in range(size):
+            out[k] = 0.0
+        out[size - 1] = 1.0
+        return
+    out[0] = 0.0
+    for k in range(1, size):
+        out[k] = conj[k] / denom
+
+
+@njit(cache=True, inline="always")
+def _pignistic_n(m, weight, share, bet, n):
+    # BetP(x) = sum over A containing x of m(A) / |A|, then / (1 - m(empty)), eq. (3); the
+    # subsets containing x are enumerated by inserting a 1 bit into j, in increasing order.
+    size = 1 << n
+    for a in range(size):
+        share[a] = m[a] * weight[a]
+    half = 1 << (n - 1)
+    for x in range(n):
+        bit = 1 << x
+        low = bit - 1
+        total = 0.0
+        for j in range(half):
+            total += share[((j & ~low) << 1) | bit | (j & low)]
+        bet[x] = total
+    denom = 1.0 - m[0]
+    if denom <= _TOTAL:
+        for x in range(n):
+            bet[x] = 1.0 / n
+    elif denom != 1.0:
+        for x in range(n):
+            bet[x] = bet[x] / denom
+
+
+@njit(cache=True, inline="always")
+def _difbetp_n(m1, m2, weight, share, bet1, bet2, n):
+    # Half the L1 distance between the pignistic vectors (READING.md convention 6).
+    _pignistic_n(m1, weight, share, bet1, n)
+    _pignistic_n(m2, weight, share, bet2, n)
+    total = 0.0
+    for x in range(n):
+        total += abs(bet1[x] - bet2[x])
+    return 0.5 * total
+
+
+@njit(cache=True, inline="always")
+def _numpy_sum(values, length):
+    # np.add.reduce's order on a contiguous run: sequential below 8, else 8-way pairwise.
+    if length < 8:
+        total = 0.0
+        for k in range(length):
+            total += values[k]
+        return total
+    r0, r1, r2, r3 = values[0], values[1], values[2], values[3]
+    r4, r5, r6, r7 = values[4], values[5], values[6], values[7]
+    k = 8
+    while k < length - length % 8:
+        r0 += values[k]
+        r1 += values[k + 1]
+        r2 += values[k + 2]
+        r3 += values[k + 3]
+        r4 += values[k + 4]
+        r5 += values[k + 5]
+        r6 += values[k + 6]
+        r7 += values[k + 7]
+        k += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while k < length:
+        total += values[k]
+        k += 1
+    return total
+
+
+@njit(cache=True, inline="always")
+def _coarsen(m, coarse_target, gather, out):
+    # evgrid.detector.coarsen on one cell: masses on {free, obstacle} in the binary layout.
+    size = m.size
+    out[0] = m[0]
+    for b in range(1, 4):
+        length = 0
+        for k in range(1, size):
+            if coarse_target[k] == b:
+                gather[length] = m[k]
+                length += 1
+        out[b] = _numpy_sum(gather, length)
+
+
+@njit(cache=True)
+def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse, coarse_target,
+               alpha_pred, eps0, eps1, eta0, eta1, delta0, delta1, half_tol, liu, atol, state,
+               dynamic, posterior, write_posterior):
+    """Algorithm 1 on masses of an n-element frame, fused, with per-cell scratch of 2**n.
+
+    Combination goes through commonality products (O(n 2**n) per cell), DifBetP through the
+    pignistic vectors. Arguments as :func:`binary_step`, plus ``n`` (frame size), ``weight``
+    ``(2**n,)``: ``1 / |A|`` per subset (0 for the empty set), and ``coarse``: measure the
+    perception pair on the coarsening ``{free, obstacle}`` (``agreement="coarse"``), whose
+    binary-layout index per subset is ``coarse_target`` ``(2**n,)``. Sensor masses are
+    ``(N, 2**n)``.
+
+    Returns
+    -------
+    int
+        Number of sensor cells that fail the mass checks.
+    """
+    size = 1 << n
+    n_sensors = len(sensors)
+    keep_pred = 1.0 - alpha_pred
+    conj = np.empty(size)
+    other = np.empty(size)
+    perc = np.empty(size)
+    pred = np.empty(size)
+    fused = np.empty(size)
+    bet1 = np.empty(n)
+    bet2 = np.empty(n)
+    gather = np.empty(size)
+    share = np.empty(size)
+    coarse_masses = np.empty((n_sensors, 4))
+    n_bad = 0
+    for i in range(state.size):
+        # Step 1: perception.
+        first = sensors[0]
+        n_bad += _mass_bad(first[i], atol, size)
+        for k in range(size):
+            conj[k] = first[i, k]
+        for s in range(1, n_sensors):
+            m = sensors[s]
+            n_bad += _mass_bad(m[i], atol, size)
+            for k in range(size):
+                other[k] = m[i, k]
+            _zeta(conj, n)
+            _zeta(other, n)
+            for k in range(size):
+                conj[k] *= other[k]
+            _moebius(conj, n)
+        k_perc = conj[0] if n_sensors > 1 else 0.0
+        _normalise_n(conj, perc, size)
+        dif_perc = 0.0
+        if coarse:
+            for s in range(n_sensors):
+                _coarsen(sensors[s][i], coarse_target, gather, coarse_masses[s])
+            e, f, o, u = coarse_masses[0, 0], coarse_masses[0, 1], coarse_masses[0, 2], coarse_masses[0, 3]
+            for s in range(1, n_sensors):
+                c = coarse_masses[s]
+                e, f, o, u = _conjunctive2(e, f, o, u, c[0], c[1], c[2], c[3])
+            k_perc = e if n_sensors > 1 else 0.0
+            for s in range(n_sensors):
+                a = coarse_masses[s]
+                for t in range(s + 1, n_sensors):
+                    b = coarse_masses[t]
+                    d = _difbetp2(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+                    if d > dif_perc:
+                        dif_perc = d
+        else:
+            for s in range(n_sensors):
+                for t in range(s + 1, n_sensors):
+                    d = _difbetp_n(sensors[s][i], sensors[t][i], weight, share, bet1, bet2, n)
+                    if d > dif_perc:
+                        dif_perc = d
+        # Step 2: prediction and temporal fusion.
+        if prior_mode == PRIOR_MASSES:
+            for k in range(size):
+                pred[k] = prior_masses[i, k] * keep_pred
+        else:
+            for k in range(size):
+                pred[k] = 0.0
+            if prior_mode == PRIOR_STATE and prior_state[i] >= 0:
+                pred[1 << prior_state[i]] = keep_pred
+            else:
+                pred[size - 1] = keep_pred
+        pred[size - 1] += alpha_pred
+        dif_apost = _difbetp_n(perc, pred, weight, share, bet1, bet2, n)
+        for k in range(size):
+            conj[k] = perc[k]
+            other[k] = pred[k]
+        _zeta(conj, n)
+        _zeta(other, n)
+        for k in range(size):
+            conj[k] *= other[k]
+        _moebius(conj, n)
+        t0 = conj[0]
+        # Step 3.
+        if liu:
+            keep = not (t0 > eps0 and dif_apost > eps1)
+        else:
+            keep = t0 < eps0 and dif_apost < eps1
+        if keep:
+            _normalise_n(conj, fused, size)
+        elif k_perc <= eta0 and dif_perc <= eta1:
+            for k in range(size):
+                fused[k] = perc[k]
+        else:
+            for k in range(size):
+                fused[k] = 0.0
+            fused[size - 1] = 1.0
+        # Step 4.
+        cell = -1
+        for x in range(n):
+            if fused[1 << x] > half_tol:
+                cell = x
+                break
+        state[i] = cell
+        dynamic[i] = cell >= 0 and k_perc - t0 <= delta0 and dif_perc - dif_apost <= delta1
+        if write_posterior:
+            for k in range(size):
+                posterior[i, k] = fused[k]
+    return n_bad

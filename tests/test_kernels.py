@@ -1,0 +1,305 @@
+"""The compiled fast paths against the float path (``algorithm1``) and the per-cell reference.
+
+The categorical fast path (transition table applied by a kernel) and the fused float kernels must
+take the same decisions as :func:`evgrid.detector.algorithm1`, cell for cell; in the binary frame
+the fused kernels reproduce its masses bit for bit.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import evgrid
+from evgrid import DetectorParams, DynamicGridDetector, Frame
+from evgrid._kernels import detector as kernels
+from evgrid.detector import algorithm1, categorical_posterior
+from evgrid.errors import InputFormatError, MassError
+from evgrid.sensors import categorise_occupancy, occupancy_to_masses
+
+import reference as ref
+from conftest import random_masses
+
+BINARY = ("free", "occupied")
+FOUR = ("free", "human", "robot", "other")
+VALUES = np.array([-1, 0, 100], np.int8)
+
+
+def _float_twin(det: DynamicGridDetector, grids, prev_state):
+    """The float path on the same categorical inputs: eq. (5) masses, categorical prior."""
+    p = det.params
+    cats = [categorise_occupancy(g, occupied_thresh=p.occupied_thresh, free_thresh=p.free_thresh)
+            for g in grids]
+    masses = [occupancy_to_masses(c, a, frame=det.frame, occupied=det.occupied)
+              for c, a in zip(cats, p.alpha_sensors)]
+    return det._float_step(masses, categorical_posterior(prev_state, det.frame.n))
+
+
+def _reference_cells(det: DynamicGridDetector, grids, prev_state):
+    """The per-cell reference (tests/reference.py) on every cell, as (state, dynamic) arrays."""
+    p, elements = det.params, det.frame.elements
+    t = det.thresholds
+    occupied = frozenset(e for e in elements if e != "free")
+    state = np.empty(prev_state.shape, np.int8)
+    dynamic = np.empty(prev_state.shape, bool)
+    for cell in np.ndindex(prev_state.shape):
+        value = [int(c[cell]) for c in
+                 (categorise_occupancy(g, occupied_thresh=p.occupied_thresh,
+                                       free_thresh=p.free_thresh) for g in grids)]
+        sensors = [ref.sensor_mass(v, a, elements, occupied) for v, a in zip(value, p.alpha_sensors)]
+        s = int(prev_state[cell])
+        prior = {frozenset(elements) if s < 0 else frozenset({elements[s]}): 1.0}
+        r = ref.algorithm1_cell(sensors, prior, elements, alpha_pred=p.alpha_pred, eps=t.epsilon,
+                                eta=t.eta, delta=t.delta, temporal_conflict=p.temporal_conflict,
+                                decision=p.decision)
+        state[cell], dynamic[cell] = r["state"], r["dynamic"]
+    return state, dynamic
+
+
+# ---- the categorical fast path: every combination ---------------------------------------------
+
+
+@pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
+@pytest.mark.parametrize("elements", [BINARY, FOUR], ids=["binary", "four"])
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+def test_every_categorical_combination(n_sensors, elements, temporal_conflict):
+    frame = Frame(elements)
+    params = DetectorParams(alpha_sensors=(0.05, 0.1, 0.2)[:n_sensors],
+                            temporal_conflict=temporal_conflict)
+    det = DynamicGridDetector(params, frame=frame)
+    # Every (previous state, sensor values...) case, once per cell of a 1-row grid. Values
+    # 1..99 go through map_server's rule: 10 is free, 50 unknown, 80 occupied.
+    inputs = np.array([-1, 0, 100, 10, 50, 80], np.int8)
+    combos = list(itertools.product(range(-1, frame.n), *[inputs] * n_sensors))
+    prev = np.array([[c[0] for c in combos]], np.int8)
+    grids = [np.array([[c[1 + s] for c in combos]], np.int8) for s in range(n_sensors)]
+
+    state, dynamic = det._apply_table(prev, grids)
+    twin = _float_twin(det, grids, prev)
+    np.testing.assert_array_equal(state, twin["state"])
+    np.testing.assert_array_equal(dynamic, twin["dynamic"])
+    ref_state, ref_dynamic = _reference_cells(det, grids, prev)
+    np.testing.assert_array_equal(state, ref_state)
+    np.testing.assert_array_equal(dynamic, ref_dynamic)
+    assert state.dtype == np.int8 and dynamic.dtype == np.bool_
+
+
+def test_table_kernels_agree_with_the_general_kernel(rng):
+    # The one- and two-sensor kernels read the folded tables; the general one reads codes.
+    for n_sensors in (1, 2):
+        det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors))
+        general, direct = det._packed_tables()
+        grids = [rng.integers(-1, 101, size=5000).astype(np.int8) for _ in range(n_sensors)]
+        prev = rng.integers(-1, 2, size=5000).astype(np.int8)
+        out_fast = (np.empty(5000, np.uint8), np.empty(5000, np.uint8))
+        out_general = (np.empty(5000, np.uint8), np.empty(5000, np.uint8))
+        raw = [g.view(np.uint8) for g in grids]
+        if n_sensors == 1:
+            kernels.categorical_1(raw[0], prev.view(np.uint8), direct, *out_fast)
+        else:
+            kernels.categorical_2(raw[0], raw[1], prev.view(np.uint8), direct, *out_fast)
+        kernels.categorical_n(tuple(raw), prev.view(np.uint8), det.category_lut, general,
+                              *out_general)
+        np.testing.assert_array_equal(out_fast[0], out_general[0])
+        np.testing.assert_array_equal(out_fast[1], out_general[1])
+
+
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+def test_random_categorical_sequences_match_the_float_path(rng, n_sensors):
+    params = DetectorParams(alpha_sensors=(0.05, 0.1, 0.2)[:n_sensors])
+    det = DynamicGridDetector(params)
+    values = np.array([-1, 0, 100, 100, 0, 5, 30, 70, 99], np.int8)
+    prev = np.full((40, 50), -1, np.int8)
+    for _ in range(6):
+        grids = [rng.choice(values, size=(40, 50)) for _ in range(n_sensors)]
+        res = det.step(grids)
+        twin = _float_twin(det, grids, prev)
+        np.testing.assert_array_equal(res.state, twin["state"])
+        np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
+        # The lazy heavy fields come from the same float path.
+        np.testing.assert_array_equal(res.evolution, twin["evolution"])
+        np.testing.assert_array_equal(res.posterior, twin["posterior"])
+        prev = res.state
+
+
+def test_fast_path_reads_wider_integers_and_strided_views(rng):
+    det = DynamicGridDetector()
+    base = rng.choice(VALUES, size=(30, 41))
+    wide = base.astype(np.int32)
+    strided = np.repeat(base, 2, axis=1)[:, ::2]  # a non-contiguous view of the same values
+    a = det.step([base, base]).state
+    det.reset()
+    b = det.step([wide, strided]).state
+    np.testing.assert_array_equal(a, b)
+
+
+def test_invalid_values_raise_the_one_line_error(rng):
+    det = DynamicGridDetector()
+    good = rng.choice(VALUES, size=(20, 20))
+    det.step([good, good])
+    for bad_value in (-2, 101, 127, -128):
+        bad = good.copy()
+        bad[3, 4] = bad_value
+        with pytest.raises(InputFormatError, match=rf"sensor 1: .*-1 \(unknown\) or 0..100, found \[{bad_value}\]"):
+            det.step([good, bad])
+    assert det.n_steps == 1  # refused steps change nothing
+    three = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * 3))
+    with pytest.raises(InputFormatError, match="sensor 2"):
+        three.step([good, good, np.full((20, 20), 120, np.int8)])
+
+
+def test_results_never_alias(rng):
+    det = DynamicGridDetector()
+    grids = [rng.choice(VALUES, size=(16, 16)) for _ in range(2)]
+    first = det.step(grids)
+    kept_state, kept_dynamic = first.state.copy(), first.dynamic.copy()
+    for _ in range(3):
+        det.step([rng.choice(VALUES, size=(16, 16)) for _ in range(2)])
+    np.testing.assert_array_equal(first.state, kept_state)
+    np.testing.assert_array_equal(first.dynamic, kept_dynamic)
+
+
+# ---- fused float kernels ------------------------------------------------------------------------
+
+
+def _sequence(rng, n_steps, n_sensors, n, shape=(23, 29)):
+    steps = []
+    for _ in range(n_steps):
+        grids = []
+        for _ in range(n_sensors):
+            g = random_masses(rng, shape, n, sparsity=0.5)
+            # Sharpen half the cells into sensor-like masses so that decisions happen.
+            k = rng.integers(0, n, size=shape)
+            sharp = rng.random(shape) < 0.5
+            g[sharp] = 0.0
+            idx = np.nonzero(sharp)
+            g[idx + ((1 << k[sharp]),)] = 0.95
+            g[idx + ((1 << n) - 1,)] = 0.05
+            grids.append(g)
+        steps.append(grids)
+    return steps
+
+
+@pytest.mark.parametrize("decision", ["categorical", "graded"])
+@pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
+@pytest.mark.parametrize("n_sensors", [1, 2, 3])
+def test_binary_fused_kernel_is_bit_identical_to_algorithm1(rng, n_sensors, temporal_conflict,
+                                                            decision):
+    params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision,
+                            temporal_conflict=temporal_conflict)
+    det = DynamicGridDetector(params)
+    prior = evgrid.vacuous((23, 29))
+    for grids in _sequence(rng, 5, n_sensors, 2):
+        # Some cells in total conflict and some with m(empty) > 0, to reach every branch.
+        grids[0][0, :3] = [0.0, 1.0, 0.0, 0.0]
+        if n_sensors > 1:
+            grids[1][0, :3] = [0.0, 0.0, 1.0, 0.0]
+        grids[0][1, :4] = [0.3, 0.3, 0.2, 0.2]
+        res = det.step(grids)
+        twin = det._float_step(grids, prior)
+        np.testing.assert_array_equal(res.state, twin["state"])
+        np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
+        np.testing.assert_array_equal(res.posterior, twin["posterior"])  # bit for bit
+        assert res.dynamic.any() or res.state.max() >= 0
+        prior = twin["posterior"]
+
+
+@pytest.mark.parametrize("agreement", ["paper", "coarse"])
+@pytest.mark.parametrize("decision", ["categorical", "graded"])
+@pytest.mark.parametrize("n", [3, 4])
+def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement):
+    frame = Frame(FOUR[:n])
+    det = DynamicGridDetector(DetectorParams(decision=decision, agreement=agreement), frame=frame)
+    prior = evgrid.vacuous((23, 29), frame)
+    decided = 0
+    for grids in _sequence(rng, 5, 2, n):
+        res = det.step(grids)
+        twin = det._float_step(grids, prior)
+        np.testing.assert_array_equal(res.state, twin["state"])
+        np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
+        # NumPy's pignistic goes through BLAS: equal to rounding, not bit for bit.
+        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-13)
+        decided += int((res.state >= 0).sum())
+        prior = res.posterior
+    assert decided > 100
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_fused_kernels_against_the_reference(rng, n):
+    elements = FOUR[:n] if n > 2 else BINARY
+    params = DetectorParams(decision="graded")
+    det = DynamicGridDetector(params, frame=Frame(elements))
+    t = det.thresholds
+    shape = (5, 6)
+    priors = {c: {frozenset(elements): 1.0} for c in np.ndindex(shape)}
+    for grids in _sequence(rng, 4, 2, n, shape=shape):
+        res = det.step(grids)
+        for cell in priors:
+            r = ref.algorithm1_cell([ref.to_dict(g[cell], elements) for g in grids], priors[cell],
+                                    elements, alpha_pred=params.alpha_pred, eps=t.epsilon,
+                                    eta=t.eta, delta=t.delta, decision="graded")
+            assert res.state[cell] == r["state"] and res.dynamic[cell] == r["dynamic"], cell
+            np.testing.assert_allclose(res.posterior[cell], ref.to_array(r["posterior"], elements),
+                                       atol=1e-12)
+            priors[cell] = r["posterior"]
+
+
+def test_fused_kernel_heavy_fields_are_lazy_and_consistent(rng):
+    det = DynamicGridDetector(DetectorParams(decision="graded"))
+    steps = _sequence(rng, 2, 2, 2)
+    det.step(steps[0])
+    prior = det.posterior
+    res = det.step(steps[1])
+    assert callable(res._heavy)
+    twin = algorithm1(steps[1], prior, alpha_pred=0.2, thresholds=det.thresholds, decision="graded")
+    for name in ("perception_pair", "temporal_pair", "evolution", "perception", "fused"):
+        np.testing.assert_array_equal(getattr(res, name), twin[name])
+    assert res.posterior is det.posterior
+
+
+@pytest.mark.parametrize(
+    "value, match",
+    [(np.nan, "finite"), (-0.1, ">= 0"), (0.3, "sum to 1"), (np.inf, "finite")],
+)
+def test_fused_kernel_refuses_bad_masses_with_validate_masses_error(rng, value, match):
+    det = DynamicGridDetector(DetectorParams(decision="graded"))
+    good = random_masses(rng, (6, 7), 2)
+    det.step([good, good])
+    bad = good.copy()
+    bad[2, 3, 1] = value
+    with pytest.raises(MassError, match=f"sensor 1: .*{match}"):
+        det.step([good, bad])
+    assert det.n_steps == 1
+    # A tolerated rounding error (below validate_masses' 1e-6) passes.
+    tiny = good.copy()
+    tiny[2, 3, 3] += 5e-7
+    det.step([good, tiny])
+
+
+def test_float32_masses_take_the_checked_conversion(rng):
+    det = DynamicGridDetector(DetectorParams(decision="graded"))
+    m = random_masses(rng, (8, 9), 2)
+    a = det.step([m, m]).state
+    det.reset()
+    b = det.step([m.astype(np.float32).astype(np.float64), m]).state
+    det.reset()
+    c = det.step([m.astype(np.float32), m]).state
+    np.testing.assert_array_equal(b, c)
+    assert a.shape == c.shape
+
+
+# ---- compilation cache ------------------------------------------------------------------------
+
+
+def test_kernels_are_cached_on_disk():
+    # cache=True: the compiled machine code is written next to the module (or NUMBA_CACHE_DIR),
+    # so the CLI's first frame does not recompile.
+    from numba.core.caching import NullCache
+
+    dispatchers = [kernels.categorical_1, kernels.categorical_2, kernels.categorical_n,
+                   kernels.binary_step, kernels.binary_step_2, kernels.frame_step]
+    for f in dispatchers:
+        assert f.targetoptions.get("cache") is True or not isinstance(f._cache, NullCache), f
+        assert not isinstance(f._cache, NullCache), f"{f.py_func.__name__} is not cached"
