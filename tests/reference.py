@@ -102,6 +102,7 @@ def algorithm1_cell(
     temporal_conflict: str = "paper",
     decision: str = "categorical",
     agreement: str = "paper",
+    coverage: str = "paper",
 ) -> dict:
     """Algorithm 1 for one cell, written out step by step."""
     omega = frozenset(elements)
@@ -109,7 +110,7 @@ def algorithm1_cell(
     if agreement == "coarse" and len(elements) > 2:
         coarse = [coarsen(m) for m in sensors]
         r = algorithm1_cell(coarse, {frozenset({"free", "obstacle"}): 1.0}, ("free", "obstacle"),
-                            alpha_pred=alpha_pred, eps=eps, eta=eta, delta=delta)
+                            alpha_pred=alpha_pred, eps=eps, eta=eta, delta=delta, coverage=coverage)
         perc_pair = r["perception_pair"]
     # Step 1: perception (eqs. 6-7), conventions 8 for several sensors.
     conj = sensors[0]
@@ -120,9 +121,14 @@ def algorithm1_cell(
         perc = {omega: 1.0}
     else:
         perc = {a: v / (1.0 - conj.get(frozenset(), 0.0)) for a, v in conj.items() if a}
+    def observes(m: dict) -> bool:
+        return m.get(omega, 0.0) < 1.0 - TOL
+
     dif_perc = 0.0
     for i in range(len(sensors)):
         for j in range(i + 1, len(sensors)):
+            if coverage == "observed" and not (observes(sensors[i]) and observes(sensors[j])):
+                continue
             dif_perc = max(dif_perc, difbetp(sensors[i], sensors[j], elements))
     if perc_pair is not None:
         k_perc, dif_perc = perc_pair

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import weakref
 
 import numpy as np
 import pytest
@@ -81,7 +82,7 @@ def _twin_sequence(steps, params: DetectorParams, elements=("free", "occupied"),
             r = ref.algorithm1_cell(
                 sensors, priors[cell], elements, alpha_pred=params.alpha_pred, eps=thresholds.epsilon,
                 eta=thresholds.eta, delta=thresholds.delta, temporal_conflict=params.temporal_conflict,
-                decision=params.decision, agreement=params.agreement,
+                decision=params.decision, agreement=params.agreement, coverage=params.coverage,
             )
             out[cell] = r
             priors[cell] = r["posterior"]
@@ -150,9 +151,10 @@ def test_fast_path_is_used_for_categorical_inputs_and_heavy_fields_are_lazy():
 # ---- random sequences ------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("n_sensors", [1, 2, 3])
-def test_random_occupancy_sequences_against_twin(rng, n_sensors):
-    params = DetectorParams(alpha_sensors=(0.05, 0.1, 0.2)[:n_sensors])
+def test_random_occupancy_sequences_against_twin(rng, n_sensors, coverage):
+    params = DetectorParams(alpha_sensors=(0.05, 0.1, 0.2)[:n_sensors], coverage=coverage)
     values = np.array([-1, 0, 100, 100, 0, 30, 80, 10, 70, 99], np.int8)  # some 1..99 too
     steps = [[rng.choice(values, size=(6, 7)).astype(np.int8) for _ in range(n_sensors)] for _ in range(6)]
     det = DynamicGridDetector(params)
@@ -161,10 +163,11 @@ def test_random_occupancy_sequences_against_twin(rng, n_sensors):
         _assert_matches_twin(det.step(grids), expected, BINARY_ELEMENTS)
 
 
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("decision", ["categorical", "graded"])
 @pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
-def test_random_graded_masses_against_twin(rng, decision, temporal_conflict):
-    params = DetectorParams(decision=decision, temporal_conflict=temporal_conflict)
+def test_random_graded_masses_against_twin(rng, decision, temporal_conflict, coverage):
+    params = DetectorParams(decision=decision, temporal_conflict=temporal_conflict, coverage=coverage)
     steps = []
     for _ in range(5):
         # Mostly sensor-like masses (one singleton + Omega), some arbitrary ones.
@@ -322,3 +325,47 @@ def test_params_are_frozen_and_explicit_thresholds_allow_other_alpha():
         p.alpha_pred = 0.3  # type: ignore[misc]
     t = Thresholds(epsilon=(0.3, 0.3), eta=(0, 0.25), delta=(-0.3, -0.3))
     assert DetectorParams(alpha_pred=0.6, thresholds=t).alpha_pred == 0.6
+
+
+@pytest.mark.parametrize("params", [DetectorParams(), DetectorParams(decision="graded")])
+def test_results_kept_by_the_caller_never_change_while_dropped_ones_are_reused(rng, params):
+    det = DynamicGridDetector(params)
+    kept, snapshots, views = [], [], []
+    for k in range(8):
+        grids = [rng.choice(np.array([-1, 0, 100], np.int8), (16, 16)) for _ in range(2)]
+        if params.decision == "graded":
+            grids = [evgrid.sensors.occupancy_to_masses(g, 0.05) for g in grids]
+        res = det.step(grids)
+        if k % 3 == 0:
+            kept.append(res)
+            snapshots.append((res.state.copy(), res.dynamic.copy(), res.posterior.copy()))
+        if k == 1:
+            views.append((res.state[2:5], res.state[2:5].copy()))  # only a view survives
+        del res
+    for res, (state, dynamic, posterior) in zip(kept, snapshots):
+        np.testing.assert_array_equal(res.state, state)
+        np.testing.assert_array_equal(res.dynamic, dynamic)
+        np.testing.assert_array_equal(res.posterior, posterior)
+    for view, copy in views:
+        np.testing.assert_array_equal(view, copy)
+    # Dropped results' arrays are reused: a steady loop cycles through three generations.
+    det.reset()
+    g = np.zeros((16, 16), np.int8)
+    grids = [g, g] if params.decision == "categorical" else [evgrid.sensors.occupancy_to_masses(g, 0.05)] * 2
+    refs = [weakref.ref(det.step(grids).state) for _ in range(10)]
+    live = [r() for r in refs]
+    assert all(a is not None for a in live) and len({id(a) for a in live}) <= 3
+
+
+def test_observed_coverage_judges_a_cell_seen_by_one_sensor_alone():
+    # Laser sees the cell (free, then occupied); the camera never sees it.
+    unseen = np.full((1, 1), UNK, np.int8)
+    for coverage, state in (("paper", -1), ("observed", 1)):
+        det = DynamicGridDetector(DetectorParams(coverage=coverage))
+        det.step([np.zeros((1, 1), np.int8), unseen])
+        res = det.step([np.full((1, 1), OCC, np.int8), unseen])
+        # Paper: DifBetP(laser, vacuous camera) = 0.975 - 0.5 = 0.475 > eta2 -> unknown.
+        assert res.state[0, 0] == state
+        assert res.dynamic[0, 0] == (coverage == "observed")
+        if coverage == "observed":
+            np.testing.assert_allclose(res.perception_pair[0, 0], [0.0, 0.0])

@@ -20,6 +20,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import sys
+
 import numpy as np
 
 from evgrid._kernels import detector as _kernels
@@ -49,6 +51,7 @@ TemporalConflict = Literal["paper", "liu"]
 Decision = Literal["categorical", "graded"]
 OccupancyRule = Literal["threshold", "graded"]
 Agreement = Literal["paper", "coarse"]
+Coverage = Literal["paper", "observed"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,14 @@ class DetectorParams:
         DifBetP is large (0.633 for four elements: BetP spreads the laser's mass over the three
         classes), the sensors "disagree", and a person entering a free cell becomes unknown
         instead of recently human. Identical to ``"paper"`` for the binary frame.
+    coverage : {"paper", "observed"}
+        Sensors whose fields of view differ. ``"paper"``: every sensor enters the perception
+        pair, so a cell that one sensor sees free and another does not see at all has
+        ``DifBetP_perc = 0.475 > eta_2``: the sensors "disagree" and the cell stays unknown
+        (the paper's Fig. 2, cells 2 and 3, "camera only"). ``"observed"`` (an extension): the
+        DifBetP is taken over the pairs of sensors that both observe the cell (non-vacuous
+        masses), so where only one sensor sees, it is judged alone, as convention 8 treats a
+        single sensor. Where several sensors see a cell, both readings agree.
     tolerance : float
         Slack of every threshold comparison (``a <= b`` is ``a <= b + tolerance``, ``a < b`` is
         ``a < b - tolerance``), so that rounding never flips a decision taken on an exact value.
@@ -101,6 +112,7 @@ class DetectorParams:
     occupied_thresh: float = 0.65
     free_thresh: float = 0.196
     agreement: Agreement = "paper"
+    coverage: Coverage = "paper"
     tolerance: float = 1e-9
 
     def __post_init__(self) -> None:
@@ -138,6 +150,8 @@ class DetectorParams:
             )
         if self.agreement not in ("paper", "coarse"):
             raise ParameterError(f"agreement must be 'paper' or 'coarse', got {self.agreement!r}")
+        if self.coverage not in ("paper", "observed"):
+            raise ParameterError(f"coverage must be 'paper' or 'observed', got {self.coverage!r}")
         if not 0.0 <= self.tolerance < 0.01:
             raise ParameterError(f"tolerance must be in [0, 0.01), got {self.tolerance!r}")
 
@@ -159,20 +173,28 @@ class DetectorParams:
 # --------------------------------------------------------------------------------------------
 
 
-def _perception(sensor_masses: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _perception(
+    sensor_masses: Sequence[np.ndarray], coverage: Coverage = "paper", tolerance: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (6)-(7) for any number of sensors (convention 8).
 
     Returns the conjunctive combination of all sensors (its index 0 is ``m_{s1 cap s2}(empty)``),
-    the perception masses (Dempster) and ``DifBetP_perc`` (largest pairwise).
+    the perception masses (Dempster) and ``DifBetP_perc`` (largest pairwise; with
+    ``coverage="observed"``, over the pairs of sensors that both observe the cell).
     """
     conj = sensor_masses[0]
     for m in sensor_masses[1:]:
         conj = combine_conjunctive(conj, m)
     perception = _dempster_from_conjunctive(conj)
     dif = np.zeros(sensor_masses[0].shape[:-1])
+    if coverage == "observed":
+        observes = [m[..., -1] < 1.0 - tolerance for m in sensor_masses]
     for i in range(len(sensor_masses)):
         for j in range(i + 1, len(sensor_masses)):
-            dif = np.maximum(dif, difbetp(sensor_masses[i], sensor_masses[j]))
+            pair = difbetp(sensor_masses[i], sensor_masses[j])
+            if coverage == "observed":
+                pair = np.where(observes[i] & observes[j], pair, 0.0)
+            dif = np.maximum(dif, pair)
     if len(sensor_masses) == 1:
         conj = conj.copy()
         conj[..., 0] = 0.0
@@ -194,6 +216,7 @@ def algorithm1(
     tolerance: float = 1e-9,
     agreement: Agreement = "paper",
     free_mask: int = 1,
+    coverage: Coverage = "paper",
 ) -> dict[str, np.ndarray]:
     """One step of Algorithm 1 on mass arrays, every cell at once (the float path).
 
@@ -215,6 +238,9 @@ def algorithm1(
         tell the obstacle classes apart.
     free_mask : int
         Subset index of the free element (for ``agreement="coarse"``).
+    coverage : {"paper", "observed"}
+        Whether a sensor that does not observe a cell (vacuous mass there) still enters the
+        perception's DifBetP (the paper), or is left out of it (``DetectorParams.coverage``).
 
     Returns
     -------
@@ -233,9 +259,10 @@ def algorithm1(
     tol = tolerance
 
     # Step 1: perception, eqs. (6)-(7).
-    conj_sensors, perception, dif_perc = _perception(sensor_masses)
+    conj_sensors, perception, dif_perc = _perception(sensor_masses, coverage, tol)
     if agreement == "coarse" and n > 2:
-        coarse_conj, _, dif_perc = _perception([coarsen(m, free_mask) for m in sensor_masses])
+        coarse = [coarsen(m, free_mask) for m in sensor_masses]
+        coarse_conj, _, dif_perc = _perception(coarse, coverage, tol)
         perception_pair = np.stack((coarse_conj[..., 0], dif_perc), axis=-1)
     else:
         perception_pair = np.stack((conj_sensors[..., 0], dif_perc), axis=-1)
@@ -426,6 +453,39 @@ class StepResult:
 # --------------------------------------------------------------------------------------------
 
 
+class _OutputPool:
+    """Output arrays of earlier steps, handed out again once nothing else references them.
+
+    A steady loop (``res = det.step(...)``) drops each result after the next step; reusing its
+    arrays saves the kernel from page-faulting fresh memory every step (at 4096**2 that is a
+    quarter of the categorical step's time). An array is reused only when the pool holds the
+    last reference to it, so a result a caller keeps, or any view of it, never changes.
+    """
+
+    def __init__(self, per_kind: int = 3) -> None:
+        self.per_kind = per_kind
+        self._arrays: list[np.ndarray] = []
+
+    def take(self, shape: tuple[int, ...], dtype) -> np.ndarray:
+        """An uninitialised array of ``shape`` and ``dtype``, reused when one is free."""
+        dtype = np.dtype(dtype)
+        same = [i for i, a in enumerate(self._arrays) if a.shape == shape and a.dtype == dtype]
+        for i in same:
+            # Free when the only references are the pool's list and getrefcount's argument.
+            if sys.getrefcount(self._arrays[i]) <= 2:
+                array = self._arrays.pop(i)
+                self._arrays.append(array)
+                return array
+        if len(same) >= self.per_kind:
+            del self._arrays[same[0]]  # all in use: forget the oldest, the caller keeps it
+        array = np.empty(shape, dtype)
+        self._arrays.append(array)
+        return array
+
+    def clear(self) -> None:
+        self._arrays.clear()
+
+
 @dataclass
 class _Inputs:
     masses: list[np.ndarray] | None  # float inputs, converted (validated unless in `unchecked`)
@@ -477,6 +537,7 @@ class DynamicGridDetector:
         self._lut: np.ndarray | None = None
         self._packed: tuple[np.ndarray, ...] | None = None
         self._constants: tuple | None = None
+        self._pool = _OutputPool()
         self.reset()
 
     # ---- state -------------------------------------------------------------------------------
@@ -487,6 +548,8 @@ class DynamicGridDetector:
         self._prev_state: np.ndarray | None = None  # categorical decision: the state says it all
         self._prev_posterior: np.ndarray | None = None  # graded decision
         self.n_steps = 0
+        if hasattr(self, "_pool"):
+            self._pool.clear()
 
     @property
     def shape(self) -> tuple[int, int] | None:
@@ -650,6 +713,7 @@ class DynamicGridDetector:
             tolerance=p.tolerance,
             agreement=p.agreement,
             free_mask=self._free_mask,
+            coverage=p.coverage,
         )
 
     def transition_table(self) -> tuple[np.ndarray, np.ndarray]:
@@ -710,8 +774,8 @@ class DynamicGridDetector:
         """
         general, direct = self._packed_tables()
         shape = prev.shape
-        state = np.empty(shape, np.int8)
-        dynamic = np.empty(shape, np.bool_)
+        state = self._pool.take(shape, np.int8)
+        dynamic = self._pool.take(shape, np.bool_)
         flat = [np.ascontiguousarray(g).reshape(-1).view(np.uint8) for g in grids]
         prev_flat = np.ascontiguousarray(prev).reshape(-1).view(np.uint8)
         out_state, out_dynamic = state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8)
@@ -764,10 +828,10 @@ class DynamicGridDetector:
         else:
             mode = _kernels.PRIOR_MASSES
             prior_masses = np.ascontiguousarray(self._prev_posterior).reshape(cells, size)
-        state = np.empty(shape, np.int8)
-        dynamic = np.empty(shape, np.bool_)
+        state = self._pool.take(shape, np.int8)
+        dynamic = self._pool.take(shape, np.bool_)
         graded = p.decision == "graded"
-        posterior = np.empty(shape + (size,)) if graded else None
+        posterior = self._pool.take(shape + (size,), np.float64) if graded else None
         out_posterior = posterior.reshape(cells, size) if graded else no_masses
         constants = self._kernel_constants()
         if n == 2 and len(sensors) == 2:
@@ -829,6 +893,24 @@ class DynamicGridDetector:
                 prior = self._prev_state
             else:
                 prior = self._prev_posterior
+            if p.coverage == "observed":
+                # No fused kernel for this option: the NumPy path, eagerly.
+                self._check_masses(masses, inputs.unchecked)
+                if prior is None:
+                    prior_masses = vacuous(shape, self.frame)
+                elif p.decision == "categorical":
+                    prior_masses = categorical_posterior(prior, n)
+                else:
+                    prior_masses = prior
+                out = self._float_step(masses, prior_masses)
+                result = StepResult(out["state"], out["dynamic"], self.frame, out)
+                if p.decision == "categorical":
+                    self._prev_state = out["state"]
+                else:
+                    self._prev_posterior = out["posterior"]
+                self._shape = shape
+                self.n_steps += 1
+                return result
             state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
 
             def heavy() -> dict[str, np.ndarray]:

@@ -1,0 +1,646 @@
+"""evgrid.ros: message conversion, the node's synchronisation and drops, and the live node on the
+two-laser recording over real rclpy (loopback only), checked against ``evgrid run``.
+
+DDS stays on this machine: every ROS test runs with ``evgrid.ros.localhost_environment()``
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a random ``ROS_DOMAIN_ID``, and the Fast DDS profile
+``src/evgrid/ros/fastdds_localhost.xml`` that allows only 127.0.0.1). The tests that need rclpy
+skip when it is not importable (``pip install -e ".[ros]"`` brings it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+pytestmark = pytest.mark.filterwarnings(  # lark (rosidl's parser) on Python 3.11
+    "ignore:module 'sre_(parse|constants)' is deprecated:DeprecationWarning")
+
+BAG = Path("obstacle_detector") / "scans_demo.bag"
+# SOURCES.md, from the recording's launch/demo.launch (x y z yaw pitch roll):
+# robot->front_scanner = 0.23565 -0.0005 0.06795 0 0 0; robot->rear_scanner = -0.23832 0.00542
+# 0.09888 3.141592 0 0; map->robot = identity.
+FRONT = "/front_scan=0.23565,-0.0005,0.0"
+REAR = "/rear_scan=-0.23832,0.00542,3.141592"
+PARAMS_FILE = REPO / "examples" / "ros" / "evgrid.params.yaml"
+PROFILE = REPO / "src" / "evgrid" / "ros" / "fastdds_localhost.xml"
+LIVE_SECONDS = 16.0  # recording seconds replayed at 1x (the 4x pass replays all 33 s)
+
+
+# ---------------------------------------------------------------------------------------------
+# without ROS
+# ---------------------------------------------------------------------------------------------
+
+
+def test_localhost_profile_allows_only_loopback():
+    ns = {"d": "http://www.eprosima.com"}
+    root = ET.parse(PROFILE).getroot()
+    transports = root.findall(".//d:transport_descriptor", ns)
+    assert [t.findtext("d:type", namespaces=ns) for t in transports] == ["UDPv4"]
+    allowed = [a.text for a in root.findall(".//d:interfaceWhiteList/d:address", ns)]
+    assert allowed == ["127.0.0.1"]
+    participant = root.find(".//d:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    assert participant.findtext(".//d:useBuiltinTransports", namespaces=ns) == "false"
+    peers = [a.text for a in participant.findall(".//d:initialPeersList//d:address", ns)]
+    unicast = [a.text for a in participant.findall(".//d:metatrafficUnicastLocatorList//d:address",
+                                                   ns)]
+    assert peers == ["127.0.0.1"] and unicast == ["127.0.0.1"]
+    assert participant.find(".//d:metatrafficMulticastLocatorList", ns) is None
+
+
+def test_localhost_environment():
+    from evgrid.ros import LOCALHOST_PROFILE, localhost_environment
+
+    env = localhost_environment(base={"ROS_LOCALHOST_ONLY": "1", "FASTRTPS_DEFAULT_PROFILES_FILE": "x"})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert 10 <= int(env["ROS_DOMAIN_ID"]) <= 99
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(LOCALHOST_PROFILE)
+    assert LOCALHOST_PROFILE.is_file()
+    assert "ROS_LOCALHOST_ONLY" not in env and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env
+
+
+def test_commands_without_the_ros_extra_fail_in_one_line(monkeypatch, capsys, shared_data):
+    import evgrid.ros
+    from evgrid.cli import main
+
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # `import rclpy` now raises ImportError
+    assert main(["replay", str(shared_data / BAG)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ROS 2 is not available") and err.count("\n") == 1
+    assert 'pip install "evgrid[ros]"' in err
+    assert evgrid.ros.main([]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ROS 2 is not available") and err.count("\n") == 1
+
+
+def test_core_never_imports_rclpy():
+    code = ("import sys, evgrid, evgrid.io, evgrid.pipeline, evgrid.cli, evgrid.ros; "
+            "import evgrid.cli.run, evgrid.cli.replay; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('rclpy', 'sensor_msgs', 'nav_msgs', 'rosidl_parser')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60)
+    assert out.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------------------------------------
+# with rclpy, in this process
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ros():
+    """rclpy initialised in a private context, with DDS on the loopback interface only."""
+    rclpy = pytest.importorskip("rclpy")
+    from evgrid.ros import localhost_environment
+
+    env = localhost_environment()
+    saved = dict(os.environ)
+    os.environ.clear()
+    os.environ.update(env)
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        yield SimpleNamespace(rclpy=rclpy, context=context, env=env)
+    finally:
+        rclpy.shutdown(context=context)
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+def _scan_msg(stamp: float, frame: str = "laser", *, ranges=None, angle_increment=0.01):
+    from sensor_msgs.msg import LaserScan
+
+    from evgrid.ros.convert import seconds_to_time
+
+    msg = LaserScan()
+    msg.header.stamp = seconds_to_time(stamp)
+    msg.header.frame_id = frame
+    msg.angle_min, msg.angle_increment = -0.5, angle_increment
+    msg.angle_max = msg.angle_min + 99 * angle_increment
+    msg.range_min, msg.range_max = 0.05, 4.0
+    msg.ranges = [1.5] * 100 if ranges is None else list(ranges)
+    return msg
+
+
+def test_to_ros_copies_recording_messages(ros, shared_data):
+    from rosbags.highlevel import AnyReader
+
+    from evgrid.io.bag import convert_message
+    from evgrid.ros.convert import msgtype_of, to_record, to_ros
+
+    with AnyReader([shared_data / BAG]) as reader:
+        conn, receive_ns, raw = next(iter(reader.messages()))
+        source = reader.deserialize(raw, conn.msgtype)  # a ROS1 message (its Header has seq)
+    msg = to_ros(source, conn.msgtype)
+    assert msgtype_of(msg) == "sensor_msgs/msg/LaserScan"
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (
+        source.header.stamp.sec, source.header.stamp.nanosec)
+    assert msg.header.frame_id == source.header.frame_id
+    np.testing.assert_array_equal(np.asarray(msg.ranges), source.ranges)
+    expected = convert_message(source, conn.msgtype, topic=conn.topic, receive_ns=receive_ns)
+    record = to_record(msg, topic=conn.topic)
+    assert (record.stamp, record.frame_id, record.angle_min, record.angle_increment) == (
+        expected.stamp, expected.frame_id, expected.angle_min, expected.angle_increment)
+    np.testing.assert_array_equal(record.ranges, expected.ranges)
+
+
+def test_to_ros_nested_fixed_arrays_and_ros1_names(ros):
+    from evgrid.errors import InputFormatError
+    from evgrid.ros.convert import to_record, to_ros
+
+    def point(x, y, z):
+        return SimpleNamespace(x=x, y=y, z=z)
+
+    half = math.sin(0.25), math.cos(0.25)  # a quaternion of yaw 0.5
+    odom = SimpleNamespace(
+        header=SimpleNamespace(seq=7, stamp=SimpleNamespace(sec=12, nanosec=500_000_000),
+                               frame_id="odom"),
+        child_frame_id="base_link",
+        pose=SimpleNamespace(
+            pose=SimpleNamespace(position=point(1.0, 2.0, 0.0),
+                                 orientation=SimpleNamespace(x=0.0, y=0.0, z=half[0], w=half[1])),
+            covariance=np.arange(36, dtype=np.float64)),
+    )
+    msg = to_ros(odom, "nav_msgs/msg/Odometry")
+    assert msg.pose.covariance.tolist() == list(range(36))
+    pose = to_record(msg)
+    assert (pose.stamp, pose.x, pose.y, pose.frame_id, pose.child_frame_id) == (
+        12.5, 1.0, 2.0, "odom", "base_link")
+    assert pose.yaw == pytest.approx(0.5)
+    camera = SimpleNamespace(width=4, height=3, K=np.arange(9.0), distortion_model="plumb_bob")
+    info = to_ros(camera, "sensor_msgs/msg/CameraInfo")  # ROS1 upper-case K -> ROS2 k
+    assert info.k.tolist() == list(range(9)) and info.width == 4
+    odom.pose.covariance = np.zeros(35)
+    with pytest.raises(InputFormatError, match="covariance"):
+        to_ros(odom, "nav_msgs/msg/Odometry")
+    with pytest.raises(InputFormatError, match="pip install ros-no-such-msgs"):
+        to_ros(odom, "no_such_msgs/msg/Thing")
+
+
+def test_grid_messages_and_markers(ros):
+    from visualization_msgs.msg import Marker
+
+    from evgrid.grid import GridGeometry
+    from evgrid.io.bag_writer import flags_to_occupancy, state_to_occupancy
+    from evgrid.objects import find_objects
+    from evgrid.ros.convert import grid_messages, object_markers, time_to_seconds
+
+    geometry = GridGeometry(0.5, (3, 4), (-1.0, 2.0), "map")
+    state = np.array([[-1, 0, 1, 1], [0, 0, 1, -1], [1, 0, 0, 0]], dtype=np.int8)
+    occupied = np.zeros((3, 4), bool)
+    occupied[0, 2:4] = occupied[1, 2] = True
+    free = np.zeros((3, 4), bool)
+    free[2, 1] = True
+    grids = grid_messages(7.25, geometry, state, occupied, free)
+    expected = {
+        "/evgrid/state": state_to_occupancy(state),
+        "/evgrid/recently_occupied": flags_to_occupancy(occupied, state),
+        "/evgrid/recently_free": flags_to_occupancy(free, state),
+    }
+    for topic, msg in grids.items():
+        assert (msg.info.height, msg.info.width, msg.info.resolution) == (3, 4, 0.5)
+        assert (msg.info.origin.position.x, msg.info.origin.position.y) == (-1.0, 2.0)
+        assert msg.header.frame_id == "map" and time_to_seconds(msg.header.stamp) == 7.25
+        np.testing.assert_array_equal(np.frombuffer(msg.data, np.int8).reshape(3, 4),
+                                      expected[topic])
+    # the state row 0 [-1, 0, 1, 1] reads -1, 0, 100, 100; the flag grid there -1, 0, 100, 100
+    assert list(grids["/evgrid/state"].data[:4]) == [-1, 0, 100, 100]
+    assert list(grids["/evgrid/recently_occupied"].data[:4]) == [-1, 0, 100, 100]
+    objects = find_objects(occupied, free, geometry, min_cells=1)
+    markers = object_markers(7.25, "map", objects, lifetime=0.5).markers
+    assert markers[0].action == Marker.DELETEALL
+    assert [m.text for m in markers[1:]] == ["recently_occupied 3", "recently_free 1"]
+    # 3 cells of 0.25 m^2: a disc of 0.75 m^2 has diameter 2 sqrt(0.75 / pi) = 0.977 m
+    assert markers[1].scale.x == pytest.approx(2 * math.sqrt(0.75 / math.pi))
+    assert markers[2].scale.x == pytest.approx(0.5642, abs=1e-4)  # one cell: 2 sqrt(0.25 / pi)
+    assert (markers[1].pose.position.x, markers[1].pose.position.y) == pytest.approx(
+        (objects[0].x, objects[0].y))
+    assert markers[1].lifetime.nanosec == 500_000_000
+
+
+def _node(ros, **overrides):
+    from rclpy.parameter import Parameter
+
+    from evgrid.ros.node import EvgridNode
+
+    values = {"sensors": ["/t_front=0.2,0,0", "/t_rear=-0.2,0,3.14159"], **overrides}
+    params = [Parameter(k, value=v) for k, v in values.items()]
+    return EvgridNode(node_name=f"evgrid_test_{time.monotonic_ns()}", context=ros.context,
+                      parameter_overrides=params)
+
+
+def test_node_pairs_like_synchronise_and_skips_malformed(ros):
+    from evgrid.pipeline import synchronise
+
+    node = _node(ros, sync_timeout=5.0)
+    sets = []
+    node._enqueue = lambda members: sets.append(
+        [None if m is None else round(m.stamp, 6) for m in members])
+    try:
+        front, rear = [0.0, 0.1, 0.2], [0.04, 0.23]  # synchronise's docstring example
+        arrivals = sorted([(s, 0) for s in front] + [(s, 1) for s in rear])
+        for stamp, index in arrivals:
+            node._on_sensor(index, _scan_msg(stamp))
+        node._on_sensor(1, _scan_msg(0.3))  # decides nothing new: 0.2 already paired
+        node._on_sensor(0, _scan_msg(0.35, angle_increment=0.0))  # malformed: skipped
+        pairs = synchronise([front, rear], tolerance=0.05)
+        expected = [[front[i], rear[j] if j >= 0 else None] for i, j in pairs]
+        assert sets == expected  # [[0.0, 0.04], [0.1, None], [0.2, 0.23]]
+        assert node.stats.malformed == 1 and node.stats.unpaired == 1
+        assert node.stats.received == {"/t_front": 3, "/t_rear": 3}
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
+    node = _node(ros, queue_size=1)
+    gate, started = threading.Event(), threading.Event()
+    processed = []
+    real_process = node.process
+
+    def slow_process(members, poses):
+        started.set()
+        gate.wait(10.0)
+        processed.append(members[0].stamp)
+        return real_process(members, poses)
+
+    node.process = slow_process
+    try:
+        for k in range(5):  # 0.0 is taken by the worker; 0.1..0.3 are each pushed out by the next
+            node._on_sensor(0, _scan_msg(0.1 * k))
+            node._on_sensor(1, _scan_msg(0.1 * k + 0.01))
+            if k == 0:
+                assert started.wait(10.0)
+        gate.set()
+        deadline = time.monotonic() + 10.0
+        while node.stats.processed < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert processed == pytest.approx([0.0, 0.4])
+        assert (node.stats.sets, node.stats.dropped, node.stats.processed) == (5, 3, 2)
+        node._on_sensor(0, _scan_msg(0.05))  # back in time: a replay started over
+        node._on_sensor(1, _scan_msg(0.06))
+        while node.stats.processed < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert node.stats.resets == 1 and node.stats.failed == 0
+        assert processed[-1] == pytest.approx(0.05)
+    finally:
+        gate.set()
+        node.close()
+        node.destroy_node()
+
+
+def _capture_sets(node):
+    sets = []
+    node._enqueue = lambda members: sets.append((members, node._poses(members)))
+    return sets
+
+
+def test_node_poses_from_tf_records(ros):
+    from evgrid.transforms import Transform2D
+
+    node = _node(ros, sensors=["/t_scan"], robot_frame="base_link")
+    sets = _capture_sets(node)
+    try:
+        node.add_transforms([
+            Transform2D(0.0, "map", "base_link", 0.0, 0.0, 0.0),
+            Transform2D(1.0, "map", "base_link", 1.0, 0.0, math.pi / 2),
+            Transform2D(0.0, "base_link", "laser", 0.5, 0.0, 0.0, static=True),
+        ])
+        node._on_sensor(0, _scan_msg(0.5, frame="laser"))
+        (members, poses), = sets
+        # at 0.5 s the robot is at (0.5, 0) with yaw pi/4; the laser 0.5 m ahead of it
+        r = 0.5 / math.sqrt(2)
+        assert poses[0] == pytest.approx((0.5 + r, r, math.pi / 4))
+        assert node.fixed_frame("laser") == "map"  # the tf tree's root
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_node_poses_from_odometry_and_extrinsics(ros):
+    from nav_msgs.msg import Odometry
+
+    from evgrid.ros.convert import seconds_to_time
+
+    node = _node(ros, odom_topic="/t_odom")
+    sets = _capture_sets(node)
+    try:
+        for stamp, x in ((0.0, 0.0), (1.0, 2.0)):
+            odom = Odometry()
+            odom.header.stamp = seconds_to_time(stamp)
+            odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+            odom.pose.pose.position.x = x
+            odom.pose.pose.orientation.w = 1.0
+            node._on_odom(odom)
+        node._on_sensor(0, _scan_msg(0.25))
+        node._on_sensor(1, _scan_msg(0.26))
+        (members, poses), = sets
+        # each scan at its own stamp: the robot's x is 2 m/s * 0.25 s = 0.5 for the front scan
+        # (+0.2 m ahead) and 2 * 0.26 = 0.52 for the rear one (0.2 m behind, turned by pi)
+        assert poses[0] == pytest.approx((0.7, 0.0, 0.0))
+        assert poses[1] == pytest.approx((0.32, 0.0, 3.14159))
+        assert node.fixed_frame() == "odom"
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_node_refuses_unplaced_sensors(ros):
+    from evgrid.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="no extrinsic"):
+        _node(ros, sensors=["/a", "/b"], use_tf=False)
+    with pytest.raises(ParameterError, match="sensor_types"):
+        _node(ros, sensor_types=["LaserScan", "Sonar"])
+
+
+# ---------------------------------------------------------------------------------------------
+# the live node on the two-laser recording
+# ---------------------------------------------------------------------------------------------
+
+
+class _Listener:
+    """Subscribes to the node's outputs and keeps them with their receive times."""
+
+    def __init__(self, ros):
+        from nav_msgs.msg import OccupancyGrid
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+        from visualization_msgs.msg import MarkerArray
+
+        from evgrid.ros.convert import time_to_seconds
+
+        self.node = ros.rclpy.create_node("evgrid_test_listener", context=ros.context)
+        self.grids: dict[str, list] = {t: [] for t in (
+            "/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free")}
+        self.markers: list = []
+        self.status: list = []
+        self.sent: list = []
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+
+        def on_grid(topic):
+            def callback(msg):
+                now = time.monotonic()
+                data = np.frombuffer(msg.data, np.int8).reshape(msg.info.height, msg.info.width)
+                self.grids[topic].append((round(time_to_seconds(msg.header.stamp), 6), now,
+                                          data.copy(), msg.info))
+            return callback
+
+        self.subs = [self.node.create_subscription(OccupancyGrid, t, on_grid(t), qos)
+                     for t in self.grids]
+        self.subs.append(self.node.create_subscription(
+            MarkerArray, "/evgrid/objects",
+            lambda m: self.markers.append(
+                (round(time_to_seconds(m.markers[0].header.stamp), 6),
+                 [(m_.text, m_.pose.position.x, m_.pose.position.y) for m_ in m.markers[1:]])),
+            qos))
+        self.subs.append(self.node.create_subscription(
+            String, "/evgrid/status", lambda m: self.status.append(json.loads(m.data)), qos))
+        self.executor = SingleThreadedExecutor(context=ros.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def on_publish(self, topic, msg, sent):
+        from evgrid.ros.convert import time_to_seconds
+
+        self.sent.append((topic, round(time_to_seconds(msg.header.stamp), 6), sent))
+
+    def connected(self) -> bool:
+        return all(s.get_publisher_count() > 0 for s in self.subs)
+
+    def reset(self):
+        for v in self.grids.values():
+            v.clear()
+        self.markers.clear()
+        self.sent.clear()
+
+    def wait_quiet(self, expected: int, timeout: float = 10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if min(len(v) for v in self.grids.values()) >= expected and \
+                    len(self.markers) >= expected:
+                break
+            time.sleep(0.05)
+        time.sleep(0.3)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def _latencies(listener, tolerance=0.05):
+    """Per output: receive time of /evgrid/state minus the send time of its clock (front) scan,
+    and minus the send time of the later of the pair (when the set was complete)."""
+    from evgrid.pipeline import synchronise
+
+    sent = {(t, s): when for t, s, when in listener.sent}
+    front = sorted({s for t, s, _ in listener.sent if t == "/front_scan"})
+    rear = sorted({s for t, s, _ in listener.sent if t == "/rear_scan"})
+    partner = {}
+    for i, j in synchronise([front, rear], tolerance=tolerance):
+        partner[front[i]] = rear[j] if j >= 0 else None
+    from_clock, from_complete = [], []
+    for stamp, received, _, _ in listener.grids["/evgrid/state"]:
+        if ("/front_scan", stamp) not in sent:
+            continue
+        t_front = sent[("/front_scan", stamp)]
+        t_rear = sent.get(("/rear_scan", partner.get(stamp)), t_front)
+        from_clock.append(received - t_front)
+        from_complete.append(received - max(t_front, t_rear))
+    return np.asarray(from_clock) * 1e3, np.asarray(from_complete) * 1e3
+
+
+def _run_reference(shared_data, out: Path) -> dict:
+    """``evgrid run`` on the first LIVE_SECONDS of the recording: its bag and objects.csv."""
+    import csv
+
+    from evgrid.cli import main
+    from evgrid.io.bag import Recording
+
+    code = main(["run", str(shared_data / BAG), "--sensor", FRONT, "--sensor", REAR,
+                 "--duration", str(LIVE_SECONDS), "--out", str(out), "--gif-frames", "2"])
+    assert code == 0
+    grids: dict[str, dict] = {}
+    with Recording(out / "evgrid.bag") as rec:
+        for topic in ("/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free"):
+            grids[topic] = {round(r.stamp, 6): r for r in rec.read(topic)}
+    objects: dict[float, list] = {}
+    state_stamps = np.array(sorted(grids["/evgrid/state"]))
+    with open(out / "objects.csv", newline="") as handle:
+        for row in csv.DictReader(handle):  # objects.csv has the stamps to 1 ns, as text
+            key = state_stamps[np.argmin(np.abs(state_stamps - float(row["stamp"])))]
+            objects.setdefault(float(key), []).append(
+                (f"{row['kind']} {row['cells']}", float(row["x"]), float(row["y"])))
+    return {"grids": grids, "objects": objects}
+
+
+def _compare(listener, reference, *, until: float = math.inf) -> tuple[int, list]:
+    """Compare the node's outputs stamped before ``until`` with the reference's on the same stamp.
+
+    Returns how many steps were compared and the (topic, stamp) of those that differ. Stamps
+    match within 1 us: evgrid keeps stamps as float seconds, whose resolution near 1.48e9 s is
+    0.24 us, and the node publishes its input's exact header stamp."""
+    ref_stamps = np.array(sorted(reference["grids"]["/evgrid/state"]))
+
+    def match(stamp):
+        i = int(np.argmin(np.abs(ref_stamps - stamp)))
+        return float(ref_stamps[i]) if abs(ref_stamps[i] - stamp) < 1e-6 else None
+
+    compared, differ = 0, []
+    for topic, received in listener.grids.items():
+        for stamp, _, data, info in received:
+            key = match(stamp)
+            if key is None or stamp >= until:
+                continue
+            ref = reference["grids"][topic][key]
+            same = ((info.height, info.width) == ref.geometry.shape
+                    and info.resolution == pytest.approx(ref.geometry.resolution)
+                    and (info.origin.position.x, info.origin.position.y)
+                    == pytest.approx(ref.geometry.origin)
+                    and np.array_equal(data, ref.data))
+            if not same:
+                differ.append((topic, stamp, int((data != ref.data).sum())))
+            compared += topic == "/evgrid/state"
+    for stamp, objects in listener.markers:
+        key = match(stamp)
+        if key is None or stamp >= until:
+            continue
+        expected = sorted(reference["objects"].get(key, []))
+        got = sorted((text, round(x, 4), round(y, 4)) for text, x, y in objects)
+        if [g[0] for g in got] != [e[0] for e in expected] or not np.allclose(
+                np.reshape([g[1:] for g in got], (-1, 2)),
+                np.reshape([e[1:] for e in expected], (-1, 2)), atol=1e-3):
+            differ.append(("/evgrid/objects", stamp, got, expected))
+    return compared, differ
+
+
+def _first_missing(listener) -> float:
+    """The stamp of the first clock scan sent whose step never came out (a dropped set)."""
+    out = {stamp for stamp, *_ in listener.grids["/evgrid/state"]}
+    missing = [s for t, s, _ in listener.sent if t == "/front_scan" and s not in out]
+    return min(missing) if missing else math.inf
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
+    from evgrid.ros.replay import BagPlayer
+
+    log = tmp_path / "node.err"
+    with open(log, "w") as err:  # the node starts (a few seconds) while evgrid run runs
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "evgrid.ros", "--ros-args", "--params-file", str(PARAMS_FILE)],
+            env=ros.env, stdout=subprocess.PIPE, stderr=err, text=True,
+        )
+    try:
+        reference = _run_reference(shared_data, tmp_path / "run")
+    except BaseException:
+        proc.kill()
+        proc.communicate()
+        raise
+    n_reference = len(reference["grids"]["/evgrid/state"])
+    listener = _Listener(ros)
+    player_node = ros.rclpy.create_node("evgrid_test_player", context=ros.context)
+    results = {}
+    try:
+        first = BagPlayer(player_node, shared_data / BAG, duration=LIVE_SECONDS, rate=1.0)
+        assert first.wait_for_subscribers(60.0), log.read_text()
+        deadline = time.monotonic() + 30.0
+        while not listener.connected() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert listener.connected(), log.read_text()
+        time.sleep(0.5)
+        for name, player in (("1x", first),
+                             ("4x", BagPlayer(player_node, shared_data / BAG, rate=4.0))):
+            listener.reset()
+            before = listener.status[-1] if listener.status else None
+            stats = player.play(on_publish=listener.on_publish)
+            n_front = stats.published["/front_scan"]
+            listener.wait_quiet(n_front)
+            status = listener.status[-1]
+            from_clock, from_complete = _latencies(listener)
+            dropped = status["dropped"] - (before["dropped"] if before else 0)
+            results[name] = {
+                "front_scans": n_front, "outputs": len(listener.grids["/evgrid/state"]),
+                "markers": len(listener.markers), "dropped": dropped,
+                "latency_ms_from_clock_scan": np.percentile(from_clock, [50, 95, 100]).round(1),
+                "latency_ms_from_complete_set": np.percentile(from_complete, [50, 95, 100])
+                .round(1),
+                "node_latency_ms": status["latency_ms"], "player_max_lag_ms":
+                round(1e3 * stats.max_lag, 1),
+            }
+            until = _first_missing(listener)
+            results[name]["compared"], results[name]["differ"] = _compare(
+                listener, reference, until=until)
+            results[name]["first_missing"] = until
+        print(json.dumps({k: {kk: (vv.tolist() if isinstance(vv, np.ndarray) else vv)
+                               for kk, vv in v.items()} for k, v in results.items()}, indent=1))
+    finally:
+        player_node.destroy_node()
+        listener.close()
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    summary = json.loads(out.strip().splitlines()[-1])["evgrid_ros"]
+    print("node:", summary)
+    one = results["1x"]
+    # At the recording's rate the node keeps up: every front scan gives one step, none dropped,
+    # and each step equals evgrid run's on the same stamps (grids cell for cell, objects).
+    assert one["dropped"] == 0
+    assert one["outputs"] == one["front_scans"] == one["markers"]
+    assert one["differ"] == []
+    assert one["compared"] >= n_reference - 2  # the replay window and --duration may differ by
+    # a scan at the end
+    assert one["latency_ms_from_complete_set"][1] < 100.0  # p95 below one scan period (100 ms)
+    four = results["4x"]
+    # At 4x every set is either published or counted as dropped, never queued: the outputs plus
+    # the drops are the sets of that pass, and the latency stays below a scan period there too.
+    assert four["outputs"] + four["dropped"] == four["front_scans"]
+    assert four["latency_ms_from_complete_set"][1] < 100.0
+    # Up to the first dropped set (if any) the steps equal evgrid run's too.
+    assert four["differ"] == []
+    if four["dropped"] == 0:
+        assert four["compared"] >= n_reference - 2
+    assert summary["malformed"] == 0 and summary["failed"] == 0 and summary["resets"] == 1
+
+
+def test_example_files_match_the_node():
+    yaml = pytest.importorskip("yaml")  # PyYAML comes with the ros extra
+    from evgrid.cli.run import parse_sensor
+
+    params = yaml.safe_load(PARAMS_FILE.read_text())["evgrid"]["ros__parameters"]
+    names = set(params)
+    # the parameter names are the node's (PARAMETERS in evgrid/ros/node.py, read as text so
+    # that this test needs no rclpy)
+    source = (REPO / "src" / "evgrid" / "ros" / "node.py").read_text()
+    assert all(f'    "{name}": (' in source for name in names), names
+    specs = [parse_sensor(s) for s in params["sensors"]]
+    assert [s.extrinsic for s in specs] == [parse_sensor(FRONT).extrinsic,
+                                            parse_sensor(REAR).extrinsic]
+    rviz = yaml.safe_load((REPO / "examples" / "ros" / "evgrid.rviz").read_text())
+    topics = {d["Topic"]["Value"] for d in rviz["Visualization Manager"]["Displays"]
+              if d.get("Enabled") and "Topic" in d}
+    assert topics == {"/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free",
+                      "/evgrid/objects"}
+    assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == params["fixed_frame"]
