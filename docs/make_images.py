@@ -6,7 +6,10 @@ Writes into ``docs/images/``:
   (laser grid, camera grid, the conflict-pair result, the ground truth);
 * ``crossing.png``: one frame of ``evgrid demo --scenario crossing``;
 * ``conflict_pairs_paper.png``: the conflict pairs of cells 1-4 and the evolution of every
-  scored event in the paper scenario.
+  scored event in the paper scenario;
+* ``classes.png``: two frames of ``evgrid demo --scenario classes`` (laser grid, camera labels,
+  the paper's agreement, the coarse one, the ground truth): all three classes moving, and a step
+  where the camera calls the standing visitor a robot.
 """
 
 from __future__ import annotations
@@ -86,8 +89,47 @@ def crossing(step: int = 14) -> None:
     )
 
 
+def class_panels(record, palette):
+    res = record.result
+    coarse = record.detections["conflict_pair_coarse"]
+    out = [
+        viz.occupancy_rgb(g) if lab is None else viz.labels_rgb(lab, palette)
+        for g, lab in zip(record.sim.grids, record.sim.labels)
+    ]
+    return out + [
+        viz.state_rgb(res.state, res.dynamic, palette),
+        viz.state_rgb(coarse.state, coarse.element >= 0, palette),
+        viz.truth_rgb(record.sim.truth, palette),
+    ]
+
+
+def classes(steps=(14, 33)) -> None:
+    sc = sim.scenario("classes")
+    palette = viz.class_palette(sc.frame)
+    keep = {}
+
+    def on_step(record):
+        if record.sim.index in steps:
+            keep[record.sim.index] = class_panels(record, palette)
+
+    evaluate(sc, steps=max(steps) + 1, on_step=on_step)
+    names = ("laser (occupied)", "camera labels", "conflict_pair", "conflict_pair_coarse", "truth")
+    notes = {14: "all classes moving", 33: "camera calls the visitor a robot"}
+    viz.save_panels(
+        OUT / "classes.png",
+        [keep[k] for k in steps],
+        [[f"{k}: {n}" for n in names] for k in steps],
+        viz.view_of(sc),
+        title="classes: steps " + "; ".join(f"{k} ({notes.get(k, '')})" for k in steps),
+        legend=palette.legend(),
+        label_panels=(2, 3, 4),
+        panel_inches=2.8,
+    )
+
+
 if __name__ == "__main__":
     OUT.mkdir(parents=True, exist_ok=True)
     fig2()
     crossing()
-    print(f"wrote {OUT}/paper_fig2.png, crossing.png, conflict_pairs_paper.png")
+    classes()
+    print(f"wrote {OUT}/paper_fig2.png, crossing.png, conflict_pairs_paper.png, classes.png")

@@ -142,3 +142,41 @@ def test_scan_mode_costs_the_literal_step3_recall():
     paper = ev.scores["conflict_pair"].cells["recently_occupied"]
     liu = ev.scores["liu"].cells["recently_occupied"]
     assert liu.recall > paper.recall
+
+
+def test_methods_for_frames_of_several_classes():
+    frame = sim.CLASS_FRAME
+    assert baselines.methods_for(evgrid.BINARY) == baselines.METHODS
+    assert baselines.methods_for(frame) == baselines.CLASS_METHODS
+    assert baselines.CLASS_METHODS[:2] == ("conflict_pair", "conflict_pair_coarse")
+    assert "derived_thresholds" not in baselines.CLASS_METHODS  # the n > 2 default already
+    runner = baselines.MethodRunner(frame=frame)
+    assert [m.name for m in runner.methods] == list(baselines.CLASS_METHODS)
+    assert runner.detector("conflict_pair_coarse").params.agreement == "coarse"
+    assert runner.detector("conflict_pair").thresholds == evgrid.derive_thresholds(0.2, 4)
+
+
+def test_laser_union_and_camera_human_per_method():
+    """A person enters a free cell: the laser says "occupied" (the union), the camera "human"."""
+    frame = sim.CLASS_FRAME
+    from evgrid.sensors import labels_to_masses, occupancy_to_masses
+
+    def inputs(occupancy, label):
+        return [
+            occupancy_to_masses(np.array([[occupancy]], np.int8), 0.05, frame=frame),
+            labels_to_masses(np.array([[label]]), 0.05, frame=frame),
+        ]
+
+    runner = baselines.MethodRunner(frame=frame)
+    runner.step(inputs(F, 0))
+    out = runner.step(inputs(OC, 1))
+    got = {name: (int(d.state[0, 0]), int(d.element[0, 0])) for name, d in out.items()}
+    # the paper's agreement: DifBetP(union, {human}) = 0.633 > eta_2 = 3/8, the cell is unknown;
+    # Liu's step 3 does not change that (the perception pair decides it)
+    assert got["conflict_pair"] == (-1, -1) and got["liu"] == (-1, -1)
+    # measured on {free, obstacle} the sensors agree: recently human
+    assert got["conflict_pair_coarse"] == (1, 1)
+    # Moras-style: the empty set's evolution and the perception's largest singleton: human
+    assert got["empty_set_only"] == (1, 1)
+    # the explicit rule needs every sensor above 0.5 on one class: the laser has no class
+    assert got["two_conditions"] == (-1, -1)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from PIL import Image
 
-from evgrid import baselines
+from evgrid import baselines, viz
 from evgrid.cli import main
 
 
@@ -63,3 +64,31 @@ def test_demo_bad_arguments_are_one_line_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["demo", "--scenario", "nope"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_demo_classes_reports_per_class_metrics(tmp_path, capsys):
+    out = tmp_path / "classes"
+    assert main(["demo", "--scenario", "classes", "--out", str(out), "--steps", "6"]) == 0
+    assert len(list((out / "frames").glob("frame_*.png"))) == 6
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scenario"] == "classes" and metrics["steps"] == 6
+    assert metrics["frame"] == ["free", "human", "robot", "other"]
+    assert metrics["classifiers"]["camera"]["confusion"][0] == [0.9, 0.04, 0.06]
+    assert list(metrics["methods"]) == list(baselines.CLASS_METHODS)
+    for name, scores in metrics["methods"].items():
+        for kind in ("recently_occupied", "recently_free"):  # the issue-3 contract keys stay
+            assert set(scores[kind]) >= {"precision", "recall", "f1"}
+        assert list(scores["per_class"]) == ["human", "robot", "other", "free"]
+        for v in scores["per_class"].values():
+            assert set(v) >= {"precision", "recall", "f1", "tp", "fp", "fn"}
+        # "free" per class is recently free against "left"
+        assert scores["per_class"]["free"] == scores["recently_free"]
+    coarse = metrics["methods"]["conflict_pair_coarse"]["per_class"]
+    assert sum(coarse[c]["tp"] for c in ("human", "robot", "other")) > 0
+    paper = metrics["methods"]["conflict_pair"]["per_class"]
+    assert all(paper[c]["tp"] == 0 for c in ("human", "robot", "other"))
+    table = capsys.readouterr().out
+    assert "conflict_pair_coarse" in table and "per class" in table and "robot" in table
+    # one colour per class in the frames: the coarse result shows recently human somewhere
+    pixels = np.asarray(Image.open(out / "frames" / "frame_005.png").convert("RGB"))
+    assert (pixels == viz.CLASS_RECENT["human"]).all(axis=-1).any()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from evgrid import metrics
-from evgrid.errors import GeometryError
+from evgrid.errors import GeometryError, ParameterError
 
 
 def masks(*rows):
@@ -101,3 +101,33 @@ def test_object_counts_resolution_scored_and_min_cells():
     s = metrics.object_counts(predicted, truth, resolution=0.15, radius=0.2, min_cells=2)
     assert (s.tp, s.fp, s.fn) == (0, 0, 1)  # a one-cell cluster is no detection
     assert metrics.object_scores(predicted, truth, resolution=0.15)["precision"] == 1.0
+
+
+def test_class_counts_by_hand():
+    # elements: 0 free, 1 human, 2 robot. Row 0: a person entered cells 0-1 (flagged human,
+    # robot), a robot entered cell 2 (not flagged), cell 3 was left and is flagged free.
+    # Row 1: a false "recently human" at (1, 0), and (1, 3) outside the scored row.
+    predicted = np.array([[1, 2, -1, 0], [1, -1, -1, 2]])
+    truth = np.array([[1, 1, 2, 0], [-1, -1, -1, 2]])
+    c = metrics.class_counts(predicted, truth, ("free", "human", "robot"))
+    assert [(k, s.tp, s.fp, s.fn) for k, s in c.items()] == [
+        ("free", 1, 0, 0),
+        ("human", 1, 1, 1),  # tp (0,0); fp (1,0); fn (0,1), flagged as the wrong class
+        ("robot", 1, 1, 1),  # tp (1,3); fp (0,1); fn (0,2)
+    ]
+    assert c["human"].precision == pytest.approx(0.5) and c["robot"].f1 == pytest.approx(0.5)
+    scored = masks("xxxx", "xxx.")
+    c = metrics.class_counts(predicted, truth, ("free", "human", "robot"), scored)
+    assert (c["robot"].tp, c["robot"].fp, c["robot"].fn) == (0, 1, 1)
+    # the class-blind score counts a person's cell flagged "robot" as a hit
+    blind = metrics.cell_counts(predicted > 0, truth > 0)
+    assert (blind.tp, blind.fp, blind.fn) == (3, 1, 1)
+
+
+def test_class_counts_refuses_bad_grids():
+    with pytest.raises(GeometryError):
+        metrics.class_counts(np.zeros((2, 2), int), np.zeros((2, 3), int), ("free",))
+    with pytest.raises(ParameterError, match="integers"):
+        metrics.class_counts(np.zeros((2, 2), bool), np.zeros((2, 2), int), ("free",))
+    with pytest.raises(GeometryError, match="scored"):
+        metrics.class_counts(np.zeros((2, 2), int), np.zeros((2, 2), int), ("free",), np.ones(3))

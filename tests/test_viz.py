@@ -120,3 +120,34 @@ def test_only_viz_imports_matplotlib():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_class_palette_colours_are_distinct_and_documented():
+    frame = sim.CLASS_FRAME
+    palette = viz.class_palette(frame)
+    colours = [palette.unknown, *palette.elements, *palette.recent, viz.ROBOT]
+    assert len(set(colours)) == len(colours)
+    # "other" keeps the paper's occupied pair, free the binary pair
+    assert palette.elements[3] == viz.OCCUPIED and palette.recent[3] == viz.RECENTLY_OCCUPIED
+    assert palette.elements[0] == viz.FREE and palette.recent[0] == viz.RECENTLY_FREE
+    assert palette.elements[1] == viz.CLASS_COLORS["human"] == (170, 30, 30)
+    assert palette.recent[2] == viz.CLASS_RECENT["robot"] == (60, 225, 60)
+    labels = viz.labels_rgb(np.array([[-1, 0, 1, 2, 3]], np.int8), palette)
+    assert [tuple(c) for c in labels[0]] == [palette.unknown, *palette.elements]
+
+
+def test_truth_rgb_by_class():
+    palette = viz.class_palette(sim.CLASS_FRAME)
+    static = np.array([[True, False, False, False, False, False]])
+    before = [np.zeros((1, 6), bool), np.array([[0, 0, 0, 1, 1, 0]], bool)]  # robot, person
+    now = [np.array([[0, 1, 0, 0, 0, 0]], bool), np.array([[0, 0, 0, 0, 1, 1]], bool)]
+    truth = sim.ground_truth(static, now, before, kinds=("robot", "human"))
+    colours = [tuple(c) for c in viz.truth_rgb(truth, palette)[0]]
+    assert colours == [
+        viz.OCCUPIED,  # static: "other"
+        viz.CLASS_RECENT["robot"],  # the robot has just entered
+        viz.FREE,
+        viz.RECENTLY_FREE,  # the person left it
+        viz.CLASS_COLORS["human"],  # still the person
+        viz.CLASS_RECENT["human"],  # the person has just entered
+    ]

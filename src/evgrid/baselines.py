@@ -11,7 +11,17 @@ method                what flags a cell as recently D
 ``liu``               Algorithm 1 with step 3 read as Liu (2006): ``temporal_conflict="liu"``
 ``derived_thresholds`` Algorithm 1 with :func:`~evgrid.thresholds.derive_thresholds` instead of the
                       printed values
+``conflict_pair_coarse`` Algorithm 1 with ``agreement="coarse"``: the sensors' agreement (eq. 7)
+                      measured on ``{free, obstacle}``, for frames with several obstacle classes
 ===================== ===========================================================================
+
+**Frames of n elements.** :data:`METHODS` are the binary frame's five. For a frame with several
+obstacle classes (``{free, human, robot, other}``) :func:`methods_for` gives
+:data:`CLASS_METHODS`: the paper's agreement and the coarse one side by side, and the baselines
+that keep a meaning there: ``empty_set_only`` (its D is the perception's largest singleton),
+``two_conditions`` (every (D, E) clause of :func:`evgrid.conditions.two_conditions`) and ``liu``.
+``derived_thresholds`` is left out: beyond the binary frame the detector's default thresholds
+*are* :func:`~evgrid.thresholds.derive_thresholds`, so it would repeat ``conflict_pair``.
 
 A method is a detector configuration (a :class:`~evgrid.DetectorParams` derived from the base
 parameters) plus a read-out of its step result. Methods that share a configuration share one
@@ -37,12 +47,14 @@ from evgrid.sensors import occupancy_to_masses
 from evgrid.thresholds import Thresholds, derive_thresholds
 
 __all__ = [
+    "CLASS_METHODS",
     "METHODS",
     "Detection",
     "Method",
     "MethodRunner",
     "empty_set_only",
     "method",
+    "methods_for",
     "two_conditions",
 ]
 
@@ -103,6 +115,10 @@ def _derived(base: DetectorParams, frame: Frame) -> DetectorParams:
     return dataclasses.replace(base, thresholds=derive_thresholds(base.alpha_pred, frame.n))
 
 
+def _coarse(base: DetectorParams, frame: Frame) -> DetectorParams:
+    return dataclasses.replace(base, agreement="coarse")
+
+
 _METHODS = {
     m.name: m
     for m in (
@@ -116,17 +132,43 @@ _METHODS = {
             "detector",
             "derive_thresholds() instead of the printed ones",
         ),
+        Method(
+            "conflict_pair_coarse",
+            _coarse,
+            "detector",
+            "agreement measured on {free, obstacle}: a laser's union agrees with a class",
+        ),
     )
 }
 
-#: The five methods, the paper's first.
-METHODS = tuple(_METHODS)
+#: The binary frame's five methods, the paper's first.
+METHODS = (
+    "conflict_pair",
+    "empty_set_only",
+    "two_conditions",
+    "liu",
+    "derived_thresholds",
+)
+
+#: The methods scored on frames with several obstacle classes (see the module docstring).
+CLASS_METHODS = (
+    "conflict_pair",
+    "conflict_pair_coarse",
+    "empty_set_only",
+    "two_conditions",
+    "liu",
+)
+
+
+def methods_for(frame: Frame) -> tuple[str, ...]:
+    """:data:`METHODS` for the binary frame (2 elements), :data:`CLASS_METHODS` beyond it."""
+    return METHODS if frame.n == 2 else CLASS_METHODS
 
 
 def method(name: str) -> Method:
-    """The :class:`Method` called ``name`` (one of :data:`METHODS`)."""
+    """The :class:`Method` called ``name`` (one of :data:`METHODS` or :data:`CLASS_METHODS`)."""
     if name not in _METHODS:
-        raise ParameterError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+        raise ParameterError(f"unknown method {name!r}; choose from {', '.join(_METHODS)}")
     return _METHODS[name]
 
 
@@ -217,8 +259,8 @@ class MethodRunner:
 
     Parameters
     ----------
-    methods : sequence of str
-        Names from :data:`METHODS` (default: all five).
+    methods : sequence of str, optional
+        Method names (default: :func:`methods_for` the frame).
     params : DetectorParams, optional
         The base parameters (the paper's by default); each method derives its own from them.
     frame : Frame
@@ -242,7 +284,7 @@ class MethodRunner:
 
     def __init__(
         self,
-        methods: Sequence[str] = METHODS,
+        methods: Sequence[str] | None = None,
         *,
         params: DetectorParams | None = None,
         frame: Frame = BINARY,
@@ -251,6 +293,8 @@ class MethodRunner:
         self.params = DetectorParams() if params is None else params
         self.frame = frame
         self.occupied = occupied
+        if methods is None:
+            methods = methods_for(frame)
         self.methods = tuple(method(name) for name in methods)
         if not self.methods:
             raise ParameterError("MethodRunner needs at least one method")

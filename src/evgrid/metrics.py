@@ -20,6 +20,15 @@ inside every sensor's horizontal field of view and range limits
 
 Passing ``scored=None`` scores every cell.
 
+**Per class.** With a frame of several obstacle classes (``{free, human, robot, other}``) each
+element ``k`` is scored on its own (:func:`class_counts`): a cell flagged "recently k" is a true
+positive when the ground truth says it has just become k (an agent of class k covers it now and
+none did before, :meth:`evgrid.sim.GroundTruth.entered_by`; for "free": left), a false positive
+otherwise, and a cell that has just become k but is not flagged
+"recently k" is a false negative. A person's cell flagged "recently robot" is so a false positive
+of "robot" *and* a false negative of "human", while the class-blind ``recently_occupied`` score
+counts it as a hit.
+
 **Object level.** The dynamic cells of one kind are clustered into 8-connected components
 (:func:`evgrid.objects.find_objects`); the ground-truth objects are the agents, each represented by
 the centroid of the cells it entered (or left) in the scored region. A detection and an object
@@ -44,7 +53,14 @@ from scipy.optimize import linear_sum_assignment
 from evgrid.errors import GeometryError, ParameterError
 from evgrid.objects import find_objects
 
-__all__ = ["Scores", "cell_counts", "cell_scores", "object_counts", "object_scores"]
+__all__ = [
+    "Scores",
+    "cell_counts",
+    "cell_scores",
+    "class_counts",
+    "object_counts",
+    "object_scores",
+]
 
 
 @dataclass(frozen=True)
@@ -142,6 +158,63 @@ def cell_counts(predicted, truth, scored=None) -> Scores:
 def cell_scores(predicted, truth, scored=None) -> dict[str, float | int | None]:
     """:func:`cell_counts` as a dict of precision, recall, F1 and the counts."""
     return cell_counts(predicted, truth, scored).as_dict()
+
+
+def class_counts(predicted, truth, elements, scored=None) -> dict[str, Scores]:
+    """Cell-level counts per frame element: "recently k" flags against cells that became k.
+
+    Parameters
+    ----------
+    predicted : (..., H, W) array_like of int
+        The element each dynamic cell has just become, -1 where not dynamic
+        (:attr:`evgrid.baselines.Detection.element`).
+    truth : (..., H, W) array_like of int
+        The element each event cell has just become, -1 elsewhere
+        (:meth:`evgrid.sim.GroundTruth.event_elements`).
+    elements : sequence of str
+        Element names; index ``k`` names element ``k``.
+    scored : (H, W) or (..., H, W) array_like of bool, optional
+        Cells that count (broadcast); all cells when None.
+
+    Returns
+    -------
+    dict of str to Scores
+        One entry per element, in ``elements`` order.
+
+    Examples
+    --------
+    >>> p = np.array([[1, 2, -1, 0]]); t = np.array([[1, 1, 2, 0]])
+    >>> c = class_counts(p, t, ("free", "human", "robot"))
+    >>> [(k, s.tp, s.fp, s.fn) for k, s in c.items()]
+    [('free', 1, 0, 0), ('human', 1, 0, 1), ('robot', 0, 1, 1)]
+    """
+    p = np.asarray(predicted)
+    t = np.asarray(truth)
+    if p.shape != t.shape:
+        raise GeometryError(f"predicted elements have shape {p.shape}, truth {t.shape}")
+    if p.dtype.kind not in "iu" or t.dtype.kind not in "iu":
+        raise ParameterError(
+            f"element grids must hold integers (-1 none, k an element), got {p.dtype}, {t.dtype}"
+        )
+    if scored is not None:
+        s = np.asarray(scored, dtype=bool)
+        try:
+            np.broadcast_shapes(s.shape, p.shape)
+        except ValueError:
+            raise GeometryError(
+                f"scored mask of shape {s.shape} does not fit grids of shape {p.shape}"
+            ) from None
+        p = np.where(s, p, -1)
+        t = np.where(s, t, -1)
+    out = {}
+    for k, name in enumerate(elements):
+        pk, tk = p == k, t == k
+        out[name] = Scores(
+            int(np.count_nonzero(pk & tk)),
+            int(np.count_nonzero(pk & ~tk)),
+            int(np.count_nonzero(~pk & tk)),
+        )
+    return out
 
 
 def _centroids(labels: np.ndarray, resolution: float) -> np.ndarray:

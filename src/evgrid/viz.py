@@ -20,6 +20,25 @@ Colours are per frame element (:class:`Palette`): a frame with several obstacle 
 class its own colour and its own "recently" colour. Ground truth uses the same code: free black,
 static objects purple, moving objects light purple, cells just entered cyan, just left orange.
 Grids are drawn with rows growing upwards (y up, x to the right), as rviz shows a map.
+
+The frame ``{free, human, robot, other}`` (:func:`class_palette`, :data:`CLASS_COLORS`,
+:data:`CLASS_RECENT`) keeps the paper's pair for "other" (walls and furniture are "other", so a
+map looks as in the binary pictures) and gives the two new classes a dark colour when decided and
+a bright one when recent, each far from the others' and from the robot's yellow marker:
+
+===========  =======================  =================================
+element      decided                  recently
+===========  =======================  =================================
+free         black (0, 0, 0)          orange (255, 140, 0)
+human        dark red (170, 30, 30)   pink (255, 70, 190)
+robot        blue (40, 80, 210)       green (60, 225, 60)
+other        purple (128, 0, 128)     cyan (0, 255, 255)
+===========  =======================  =================================
+
+Class-aware ground truth (:func:`truth_rgb` with such a palette) draws each moving agent in its
+class's decided colour (a pushed cart is "other", purple like the furniture), the cells that have
+just become a class in its "recently" colour, and the cells just left in orange, so that one
+legend reads both the result and the truth.
 """
 
 from __future__ import annotations
@@ -38,9 +57,13 @@ from evgrid.belief import BINARY, Frame
 from evgrid.errors import GeometryError, ParameterError
 
 __all__ = [
+    "CLASS_COLORS",
+    "CLASS_RECENT",
     "FrameRenderer",
     "Palette",
     "View",
+    "class_palette",
+    "labels_rgb",
     "occupancy_rgb",
     "plot_conflict_pairs",
     "save_gif",
@@ -61,6 +84,21 @@ RECENTLY_OCCUPIED: RGB = (0, 255, 255)
 RECENTLY_FREE: RGB = (255, 140, 0)
 MOVING: RGB = (205, 150, 235)
 ROBOT: RGB = (255, 215, 0)
+
+#: Decided colours of the ``{free, human, robot, other}`` frame's elements.
+CLASS_COLORS: dict[str, RGB] = {
+    "free": FREE,
+    "human": (170, 30, 30),
+    "robot": (40, 80, 210),
+    "other": OCCUPIED,
+}
+#: "Recently" colours of the same elements.
+CLASS_RECENT: dict[str, RGB] = {
+    "free": RECENTLY_FREE,
+    "human": (255, 70, 190),
+    "robot": (60, 225, 60),
+    "other": RECENTLY_OCCUPIED,
+}
 
 
 @dataclass(frozen=True)
@@ -156,6 +194,33 @@ def state_rgb(state, dynamic, palette: Palette | None = None) -> np.ndarray:
     return table[index]
 
 
+def class_palette(frame: Frame) -> Palette:
+    """The palette of a frame with obstacle classes: :data:`CLASS_COLORS`, :data:`CLASS_RECENT`.
+
+    Elements not named there fall back as :meth:`Palette.for_frame` says.
+    """
+    return Palette.for_frame(frame, CLASS_COLORS, CLASS_RECENT)
+
+
+def labels_rgb(labels, palette: Palette) -> np.ndarray:
+    """A label grid (a classifying sensor's) as an image: -1 grey, element ``k`` its colour.
+
+    Parameters
+    ----------
+    labels : (H, W) array_like of int
+        -1 unknown, else a frame element index.
+    palette : Palette
+
+    Returns
+    -------
+    (H, W, 3) ndarray of uint8
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 2:
+        raise GeometryError(f"a label grid must be (H, W), got shape {labels.shape}")
+    return state_rgb(labels, np.zeros(labels.shape, dtype=bool), palette)
+
+
 def occupancy_rgb(grid) -> np.ndarray:
     """A sensor grid (OccupancyGrid values) as an image: -1 grey, 0 black, 100 purple, blends.
 
@@ -176,19 +241,37 @@ def occupancy_rgb(grid) -> np.ndarray:
     return np.rint(rgb).astype(np.uint8)
 
 
-def truth_rgb(truth) -> np.ndarray:
+def truth_rgb(truth, palette: Palette | None = None) -> np.ndarray:
     """Ground truth (:class:`evgrid.sim.GroundTruth`) as an image in the same colour code.
+
+    Parameters
+    ----------
+    truth : evgrid.sim.GroundTruth
+    palette : Palette, optional
+        With a palette of more than two elements (:func:`class_palette`), the agents are drawn
+        by class: each in its class's colour, the cells that have just become a class
+        (:meth:`~evgrid.sim.GroundTruth.entered_by`) in its "recently" colour.
 
     Returns
     -------
     (H, W, 3) ndarray of uint8
-        Free black, static purple, moving light purple, entered cyan, left orange.
+        Binary: free black, static purple, moving light purple, entered cyan, left orange.
     """
     rgb = np.zeros(truth.static.shape + (3,), np.uint8)
     rgb[truth.static] = OCCUPIED
-    rgb[truth.moving] = MOVING
-    rgb[truth.entered] = RECENTLY_OCCUPIED
-    rgb[truth.left] = RECENTLY_FREE
+    if palette is None or len(palette.names) <= 2:
+        rgb[truth.moving] = MOVING
+        rgb[truth.entered] = RECENTLY_OCCUPIED
+        rgb[truth.left] = RECENTLY_FREE
+        return rgb
+    free = palette.names.index("free") if "free" in palette.names else 0
+    for k, name in enumerate(palette.names):
+        if k != free:
+            rgb[truth.moving_by(name)] = palette.elements[k]
+    for k, name in enumerate(palette.names):
+        if k != free:
+            rgb[truth.entered_by(name)] = palette.recent[k]
+    rgb[truth.left] = palette.recent[free]
     return rgb
 
 

@@ -9,6 +9,12 @@ Writes, under ``--out`` (default ``evgrid-out/demo``):
 * ``metrics.json``: per method, cell-level precision / recall / F1 of recently occupied (against
   "entered") and recently free (against "left"), with counts and object-level scores.
 
+``--scenario classes`` runs the frame ``{free, human, robot, other}``: the laser reports only
+occupied, the camera classifies. Its frames show the laser grid, the camera's labels, the paper's
+agreement (``conflict_pair``), the coarse one (``conflict_pair_coarse``) and the ground truth, in
+one colour per class (:mod:`evgrid.viz`); every method of ``metrics.json`` gets a ``per_class``
+block (recently human, robot, other and free), and a per-class table is printed.
+
 Everything is written into a temporary folder beside ``--out`` and moved into place at the end, so
 an interrupted run leaves the previous output as it was.
 """
@@ -41,7 +47,9 @@ def register(subparsers) -> None:
         description=(
             "Simulate a scene with ground truth (default: the paper's experiment, Fig. 2), run the "
             "paper's method and four alternatives on the same laser and camera grids, and write "
-            "frames, a GIF and metrics.json."
+            "frames, a GIF and metrics.json. The 'classes' scenario runs the frame {free, human, "
+            "robot, other} (the laser reports only occupied, the camera classifies) and reports "
+            "per-class metrics."
         ),
     )
     p.add_argument(
@@ -98,6 +106,25 @@ def metrics_table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def class_table(metrics: dict) -> str:
+    """The methods x classes table printed for a frame with obstacle classes ("" without)."""
+    rows = [(name, m["per_class"]) for name, m in metrics["methods"].items() if "per_class" in m]
+    if not rows:
+        return ""
+    lines = [
+        f"{'per class':<20}  {'recently':<9} {'prec':>6} {'recall':>7} {'F1':>6}"
+        f"  {'tp':>5} {'fp':>5} {'fn':>5}"
+    ]
+    for name, classes in rows:
+        for i, (element, v) in enumerate(classes.items()):
+            lines.append(
+                f"{name if i == 0 else '':<20}  {element:<9} {_format(v['precision'])}"
+                f" {_format(v['recall']):>7} {_format(v['f1'])}  {v['tp']:>5} {v['fp']:>5}"
+                f" {v['fn']:>5}"
+            )
+    return "\n".join(lines)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -137,10 +164,30 @@ def run_demo(
         os.chmod(tmp, 0o777 & ~_umask())
         (tmp / "frames").mkdir()
         view = viz.view_of(sc)
-        palette = viz.Palette()
+        classes = sc.frame is not None
+        palette = viz.class_palette(sc.frame) if classes else viz.Palette()
         legend = palette.legend()
-        titles = [["laser grid", "camera grid", "result (conflict_pair)", "ground truth"]]
-        renderer = viz.FrameRenderer(titles, view, legend=legend, label_panels=(2, 3))
+        if classes:
+            titles = [
+                [
+                    *(
+                        f"{sensor.name} labels" if c is not None else f"{sensor.name} (occupied)"
+                        for sensor, c in zip(sc.sensors, sc.classifiers)
+                    ),
+                    "conflict_pair (paper)",
+                    "conflict_pair_coarse",
+                    "ground truth",
+                ]
+            ]
+        else:
+            titles = [["laser grid", "camera grid", "result (conflict_pair)", "ground truth"]]
+        results_at = len(sc.sensors)
+        renderer = viz.FrameRenderer(
+            titles,
+            view,
+            legend=legend,
+            label_panels=tuple(range(results_at, len(titles[0]))),
+        )
         gif_frames: list[np.ndarray] = []
         n_steps = sc.steps if steps is None else steps
         named = {v: k for k, v in sc.key_steps.items()}
@@ -148,12 +195,24 @@ def run_demo(
         def on_step(record) -> None:
             k = record.sim.index
             res = record.result
-            panels = [
-                viz.occupancy_rgb(record.sim.grids[0]),
-                viz.occupancy_rgb(record.sim.grids[1]),
-                viz.state_rgb(res.state, res.dynamic, palette),
-                viz.truth_rgb(record.sim.truth),
-            ]
+            if classes:
+                coarse = record.detections["conflict_pair_coarse"]
+                panels = [
+                    viz.occupancy_rgb(g) if lab is None else viz.labels_rgb(lab, palette)
+                    for g, lab in zip(record.sim.grids, record.sim.labels)
+                ]
+                panels += [
+                    viz.state_rgb(res.state, res.dynamic, palette),
+                    viz.state_rgb(coarse.state, coarse.element >= 0, palette),
+                    viz.truth_rgb(record.sim.truth, palette),
+                ]
+            else:
+                panels = [
+                    viz.occupancy_rgb(record.sim.grids[0]),
+                    viz.occupancy_rgb(record.sim.grids[1]),
+                    viz.state_rgb(res.state, res.dynamic, palette),
+                    viz.truth_rgb(record.sim.truth),
+                ]
             label = f" ({named[k]})" if k in named else ""
             title = (
                 f"{sc.name}: step {k}/{n_steps - 1}{label}, t = {record.sim.time:.1f} s, "
@@ -199,6 +258,9 @@ def run(args: argparse.Namespace) -> int:
         f"seed {metrics['seed']}; scored: {metrics['n_scored_cells']} cells in both sensors' view"
     )
     print(metrics_table(metrics))
+    per_class = class_table(metrics)
+    if per_class:
+        print(per_class)
     print(
         f"wrote {args.out}/frames/*.png, {args.out}/run.gif, {args.out}/conflict_pairs.png, "
         f"{args.out}/metrics.json"

@@ -87,6 +87,10 @@ def register(subparsers) -> None:
                    help="discount rate of every sensor, eq. 5 (default 0.05)")
     p.add_argument("--alpha-pred", type=float, default=0.2,
                    help="discount rate of the prediction, eq. 8 (default 0.2)")
+    p.add_argument("--coverage", choices=("paper", "observed"), default="paper",
+                   help="with several sensors: 'paper' decides only cells every sensor sees (a "
+                        "cell one sensor misses stays unknown); 'observed' judges a cell by the "
+                        "sensors that see it (DetectorParams.coverage)")
     p.add_argument("--min-object-cells", type=int, default=2,
                    help="smallest cluster of dynamic cells reported as an object (default 2)")
     p.add_argument("--sync-tolerance", type=float, default=0.05, metavar="S",
@@ -417,7 +421,7 @@ def run(args: argparse.Namespace) -> int:
         sensors=loaded.specs, resolution=args.resolution, size=_window_size(args, loaded),
         fixed_frame=loaded.fixed_frame,
         detector=DetectorParams(alpha_sensors=(args.alpha_sensor,) * n_sensors,
-                                alpha_pred=args.alpha_pred),
+                                alpha_pred=args.alpha_pred, coverage=args.coverage),
         sensor_grid=args.sensor_grid, memory_decay=args.memory_decay,
         min_object_cells=args.min_object_cells, max_range=args.max_range,
     )

@@ -7,12 +7,16 @@
   :class:`evgrid.sensors.Scan` readings with optional noise and dropouts;
 * :mod:`evgrid.sim.run`: stepping a scenario into scans, sensor grids ("map" or "scan" mode,
   through :func:`evgrid.sensors.scan_to_grid`) and ground truth;
-* :mod:`evgrid.sim.scenarios`: the built-in ``paper``, ``crossing``, ``door`` and ``random``.
+* :mod:`evgrid.sim.classifier`: a camera's classifier (a confusion matrix) and its label grids;
+* :mod:`evgrid.sim.scenarios`: the built-in ``paper``, ``crossing``, ``door``, ``random`` and
+  ``classes``.
 """
 
+from evgrid.sim.classifier import DEFAULT_CLASSES, DEFAULT_CONFUSION, Classifier, label_grid
 from evgrid.sim.rangefinder import (
     RangeSensor,
     blocked_cells,
+    blocking_objects,
     cast_ranges,
     common_field_of_view,
     field_of_view,
@@ -20,8 +24,8 @@ from evgrid.sim.rangefinder import (
     rgbd_camera,
     simulate_scan,
 )
-from evgrid.sim.run import GridMode, Scenario, SimStep, accumulate_map, simulate
-from evgrid.sim.scenarios import PAPER_GEOMETRY, SCENARIOS, scenario
+from evgrid.sim.run import GridMode, Scenario, SimStep, accumulate_map, sensor_inputs, simulate
+from evgrid.sim.scenarios import CLASS_FRAME, PAPER_GEOMETRY, SCENARIOS, scenario
 from evgrid.sim.scene import (
     Agent,
     GroundTruth,
@@ -36,9 +40,13 @@ from evgrid.sim.scene import (
 )
 
 __all__ = [
+    "CLASS_FRAME",
+    "DEFAULT_CLASSES",
+    "DEFAULT_CONFUSION",
     "PAPER_GEOMETRY",
     "SCENARIOS",
     "Agent",
+    "Classifier",
     "GridMode",
     "GroundTruth",
     "RangeSensor",
@@ -49,17 +57,20 @@ __all__ = [
     "Track",
     "accumulate_map",
     "blocked_cells",
+    "blocking_objects",
     "box",
     "cast_ranges",
     "circle",
     "common_field_of_view",
     "field_of_view",
     "ground_truth",
+    "label_grid",
     "laser",
     "polygon_mask",
     "rectangle",
     "rgbd_camera",
     "scenario",
+    "sensor_inputs",
     "simulate",
     "simulate_scan",
 ]

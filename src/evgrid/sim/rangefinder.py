@@ -37,6 +37,7 @@ from evgrid.sensors import Scan
 __all__ = [
     "RangeSensor",
     "blocked_cells",
+    "blocking_objects",
     "cast_ranges",
     "common_field_of_view",
     "field_of_view",
@@ -290,6 +291,34 @@ def blocked_cells(
     return blocked
 
 
+def blocking_objects(
+    sensor: RangeSensor,
+    geometry: GridGeometry,
+    layers: Sequence[tuple[np.ndarray, tuple[float, float]]],
+) -> np.ndarray:
+    """Which object stops the sensor's beams in each cell (:func:`blocked_cells`, with names).
+
+    Parameters
+    ----------
+    sensor : RangeSensor
+    geometry : GridGeometry
+    layers : sequence of ((H, W) bool, (z_min, z_max))
+        Objects' cells and height intervals; a later layer wins where two overlap.
+
+    Returns
+    -------
+    (H, W) ndarray of int16
+        Index into ``layers`` of the object that blocks the cell, -1 where nothing does.
+        ``blocking_objects(...) >= 0`` equals :func:`blocked_cells`.
+    """
+    distance, _ = _cell_distances(sensor, geometry)
+    low, high = sensor.seen_band(distance)
+    index = np.full(geometry.shape, -1, dtype=np.int16)
+    for i, (mask, (z_lo, z_hi)) in enumerate(layers):
+        index[mask & (z_lo <= high) & (z_hi >= low)] = i
+    return index
+
+
 def cast_ranges(
     blocked: np.ndarray,
     geometry: GridGeometry,
@@ -368,7 +397,8 @@ def simulate_scan(
     *,
     stamp: float = 0.0,
     rng: np.random.Generator | None = None,
-) -> Scan:
+    return_cells: bool = False,
+) -> Scan | tuple[Scan, np.ndarray, np.ndarray]:
     """One scan of ``sensor`` through the blocking cells, with its noise and dropouts.
 
     Parameters
@@ -381,16 +411,26 @@ def simulate_scan(
         The scan's stamp, seconds.
     rng : numpy.random.Generator, optional
         Source of the noise and dropouts; required when the sensor has either.
+    return_cells : bool
+        Also return the cell each beam really hit (before noise), to look up what it hit.
 
     Returns
     -------
     Scan
         REP 117 values: ``+inf`` no return within ``range_max``, NaN dropout, below ``range_min``
         for an object too close or a masked beam.
+    rows, cols : (N,) ndarray of int64
+        Only with ``return_cells``: the hit cell of each beam, -1 where none (whatever the
+        beam's reading then says).
     """
     local = sensor.angles()
-    ranges = cast_ranges(
-        blocked, geometry, sensor.pose[:2], local + sensor.pose[2], sensor.range_max
+    ranges, rows, cols = cast_ranges(
+        blocked,
+        geometry,
+        sensor.pose[:2],
+        local + sensor.pose[2],
+        sensor.range_max,
+        return_cells=True,
     )
     if sensor.range_noise > 0.0 or sensor.dropout > 0.0:
         if rng is None:
@@ -404,7 +444,7 @@ def simulate_scan(
     ranges = np.where(ranges >= sensor.range_max, np.inf, ranges)
     body = 0.5 * sensor.range_min if sensor.range_min > 0.0 else np.nan  # the robot's own body
     ranges = np.where(sensor.is_masked(local), body, ranges)
-    return Scan(
+    scan = Scan(
         ranges=ranges,
         angle_min=sensor.angle_min,
         angle_increment=sensor.angle_increment,
@@ -413,3 +453,4 @@ def simulate_scan(
         stamp=stamp,
         frame_id=sensor.name,
     )
+    return (scan, rows, cols) if return_cells else scan

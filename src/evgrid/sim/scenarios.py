@@ -12,6 +12,11 @@ left 100-135 deg masked by the mast) and its RGB-D camera (Orbbec Astra as a vir
 * ``door``: a sliding door opens and a cart is pushed away (recently free cells), then a person
   walks in through the door.
 * ``random``: seeded random walkers in front of the robot, with range noise and dropouts.
+* ``classes``: the frame ``{free, human, robot, other}``. Two people cross both views, a
+  robot (a 0.5 m disc, 0.6 m tall) crosses them, a person pushes a cart (class "other") across,
+  and a fourth walks in towards the robot and stays. The laser reports only occupied (the union
+  of the three obstacle classes); the camera classifies what it sees with
+  :data:`~evgrid.sim.classifier.DEFAULT_CONFUSION`.
 """
 
 from __future__ import annotations
@@ -20,13 +25,15 @@ import math
 
 import numpy as np
 
+from evgrid.belief import Frame
 from evgrid.errors import ParameterError
 from evgrid.grid import GridGeometry
+from evgrid.sim.classifier import Classifier
 from evgrid.sim.rangefinder import laser, rgbd_camera
 from evgrid.sim.run import Scenario
 from evgrid.sim.scene import Agent, Scene, StaticObject, Track, box, circle, rectangle
 
-__all__ = ["PAPER_GEOMETRY", "SCENARIOS", "scenario"]
+__all__ = ["CLASS_FRAME", "PAPER_GEOMETRY", "SCENARIOS", "scenario"]
 
 #: The paper's grid: 160 x 160 cells of 0.15 m (Section V-A).
 PAPER_GEOMETRY = GridGeometry(resolution=0.15, shape=(160, 160))
@@ -35,7 +42,10 @@ _RES = PAPER_GEOMETRY.resolution
 ROBOT_CELL = (80, 30)
 _ROBOT_XY = ((ROBOT_CELL[1] + 0.5) * _RES, (ROBOT_CELL[0] + 0.5) * _RES)
 
-SCENARIOS = ("paper", "crossing", "door", "random")
+SCENARIOS = ("paper", "crossing", "door", "random", "classes")
+
+#: The frame of the ``classes`` scenario.
+CLASS_FRAME = Frame(("free", "human", "robot", "other"))
 
 
 def _cells(r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
@@ -254,7 +264,70 @@ def _random(rng: np.random.Generator, *, walkers: int = 6) -> Scenario:
     )
 
 
-_BUILDERS = {"paper": _paper, "crossing": _crossing, "door": _door, "random": _random}
+def _classes(rng: np.random.Generator) -> Scenario:
+    x0, y0 = _ROBOT_XY
+
+    def jitter() -> float:
+        return float(rng.uniform(0.0, 0.3))
+
+    # Each path starts and ends just outside the camera's 60 deg at its distance.
+    walker = _person(
+        Track.from_path([(x0 + 2.4, y0 - 2.6), (x0 + 2.4, y0 + 2.6)], 1.1, start_time=jitter()),
+        name="person 0",
+    )
+    robot = Agent(
+        circle(0.25),
+        (0.0, 0.6),
+        Track.from_path(
+            [(x0 + 4.0, y0 - 2.6), (x0 + 4.0, y0 + 2.8)], 0.8, start_time=0.4 + jitter()
+        ),
+        kind="robot",
+        name="robot",
+    )
+    # A person pushes a cart across at 5.5 m, walking 0.6 m behind it.
+    cart_path = [(x0 + 5.5, y0 + 3.5), (x0 + 5.5, y0 - 2.6)]
+    start = 0.2 + jitter()
+    cart = Agent(
+        rectangle(0.7, 0.45),
+        (0.0, 0.9),
+        Track.from_path(cart_path, 0.9, start_time=start),
+        kind="other",
+        name="cart",
+    )
+    pusher = _person(
+        Track.from_path([(x, y + 0.6) for x, y in cart_path], 0.9, start_time=start),
+        name="pusher",
+    )
+    # Walks in diagonally and stays near the robot: decided "human", no longer recent.
+    visitor = _person(
+        Track.from_path([(x0 + 7.0, y0 + 2.5), (x0 + 3.2, y0 + 0.6)], 1.0, start_time=jitter()),
+        name="visitor",
+    )
+    scene = Scene(PAPER_GEOMETRY, tuple(_room()), (walker, robot, cart, pusher, visitor))
+    return Scenario(
+        name="classes",
+        scene=scene,
+        sensors=_sensors(),
+        dt=0.2,
+        steps=40,
+        description=(
+            "frame {free, human, robot, other}: people, a robot and a pushed cart cross both "
+            "views; the laser reports only occupied, the camera classifies with a confusion "
+            "matrix"
+        ),
+        robot=_ROBOT_XY,
+        frame=CLASS_FRAME,
+        classifiers=(None, Classifier()),
+    )
+
+
+_BUILDERS = {
+    "paper": _paper,
+    "crossing": _crossing,
+    "door": _door,
+    "random": _random,
+    "classes": _classes,
+}
 
 
 def scenario(name: str, *, seed: int = 0) -> Scenario:
@@ -262,7 +335,7 @@ def scenario(name: str, *, seed: int = 0) -> Scenario:
 
     Parameters
     ----------
-    name : {"paper", "crossing", "door", "random"}
+    name : {"paper", "crossing", "door", "random", "classes"}
     seed : int
         Seeds the scenario's own randomness (jittered paths, random walkers). ``paper`` is
         deterministic.

@@ -9,7 +9,9 @@ inside the polygon.
 
 Agents move along a :class:`Track` (keyframed poses, linear in between, held before the first and
 after the last keyframe) and carry a class name ``kind`` ("human" by default) so that scenes with
-several classes of moving objects share the same machinery.
+several classes of moving objects share the same machinery. Static objects carry one too
+("other" by default: walls and furniture are neither humans nor robots), which is what a
+classifying camera (:class:`evgrid.sim.Classifier`) is asked to recognise.
 """
 
 from __future__ import annotations
@@ -122,6 +124,11 @@ def _height(height, name: str) -> tuple[float, float]:
     return lo, hi
 
 
+def _check_kind(kind, name: str) -> None:
+    if not isinstance(kind, str) or not kind:
+        raise ParameterError(f"kind of {name!r} must be a non-empty class name, got {kind!r}")
+
+
 # --------------------------------------------------------------------------------------------
 # Objects
 # --------------------------------------------------------------------------------------------
@@ -139,17 +146,21 @@ class StaticObject:
         ``(z_min, z_max)`` above the floor, metres. A table top is ``(0.70, 0.75)``: a laser at
         0.3 m passes under it, a camera sees it.
     name : str
+    kind : str
+        The object's class for a classifying sensor ("other" by default).
     """
 
     footprint: np.ndarray
     height: tuple[float, float] = (0.0, 2.5)
     name: str = ""
+    kind: str = "other"
 
     def __post_init__(self) -> None:
         object.__setattr__(
             self, "footprint", _polygon(self.footprint, f"footprint of {self.name!r}")
         )
         object.__setattr__(self, "height", _height(self.height, f"height of {self.name!r}"))
+        _check_kind(self.kind, self.name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,10 +289,7 @@ class Agent:
             raise ParameterError(
                 f"track of {self.name!r} must be a Track, got {type(self.track).__name__}"
             )
-        if not isinstance(self.kind, str) or not self.kind:
-            raise ParameterError(
-                f"kind of {self.name!r} must be a non-empty class name, got {self.kind!r}"
-            )
+        _check_kind(self.kind, self.name)
 
     def pose(self, time: float) -> tuple[np.ndarray, tuple[float, float]]:
         """The world footprint (K, 2) and height interval at ``time``."""
@@ -328,6 +336,11 @@ class Scene:
     def kinds(self) -> tuple[str, ...]:
         """The class name of every agent, in agent order."""
         return tuple(a.kind for a in self.agents)
+
+    @property
+    def static_kinds(self) -> tuple[str, ...]:
+        """The class name of every static object, in order."""
+        return tuple(o.kind for o in self.static)
 
     def static_layers(self) -> list[tuple[np.ndarray, tuple[float, float]]]:
         """``(mask (H, W) bool, (z_min, z_max))`` of every static object."""
@@ -379,6 +392,8 @@ class GroundTruth:
         The same at the previous step (all -1 at the first step).
     kinds : tuple of str
         Class name of every agent (index ``i`` of ``agent_index``).
+    first : bool
+        The first step (no previous step: no event).
     """
 
     static: np.ndarray
@@ -388,11 +403,58 @@ class GroundTruth:
     agent_index: np.ndarray
     previous_agent_index: np.ndarray
     kinds: tuple[str, ...] = ()
+    first: bool = False
 
     @property
     def occupied(self) -> np.ndarray:
         """(H, W) bool: static or moving."""
         return self.static | self.moving
+
+    def agents_of(self, kind: str) -> tuple[int, ...]:
+        """Indices of the agents of class ``kind``."""
+        return tuple(i for i, k in enumerate(self.kinds) if k == kind)
+
+    def moving_by(self, kind: str) -> np.ndarray:
+        """(H, W) bool: cells an agent of class ``kind`` covers now."""
+        return np.isin(self.agent_index, self.agents_of(kind))
+
+    def entered_by(self, kind: str) -> np.ndarray:
+        """(H, W) bool: cells that have just become ``kind``.
+
+        An agent of class ``kind`` covers the cell now, none did at the previous step, and no
+        static object covers it. This holds every ``entered`` cell of that class, and also the
+        cells that change class without being free in between (a cart's cell taken over by the
+        person pushing it has just become "human"), which the class-blind ``entered`` leaves out.
+        Empty at the first step.
+        """
+        if self.first:
+            return np.zeros(self.entered.shape, dtype=bool)
+        agents = self.agents_of(kind)
+        before = np.isin(self.previous_agent_index, agents)
+        return np.isin(self.agent_index, agents) & ~before & ~self.static
+
+    def event_elements(self, elements: Sequence[str], *, free: str = "free") -> np.ndarray:
+        """(H, W) int8: the frame element each event cell has just become, -1 elsewhere.
+
+        ``entered`` cells get the index of their agent's class in ``elements``, ``left`` cells
+        the index of ``free``. An agent whose class is not in ``elements`` gives -1 (no event of
+        the frame).
+
+        Parameters
+        ----------
+        elements : sequence of str
+            The frame's element names (``Frame.elements``).
+        free : str
+            The element a left cell becomes.
+        """
+        elements = tuple(elements)
+        out = np.full(self.entered.shape, -1, dtype=np.int8)
+        for k, name in enumerate(elements):
+            if name == free:
+                out[self.left] = k
+            else:
+                out[self.entered_by(name)] = k
+        return out
 
     @property
     def entered_labels(self) -> np.ndarray:
@@ -441,7 +503,9 @@ def ground_truth(
     if previous_agent_masks is None:
         empty = np.zeros(shape, dtype=bool)
         previous = np.full(shape, -1, dtype=np.int16)
-        return GroundTruth(static, moving, empty, empty.copy(), index, previous, tuple(kinds))
+        return GroundTruth(
+            static, moving, empty, empty.copy(), index, previous, tuple(kinds), first=True
+        )
     previous = _agent_index(previous_agent_masks, shape)
     was_moving = previous >= 0
     entered = moving & ~was_moving & ~static
