@@ -66,10 +66,12 @@ __all__ = [
     "labels_rgb",
     "occupancy_rgb",
     "plot_conflict_pairs",
+    "run_frame",
     "save_gif",
     "save_image",
     "save_panels",
     "save_png",
+    "save_run_summary",
     "state_rgb",
     "truth_rgb",
     "view_of",
@@ -746,3 +748,107 @@ def plot_conflict_pairs(
     fig.savefig(buf, format="png")
     plt.close(fig)
     _atomic_write(Path(path), buf.getvalue())
+
+
+# --------------------------------------------------------------------------------------------
+# evgrid run: the recording at a glance
+# --------------------------------------------------------------------------------------------
+
+
+def run_frame(state, recently_occupied, recently_free, *, scale: int = 1) -> np.ndarray:
+    """One step of a run as display pixels (y up), for :func:`save_gif`.
+
+    Parameters
+    ----------
+    state : (H, W) array_like of int
+        -1 unknown, 0 free, 1 occupied.
+    recently_occupied, recently_free : (H, W) array_like of bool
+    scale : int
+        Pixels per cell.
+
+    Returns
+    -------
+    (H * scale, W * scale, 3) ndarray of uint8
+    """
+    dynamic = np.asarray(recently_occupied, bool) | np.asarray(recently_free, bool)
+    image = state_rgb(state, dynamic)[::-1]
+    if scale > 1:
+        image = image.repeat(scale, axis=0).repeat(scale, axis=1)
+    return np.ascontiguousarray(image)
+
+
+def save_run_summary(
+    path,
+    *,
+    canvas_state: np.ndarray,
+    flag_counts: np.ndarray,
+    extent: tuple[float, float, float, float],
+    stamps: np.ndarray,
+    occupied_flags: np.ndarray,
+    free_flags: np.ndarray,
+    objects_xy: np.ndarray,
+    trajectory_xy: np.ndarray,
+    title: str,
+    frame_id: str,
+) -> None:
+    """The run at a glance: the map with where flags fell, and the flags over time (PNG).
+
+    Parameters
+    ----------
+    canvas_state : (H, W) ndarray of int
+        Last known state of every world cell the run saw (-1, 0, 1), row 0 at the bottom.
+    flag_counts : (H, W) ndarray of int
+        How many steps flagged each cell recently occupied.
+    extent : (x_min, x_max, y_min, y_max)
+        The canvas in the fixed frame, metres.
+    stamps, occupied_flags, free_flags : (N,) ndarray
+        Per step: stamp and the number of recently occupied / recently free cells.
+    objects_xy : (M, 2) ndarray
+        Centroids of every recently occupied object of the run.
+    trajectory_xy : (N, 2) ndarray
+        The first sensor's positions.
+    title, frame_id : str
+    """
+    plt = _pyplot()
+    from matplotlib.colors import ListedColormap
+
+    fig, (ax_map, ax_time) = plt.subplots(
+        1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.1, 1]}
+    )
+    try:
+        base = np.where(canvas_state == 1, 2, np.where(canvas_state == 0, 1, 0))
+        cmap = ListedColormap([np.array(c) / 255 for c in (UNKNOWN, FREE, OCCUPIED)])
+        ax_map.imshow(base, origin="lower", extent=extent, cmap=cmap, vmin=0, vmax=2,
+                      interpolation="nearest")
+        flagged = np.ma.masked_where(flag_counts == 0, flag_counts)
+        shown = ax_map.imshow(flagged, origin="lower", extent=extent, cmap="cool",
+                              vmin=1, vmax=max(2, int(flag_counts.max())), interpolation="nearest")
+        fig.colorbar(shown, ax=ax_map, fraction=0.046, pad=0.04,
+                     label="steps flagged recently occupied")
+        if len(objects_xy):
+            ax_map.scatter(objects_xy[:, 0], objects_xy[:, 1], s=4, c="yellow", alpha=0.5,
+                           label="recently occupied objects")
+        if len(trajectory_xy) > 1:
+            ax_map.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], "-", color="lime", lw=1,
+                        label="first sensor")
+        ax_map.set_xlabel(f"x [m] ({frame_id})")
+        ax_map.set_ylabel(f"y [m] ({frame_id})")
+        ax_map.set_title("last known state, and where flags fell")
+        if len(objects_xy) or len(trajectory_xy) > 1:
+            ax_map.legend(loc="lower left", fontsize=8)
+        t = np.asarray(stamps, dtype=np.float64) - (stamps[0] if len(stamps) else 0.0)
+        ax_time.plot(t, occupied_flags, color=np.array(RECENTLY_OCCUPIED) / 255 * 0.8,
+                     label="recently occupied cells")
+        ax_time.plot(t, free_flags, color=np.array(RECENTLY_FREE) / 255,
+                     label="recently free cells")
+        ax_time.set_xlabel("time since first step [s]")
+        ax_time.set_ylabel("cells per step")
+        ax_time.legend()
+        ax_time.set_title("flags over time")
+        fig.suptitle(title)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=80, format="png")
+        _atomic_write(Path(path), buf.getvalue())
+    finally:
+        plt.close(fig)

@@ -400,6 +400,7 @@ def _commit(tmp: Path, out: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from evgrid import viz
     from evgrid.cli._progress import progress
     from evgrid.detector import DetectorParams
     from evgrid.io.bag_writer import GridBagWriter
@@ -495,18 +496,14 @@ def run(args: argparse.Namespace) -> int:
                 occupied_counts.append(int((step.state == 1).sum()))
                 if step.step % gif_every == 0:
                     scale = max(1, int(round(320 / max(geo.shape))))
-                    from evgrid.runviz import render_step
-
-                    frames.append(render_step(step.state, step.recently_occupied,
-                                              step.recently_free, scale=scale))
-        from evgrid.runviz import write_gif, write_summary_png
-
-        write_gif(tmp / "run.gif", frames, fps=10)
+                    frames.append(viz.run_frame(step.state, step.recently_occupied,
+                                                step.recently_free, scale=scale))
+        viz.save_gif(tmp / "run.gif", frames, fps=10)
         map_values = np.where(canvas_state == 1, 100, np.where(canvas_state == 0, 0, -1))
         write_map(tmp / "map.yaml", map_values, canvas)
         ro = np.asarray(ro_counts)
         occ = np.asarray(occupied_counts)
-        write_summary_png(
+        viz.save_run_summary(
             tmp / "summary.png", canvas_state=canvas_state, flag_counts=flag_counts,
             extent=canvas.extent, stamps=np.asarray(stamps), occupied_flags=ro,
             free_flags=np.asarray(rf_counts), objects_xy=np.asarray(objects_xy).reshape(-1, 2),
