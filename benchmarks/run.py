@@ -467,8 +467,8 @@ def report(results: dict, quick: bool) -> str:
 
     # The main table.
     lines += ["", "## Detector step, cells/s", "",
-              "`step` is `DynamicGridDetector.step` (the public call: checks, fresh output arrays, "
-              "kernel); `kernel` is the compiled kernel alone with preallocated outputs. "
+              "`step` is `DynamicGridDetector.step` in a steady loop (the public call: checks, "
+              "output arrays from the detector's pool, kernel); `kernel` is the compiled kernel alone with preallocated outputs. "
               "Fractions are of the path's bound (numba copy; memcpy in brackets).", "",
               "| path | grid | step | cells/s | fraction of bound | kernel cells/s | kernel fraction | "
               "NumPy twin cells/s | step / twin |", "|---|---|---|---|---|---|---|---|---|"]
@@ -619,11 +619,17 @@ def report(results: dict, quick: bool) -> str:
             else:
                 kind = (f"slower out of cache yet at {fraction:.2f} of the bandwidth bound: arithmetic "
                         "plus cache/TLB misses, not bandwidth")
+            extra = big["step_s"] - big["kernel_s"]
+            if extra > 0.05 * big["kernel_s"]:
+                overhead = (f"the step's extra time over the kernel at {big['side']}² ({_t(extra)}) "
+                            "is the Python wrapper and any output array the pool could not reuse")
+            else:
+                overhead = (f"the step costs the kernel's time at {big['side']}² (within 5 %): its "
+                            "outputs come from the detector's pool of dropped results, not from "
+                            "freshly paged memory")
             results["notes"].append(
                 f"{path}: kernel {_rate(small_rate)}cells/s at 160² (in cache) vs {_rate(big_rate)}"
-                f"cells/s at {big['side']}²: {kind}; the step's extra time over the kernel at "
-                f"{big['side']}² ({_t(big['step_s'] - big['kernel_s'])}) is paging in fresh output arrays "
-                "and the Python wrapper.")
+                f"cells/s at {big['side']}²: {kind}; {overhead}.")
     if results.get("notes"):
         lines += ["", "## Notes", ""] + [f"- {n}" for n in results["notes"]]
     return "\n".join(lines) + "\n"

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import SHARED_DATA
 from rosbag_factory import corridor_ranges
-from scipy import ndimage
 
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.io import read_carmen, read_topic
+from evgrid.metrics import static_scene_figures
 from evgrid.pipeline import (
     HitMissMemory,
     Pipeline,
@@ -175,22 +175,9 @@ def _run(specs, streams, poses, steps, **kw):
 
 
 def _figures(outs):
-    """Wall = cells occupied in the majority of steps; people = flags 0.3 m away from walls."""
-    state = np.array([o.state for o in outs])
-    flags = np.array([o.recently_occupied for o in outs])
-    wall = (state == 1).sum(axis=0) > len(outs) / 2
-    near_wall = ndimage.binary_dilation(wall, iterations=6)  # 6 cells of 0.05 m
-    off_wall = [sum(1 for o in out.objects if o.kind == "recently_occupied"
-                    and not near_wall[int(o.row + 0.5), int(o.col + 0.5)]) for out in outs]
-    on_wall = [sum(1 for o in out.objects if o.kind == "recently_occupied"
-                   and near_wall[int(o.row + 0.5), int(o.col + 0.5)]) for out in outs]
-    return {
-        "wall_cells": int(wall.sum()),
-        "wall_flag_rate": float(flags[:, wall].mean()),  # per wall cell and step
-        "steps_with_person": float(np.mean(np.array(off_wall) > 0)),
-        "off_wall_objects": int(np.sum(off_wall)),
-        "on_wall_objects": int(np.sum(on_wall)),
-    }
+    figures = static_scene_figures(outs)
+    figures["steps_with_person"] = figures["steps_with_mover"]
+    return figures
 
 
 @pytest.mark.realdata

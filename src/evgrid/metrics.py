@@ -60,6 +60,7 @@ __all__ = [
     "class_counts",
     "object_counts",
     "object_scores",
+    "static_scene_figures",
 ]
 
 
@@ -285,3 +286,49 @@ def object_counts(
 def object_scores(predicted, truth_labels, **options) -> dict[str, float | int | None]:
     """:func:`object_counts` as a dict of precision, recall, F1 and the counts."""
     return object_counts(predicted, truth_labels, **options).as_dict()
+
+
+def static_scene_figures(outputs, *, wall_margin_cells: int = 6) -> dict[str, float | int]:
+    """Figures of merit for a recording without ground truth, whose static scene is known.
+
+    Walls are the cells occupied in the majority of steps. A recently occupied object whose
+    centre lies more than ``wall_margin_cells`` from any wall is taken as a mover (a person
+    walking past); one within that margin as a wall flag. This is how the tests and the README
+    score the shared real recordings.
+
+    Parameters
+    ----------
+    outputs : sequence of objects with ``state`` (H, W) int, ``recently_occupied`` (H, W) bool
+        and ``objects`` (each with ``kind``, ``row``, ``col``), such as
+        :class:`evgrid.pipeline.StepOutput`, all on one grid (a still robot).
+    wall_margin_cells : int
+        How far from a wall a flag still counts as on it.
+
+    Returns
+    -------
+    dict
+        ``wall_cells``; ``wall_flag_rate`` (flags per wall cell and step);
+        ``steps_with_mover`` (fraction of steps with an object off the walls);
+        ``off_wall_objects`` and ``on_wall_objects`` (recently occupied objects).
+    """
+    from scipy import ndimage
+
+    if not len(outputs):
+        raise ParameterError("static_scene_figures needs at least one step")
+    state = np.array([o.state for o in outputs])
+    flags = np.array([o.recently_occupied for o in outputs])
+    wall = (state == 1).sum(axis=0) > len(outputs) / 2
+    near_wall = ndimage.binary_dilation(wall, iterations=wall_margin_cells) if wall.any() else wall
+    off_wall, on_wall = [], []
+    for out in outputs:
+        near = [bool(near_wall[int(o.row + 0.5), int(o.col + 0.5)])
+                for o in out.objects if o.kind == "recently_occupied"]
+        on_wall.append(sum(near))
+        off_wall.append(len(near) - sum(near))
+    return {
+        "wall_cells": int(wall.sum()),
+        "wall_flag_rate": float(flags[:, wall].mean()) if wall.any() else 0.0,
+        "steps_with_mover": float(np.mean(np.array(off_wall) > 0)),
+        "off_wall_objects": int(np.sum(off_wall)),
+        "on_wall_objects": int(np.sum(on_wall)),
+    }
