@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import evgrid
 from evgrid import DetectorParams, DynamicGridDetector, Frame
 from evgrid.conditions import explicit_cases, paper_listed_cases, two_conditions
 from evgrid.sensors import labels_to_masses

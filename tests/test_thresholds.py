@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import subprocess
 import sys
@@ -10,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from evgrid.belief import Frame, combine_dempster, conflict_pair, discount
+from evgrid.belief import combine_dempster, conflict_pair, discount
 from evgrid.cli import main
 from evgrid.errors import ParameterError
 from evgrid.thresholds import Thresholds, derive_thresholds, paper_thresholds

@@ -43,7 +43,6 @@ from evgrid.belief import BINARY, Frame
 from evgrid.conditions import two_conditions as explicit_rule
 from evgrid.detector import DetectorParams, DynamicGridDetector, StepResult
 from evgrid.errors import ParameterError
-from evgrid.sensors import occupancy_to_masses
 from evgrid.thresholds import Thresholds, derive_thresholds
 
 __all__ = [
@@ -317,26 +316,6 @@ class MethodRunner:
             d.reset()
         self.last_results = {}
 
-    def _sensor_masses(self, grids: Sequence[np.ndarray], p: DetectorParams) -> list[np.ndarray]:
-        out = []
-        for i, g in enumerate(grids):
-            g = np.asarray(g)
-            if g.ndim == 3:
-                out.append(g)
-            else:
-                out.append(
-                    occupancy_to_masses(
-                        g,
-                        p.alpha_sensors[i],
-                        frame=self.frame,
-                        occupied=self.occupied,
-                        rule=p.occupancy_rule,
-                        occupied_thresh=p.occupied_thresh,
-                        free_thresh=p.free_thresh,
-                    )
-                )
-        return out
-
     def step(self, grids: Sequence[np.ndarray]) -> dict[str, Detection]:
         """One step of every method.
 
@@ -364,6 +343,6 @@ class MethodRunner:
                 out[m.name] = empty_set_only(res, thresholds, tolerance=p.tolerance)
             else:
                 out[m.name] = two_conditions(
-                    res, self._sensor_masses(grids, p), tolerance=p.tolerance
+                    res, self._detectors[p].sensor_masses(grids), tolerance=p.tolerance
                 )
         return out

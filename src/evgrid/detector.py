@@ -565,6 +565,14 @@ class DynamicGridDetector:
             return categorical_posterior(self._prev_state, self.frame.n)
         return self._prev_posterior
 
+    def _prior_masses(self, prior: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
+        """The previous step's posterior as masses: vacuous, categorical from a state, or graded."""
+        if prior is None:
+            return vacuous(shape, self.frame)
+        if self.params.decision == "categorical":
+            return categorical_posterior(prior, self.frame.n)
+        return prior
+
     def _prior(self) -> np.ndarray:
         if self._shape is None:
             raise RuntimeError("no prior before the first step")
@@ -636,23 +644,44 @@ class DynamicGridDetector:
                 masses.append(a)  # the fused kernel checks it in its single pass
                 unchecked.append(i)
             elif a.ndim == 2:
-                masses.append(
-                    occupancy_to_masses(
-                        a,
-                        p.alpha_sensors[i],
-                        frame=self.frame,
-                        occupied=self.occupied,
-                        rule=p.occupancy_rule,
-                        occupied_thresh=p.occupied_thresh,
-                        free_thresh=p.free_thresh,
-                    )
-                )
+                masses.append(self._occupancy_masses(a, i))
             else:
                 try:
                     masses.append(validate_masses(a, frame=self.frame))
                 except MassError as err:
                     raise MassError(f"sensor {i}: {err}") from None
         return _Inputs(masses=masses, categories=None, unchecked=tuple(unchecked))
+
+    def _occupancy_masses(self, grid: np.ndarray, sensor: int) -> np.ndarray:
+        p = self.params
+        return occupancy_to_masses(
+            grid,
+            p.alpha_sensors[sensor],
+            frame=self.frame,
+            occupied=self.occupied,
+            rule=p.occupancy_rule,
+            occupied_thresh=p.occupied_thresh,
+            free_thresh=p.free_thresh,
+        )
+
+    def sensor_masses(self, grids: Sequence) -> list[np.ndarray]:
+        """The sensors' evidential grids (eq. 5) this detector builds from one step's inputs.
+
+        Parameters
+        ----------
+        grids : sequence of ndarray
+            As :meth:`step` takes them.
+
+        Returns
+        -------
+        list of (H, W, 2**n) ndarray of float64
+            Occupancy grids converted with the sensor's ``alpha_s``; mass arrays as given.
+        """
+        out = []
+        for i, g in enumerate(grids):
+            g = np.asarray(g)
+            out.append(g if g.ndim == 3 else self._occupancy_masses(g, i))
+        return out
 
     def _check_masses(self, masses: Sequence[np.ndarray], unchecked: Sequence[int]) -> None:
         """Raise :func:`~evgrid.belief.validate_masses`' error for the first bad float input."""
@@ -896,37 +925,21 @@ class DynamicGridDetector:
             if p.coverage == "observed":
                 # No fused kernel for this option: the NumPy path, eagerly.
                 self._check_masses(masses, inputs.unchecked)
-                if prior is None:
-                    prior_masses = vacuous(shape, self.frame)
-                elif p.decision == "categorical":
-                    prior_masses = categorical_posterior(prior, n)
-                else:
-                    prior_masses = prior
-                out = self._float_step(masses, prior_masses)
+                out = self._float_step(masses, self._prior_masses(prior, shape))
                 result = StepResult(out["state"], out["dynamic"], self.frame, out)
-                if p.decision == "categorical":
-                    self._prev_state = out["state"]
-                else:
-                    self._prev_posterior = out["posterior"]
-                self._shape = shape
-                self.n_steps += 1
-                return result
-            state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
+                posterior = out["posterior"] if p.decision == "graded" else None
+                state = out["state"]
+            else:
+                state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
 
-            def heavy() -> dict[str, np.ndarray]:
-                # The NumPy twin recomputes the heavy fields from the same inputs and prior.
-                if prior is None:
-                    prior_masses = vacuous(shape, self.frame)
-                elif p.decision == "categorical":
-                    prior_masses = categorical_posterior(prior, n)
-                else:
-                    prior_masses = prior
-                out = self._float_step(masses, prior_masses)
-                if posterior is not None:
-                    out["posterior"] = posterior  # the one stored for the next step
-                return out
+                def heavy() -> dict[str, np.ndarray]:
+                    # The NumPy twin recomputes the heavy fields from the same inputs and prior.
+                    out = self._float_step(masses, self._prior_masses(prior, shape))
+                    if posterior is not None:
+                        out["posterior"] = posterior  # the one stored for the next step
+                    return out
 
-            result = StepResult(state, dynamic, self.frame, heavy)
+                result = StepResult(state, dynamic, self.frame, heavy)
             if p.decision == "categorical":
                 self._prev_state = state
             else:
