@@ -249,3 +249,60 @@ def test_two_sensors_without_tf_need_extrinsics_and_old_output_survives(tmp_path
     assert (out / "objects.csv").read_text() == "old\n" and _leftovers(tmp_path) == []
     line = _bad_run(tmp_path, capsys, [str(TWO_LASERS), "--sensor", "/front_scan=1,2"])
     assert "three numbers x,y,yaw" in line
+
+
+def _map_recording(path, steps=6):
+    """Two sensors that publish maps (gmapping-like OccupancyGrids): a laser map and a camera map
+    whose right half is unseen. A person enters cell (5, 3) at step 3 and stays."""
+    from rosbag_factory import OCCUPANCY_GRID, grid_msg
+
+    ts = typestore_for(path)
+    messages = []
+    for k in range(steps):
+        laser = np.zeros((10, 12), np.int8)
+        camera = laser.copy()
+        camera[:, 8:] = -1
+        if k >= 3:
+            laser[5, 3] = camera[5, 3] = 100
+        stamp = 100.0 + 0.5 * k
+        for topic, data in (("/laser_map", laser), ("/camera_map", camera)):
+            messages.append((topic, OCCUPANCY_GRID, stamp,
+                             grid_msg(ts, stamp, "map", data, resolution=0.15, origin=(-0.9, -0.75))))
+    return write_recording(path, messages)
+
+
+def test_occupancy_grid_sensors_the_papers_setup(tmp_path):
+    bag = _map_recording(tmp_path / "maps.bag")
+    out = tmp_path / "run"
+    assert main(["run", str(bag), "--sensor", "/laser_map", "--sensor", "/camera_map",
+                 "--min-object-cells", "1", "--out", str(out)]) == 0
+    rows = _rows(out)
+    assert [(r["step"], r["kind"], r["cells"]) for r in rows] == [("3", "recently_occupied", "1")]
+    # cell (row 5, col 3): centre x = -0.9 + 3.5 * 0.15, y = -0.75 + 5.5 * 0.15
+    assert float(rows[0]["x"]) == pytest.approx(-0.9 + 3.5 * 0.15, abs=1e-6)
+    assert float(rows[0]["y"]) == pytest.approx(-0.75 + 5.5 * 0.15, abs=1e-6)
+    with Recording(out / "evgrid.bag") as rec:
+        assert {t: i.count for t, i in rec.topics.items()} == {
+            STATE_TOPIC: 6, RECENTLY_OCCUPIED_TOPIC: 6, RECENTLY_FREE_TOPIC: 6}
+        state = rec.read(STATE_TOPIC)[-1]
+        assert state.data[5, 3] == 100 and state.data[0, 0] == 0
+        assert (state.data[:, 8:] == -1).all()  # camera-only-unknown cells stay unknown (paper)
+
+
+def test_occupancy_grids_and_scans_cannot_be_mixed(tmp_path, capsys):
+    from rosbag_factory import OCCUPANCY_GRID, grid_msg
+
+    path = tmp_path / "mixed.bag"
+    ts = typestore_for(path)
+    write_recording(path, [
+        ("/map", OCCUPANCY_GRID, 1.0, grid_msg(ts, 1.0, "map", np.zeros((4, 4)), resolution=0.1,
+                                               origin=(0.0, 0.0))),
+        ("/scan", LASER_SCAN, 1.0, scan_msg(ts, 1.0, "laser", np.full(5, 1.0), angle_min=-0.2,
+                                            angle_increment=0.1)),
+    ])
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--sensor", "/map", "--sensor", "/scan=0,0,0",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: OccupancyGrid sensors cannot be mixed") and err.count("\n") == 1
+    assert not out.exists() and _leftovers(tmp_path) == []

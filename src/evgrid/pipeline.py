@@ -40,7 +40,7 @@ import numpy as np
 
 from evgrid.detector import DetectorParams, DynamicGridDetector
 from evgrid.errors import InputFormatError, ParameterError
-from evgrid.grid import GridGeometry, RollingWindow, shift_array
+from evgrid.grid import GridGeometry, RollingWindow, align, shift_array
 from evgrid.objects import DynamicObject, find_objects
 from evgrid.sensors import Scan, scan_to_grid
 
@@ -293,7 +293,9 @@ class Pipeline:
         self.detector.reset()
         self._window: RollingWindow | None = None
         self._memories: list[HitMissMemory] | None = None
+        self._grid_geometry: GridGeometry | None = None
         self.n_steps = 0
+        self.n_resets = 0  # times step_grids had to start over on a new grid geometry
 
     @property
     def geometry(self) -> GridGeometry | None:
@@ -386,6 +388,61 @@ class Pipeline:
             if self._memories is not None:
                 grid = self._memories[i].update(grid)
             grids.append(grid)
+        return self._detect(stamp, geometry, grids, poses)
+
+
+    def step_grids(self, stamp: float, grids: Sequence) -> StepOutput:
+        """Process one synchronised set of occupancy grids (nav_msgs/OccupancyGrid sensors).
+
+        The paper's setup: each sensor already gives a map (gmapping). The first sensor's grid
+        defines the step's geometry; the others are aligned onto it (:func:`evgrid.grid.align`,
+        which refuses grids in other frames). When that geometry moves by whole cells between
+        steps the posterior follows (``DynamicGridDetector.shift``); any other change (a map
+        that grows, a new resolution) starts the detector over, counted in ``n_resets``.
+
+        Parameters
+        ----------
+        stamp : float
+            The step's stamp, seconds.
+        grids : sequence of grid records or None
+            One per sensor: objects with ``geometry`` (GridGeometry) and ``data`` ((H, W) int8
+            OccupancyGrid values), such as :class:`evgrid.io.OccupancyGridRecord`; None when a
+            sensor has nothing within the synchronisation tolerance (all unknown). The first
+            must be present.
+
+        Returns
+        -------
+        StepOutput
+        """
+        p = self.params
+        if len(grids) != len(p.sensors):
+            raise InputFormatError(
+                f"step_grids needs one grid per sensor ({len(p.sensors)}), got {len(grids)}"
+            )
+        if grids[0] is None:
+            raise InputFormatError(f"step at {stamp:.6f} s has no grid from the first sensor")
+        geometry = grids[0].geometry
+        previous = self._grid_geometry
+        if previous is not None and previous != geometry:
+            drow = (geometry.origin[1] - previous.origin[1]) / geometry.resolution
+            dcol = (geometry.origin[0] - previous.origin[0]) / geometry.resolution
+            whole = abs(drow - round(drow)) < 1e-6 and abs(dcol - round(dcol)) < 1e-6
+            if (previous.shape == geometry.shape and previous.resolution == geometry.resolution
+                    and previous.frame_id == geometry.frame_id and whole):
+                self.detector.shift(int(round(drow)), int(round(dcol)))
+            else:
+                self.detector.reset()
+                self.n_resets += 1
+        self._grid_geometry = geometry
+        aligned = [
+            np.full(geometry.shape, -1, dtype=np.int8) if g is None
+            else align(np.asarray(g.data), g.geometry, geometry)
+            for g in grids
+        ]
+        return self._detect(stamp, geometry, aligned, (None,) * len(grids))
+
+    def _detect(self, stamp: float, geometry: GridGeometry, grids: list, poses) -> StepOutput:
+        p = self.params
         result = self.detector.step(grids)
         recently_occupied = result.recently_occupied
         recently_free = result.recently_free

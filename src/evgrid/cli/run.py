@@ -58,7 +58,8 @@ def register(subparsers) -> None:
     p.add_argument("input", help="a .bag, .mcap, ROS2 bag folder, or CARMEN .log/.log.gz")
     p.add_argument(
         "--sensor", action="append", default=[], metavar="TOPIC[@FRAME][=x,y,yaw]",
-        help="a sensor topic (LaserScan, PointCloud2 or depth Image); @FRAME overrides the "
+        help="a sensor topic (LaserScan, PointCloud2, depth Image, or OccupancyGrid maps as "
+             "gmapping makes them); @FRAME overrides the "
         "messages' frame_id; =x,y,yaw is its pose in the robot frame (m, m, rad). Repeat for "
         "more sensors; the first one is the clock. CARMEN logs: FLASER (default)",
     )
@@ -185,9 +186,14 @@ def _virtual_scan(record, kind: str, band, intrinsics):
 
 
 def _read_sensor(rec, spec, band) -> list:
-    from evgrid.io.bag import CAMERA_INFO, IMAGE, LASER_SCAN, POINT_CLOUD2
+    from evgrid.io.bag import CAMERA_INFO, IMAGE, LASER_SCAN, OCCUPANCY_GRID, POINT_CLOUD2
 
     msgtype = rec.topic_type(spec.topic)
+    if msgtype == OCCUPANCY_GRID:  # a map per sensor (gmapping): the paper's own setup
+        grids = sorted(rec.read(spec.topic), key=lambda g: g.stamp)
+        if not grids:
+            raise InputFormatError(f"sensor {spec.topic} has no messages")
+        return grids
     if msgtype == LASER_SCAN:
         scans = rec.read(spec.topic)
     elif msgtype == POINT_CLOUD2:
@@ -208,7 +214,7 @@ def _read_sensor(rec, spec, band) -> list:
     else:
         raise InputFormatError(
             f"sensor {spec.topic} has type {msgtype}; evgrid run reads sensor_msgs LaserScan, "
-            "PointCloud2 and depth Image"
+            "PointCloud2, depth Image and nav_msgs OccupancyGrid"
         )
     if not scans:
         raise InputFormatError(f"sensor {spec.topic} has no messages")
@@ -220,6 +226,15 @@ def _read_sensor(rec, spec, band) -> list:
         )
     scans.sort(key=lambda s: s.stamp)
     return scans
+
+
+def _is_grid(records) -> bool:
+    """Whether a sensor's records are OccupancyGrid maps (not scans)."""
+    return bool(records) and hasattr(records[0], "geometry")
+
+
+def _frame_id(record) -> str:
+    return record.geometry.frame_id if hasattr(record, "geometry") else record.frame_id
 
 
 def _load_bag(path: Path, args, specs) -> _Loaded:
@@ -235,6 +250,12 @@ def _load_bag(path: Path, args, specs) -> _Loaded:
                 + (", ".join(lasers) or "none")
             )
         scans = [_read_sensor(rec, spec, band) for spec in specs]
+        kinds = {_is_grid(sensor) for sensor in scans}
+        if len(kinds) > 1:
+            raise InputFormatError(
+                "OccupancyGrid sensors cannot be mixed with scan sensors (LaserScan, "
+                "PointCloud2, depth Image) in one run"
+            )
         transforms = rec.transforms()
         odom = None
         if args.odom:
@@ -248,7 +269,7 @@ def _load_bag(path: Path, args, specs) -> _Loaded:
             if not odom:
                 raise InputFormatError(f"--odom {args.odom} has no messages")
     tf = TfBuffer(transforms) if transforms else None
-    frames = [spec.frame or (s[0].frame_id if s else "") for spec, s in zip(specs, scans)]
+    frames = [spec.frame or _frame_id(s[0]) for spec, s in zip(specs, scans)]
     poses: list[np.ndarray] = []
 
     def extrinsic_of(k: int, robot_frame: str, stamp: float):
@@ -311,9 +332,9 @@ def _load_bag(path: Path, args, specs) -> _Loaded:
             poses.append(np.asarray(rows, dtype=np.float64).reshape(-1, 3))
         source = "tf"
     else:
-        fixed = args.fixed_frame or "map"
+        fixed = args.fixed_frame or (frames[0] if _is_grid(scans[0]) else "map")
         for k, sensor_scans in enumerate(scans):
-            if specs[k].extrinsic is None and len(specs) > 1:
+            if specs[k].extrinsic is None and len(specs) > 1 and not _is_grid(sensor_scans):
                 raise InputFormatError(
                     f"sensor {specs[k].topic} (frame {frames[k]!r}): the recording has no tf and "
                     f"no odometry; give each sensor's pose on the robot as "
@@ -350,6 +371,9 @@ def _load_carmen(path: Path, args, specs) -> _Loaded:
 def _window_size(args, loaded: _Loaded) -> float:
     if args.size is not None:
         return float(args.size)
+    if _is_grid(loaded.scans[0]):  # the maps define the window; this only sizes the canvas
+        x_min, x_max, y_min, y_max = loaded.scans[0][0].geometry.extent
+        return float(max(x_max - x_min, y_max - y_min))
     reach = max(max(s.range_max for s in sensor) for sensor in loaded.scans)
     if args.max_range is not None:
         reach = min(reach, float(args.max_range))
@@ -433,11 +457,15 @@ def run(args: argparse.Namespace) -> int:
     half = params.size / 2.0 + params.resolution
     from evgrid.grid import GridGeometry
 
-    lo = first_xy.min(axis=0) - half
-    hi = first_xy.max(axis=0) + half
-    canvas_shape = tuple(int(v) for v in np.ceil((hi - lo) / params.resolution)[::-1])
-    canvas = GridGeometry(params.resolution, canvas_shape, (float(lo[0]), float(lo[1])),
-                          loaded.fixed_frame)
+    grid_mode = _is_grid(loaded.scans[0])
+    if grid_mode:  # OccupancyGrid sensors: the first sensor's map is the canvas
+        canvas = loaded.scans[0][int(pairs[0, 0])].geometry
+    else:
+        lo = first_xy.min(axis=0) - half
+        hi = first_xy.max(axis=0) + half
+        canvas_shape = tuple(int(v) for v in np.ceil((hi - lo) / params.resolution)[::-1])
+        canvas = GridGeometry(params.resolution, canvas_shape, (float(lo[0]), float(lo[1])),
+                              loaded.fixed_frame)
     canvas_state = np.full(canvas.shape, -1, dtype=np.int8)
     flag_counts = np.zeros(canvas.shape, dtype=np.int32)
 
@@ -469,7 +497,10 @@ def run(args: argparse.Namespace) -> int:
                         scans.append(loaded.scans[k][index])
                         poses.append(pose)
                 stamp = scans[0].stamp
-                step = pipeline.step(stamp, scans, poses)
+                if grid_mode:
+                    step = pipeline.step_grids(stamp, scans)
+                else:
+                    step = pipeline.step(stamp, scans, poses)
                 geo = step.geometry
                 bag.write_step(stamp, geo, step.state, step.recently_occupied, step.recently_free)
                 to_sensor = inverse(poses[0])

@@ -181,7 +181,6 @@ class EvgridNode(Node):
         self._queue: deque = deque()
         self._stopping = False
         self._pipeline = None
-        self._grid_state: dict = {}
         self._last_stamp: float | None = None
         self._clock_pending: deque[_Input] = deque(maxlen=64)
         self._others: list[deque[_Input]] = [deque(maxlen=64) for _ in self.specs[1:]]
@@ -645,7 +644,6 @@ class EvgridNode(Node):
                 f"time went back from {self._last_stamp:.3f} to {stamp:.3f} s: starting over"
             )
             self._pipeline = None
-            self._grid_state = {}
             self.stats.resets += 1
         self._last_stamp = stamp
         if self.grid_inputs:
@@ -671,45 +669,21 @@ class EvgridNode(Node):
         return self._pipeline.step(stamp, scans, poses)
 
     def _process_grids(self, members: list):
-        """OccupancyGrid sensors: the clock sensor's grid is the window; the others are aligned
-        onto it (:func:`evgrid.grid.align`). A window that moves by whole cells keeps the
-        posterior (``DynamicGridDetector.shift``); any other change of geometry starts over."""
-        from evgrid.detector import DynamicGridDetector
-        from evgrid.grid import align
-        from evgrid.objects import find_objects
-        from evgrid.pipeline import StepOutput
+        """OccupancyGrid sensors: :meth:`evgrid.pipeline.Pipeline.step_grids` (the first
+        sensor's grid is the window, the others are aligned onto it)."""
+        if self._pipeline is None:
+            from evgrid.pipeline import Pipeline, PipelineParams
 
-        geometry = members[0].record.geometry
-        state = self._grid_state
-        detector = state.get("detector")
-        previous = state.get("geometry")
-        if detector is None:
-            detector = DynamicGridDetector(self.detector_params)
-        elif previous != geometry:
-            drow = (geometry.origin[1] - previous.origin[1]) / geometry.resolution
-            dcol = (geometry.origin[0] - previous.origin[0]) / geometry.resolution
-            whole = (abs(drow - round(drow)) < 1e-6 and abs(dcol - round(dcol)) < 1e-6)
-            if (previous.shape == geometry.shape and previous.resolution == geometry.resolution
-                    and previous.frame_id == geometry.frame_id and whole):
-                detector.shift(int(round(drow)), int(round(dcol)))
-            else:
-                detector.reset()
-                self.stats.resets += 1
-        grids = []
-        for m in members:
-            if m is None:
-                grids.append(np.full(geometry.shape, -1, dtype=np.int8))
-            else:
-                grids.append(align(m.record.data, m.record.geometry, geometry))
-        result = detector.step(grids)
-        n = state.get("steps", 0)
-        self._grid_state = {"detector": detector, "geometry": geometry, "steps": n + 1}
-        objects = find_objects(result.recently_occupied, result.recently_free, geometry,
-                               min_cells=self.min_object_cells)
-        return StepOutput(stamp=members[0].stamp, step=n, geometry=geometry, state=result.state,
-                          recently_occupied=result.recently_occupied,
-                          recently_free=result.recently_free, objects=objects,
-                          sensor_grids=tuple(grids), sensor_poses=(None,) * len(members))
+            self._pipeline = Pipeline(PipelineParams(
+                sensors=self.specs, detector=self.detector_params,
+                min_object_cells=self.min_object_cells,
+            ))
+        resets = self._pipeline.n_resets
+        out = self._pipeline.step_grids(
+            members[0].stamp, [m.record if m is not None else None for m in members]
+        )
+        self.stats.resets += self._pipeline.n_resets - resets
+        return out
 
     def _publish(self, out, header_stamp=None) -> None:
         stamp = out.stamp if header_stamp is None else header_stamp
