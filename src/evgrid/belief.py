@@ -299,8 +299,9 @@ def _normalise(conj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     conflict = conj[..., 0].copy()
     denom = 1.0 - conflict
     total = denom <= TOTAL_CONFLICT_TOL
-    safe = np.where(total, 1.0, denom)
-    out = conj / safe[..., None]
+    # One reciprocal per cell, then products: the compiled kernels do the same, bit for bit.
+    inverse = 1.0 / np.where(total, 1.0, denom)
+    out = conj * inverse[..., None]
     out[..., 0] = 0.0
     if np.any(total):
         out[total] = 0.0
@@ -418,7 +419,7 @@ def pignistic(m) -> np.ndarray:
         bet = arr @ _pignistic_matrix(n)
     denom = 1.0 - arr[..., 0]
     empty = denom <= TOTAL_CONFLICT_TOL
-    out = bet / np.where(empty, 1.0, denom)[..., None]
+    out = bet * (1.0 / np.where(empty, 1.0, denom))[..., None]
     if np.any(empty):
         out[empty] = 1.0 / n
     return out

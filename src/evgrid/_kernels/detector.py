@@ -140,8 +140,8 @@ def _normalise2(c0, c1, c2, c3):
     # Branch-free (selects), so that the cell loop has no unpredictable jumps.
     denom = 1.0 - c0
     total = denom <= _TOTAL
-    safe = 1.0 if total else denom
-    a1, a2, a3 = c1 / safe, c2 / safe, c3 / safe
+    inverse = 1.0 / (1.0 if total else denom)  # one division, as evgrid.belief._normalise
+    a1, a2, a3 = c1 * inverse, c2 * inverse, c3 * inverse
     return 0.0, (0.0 if total else a1), (0.0 if total else a2), (1.0 if total else a3)
 
 
@@ -150,8 +150,8 @@ def _pignistic2(e, f, o, u):
     half = 0.5 * u
     denom = 1.0 - e
     empty = denom <= _TOTAL
-    safe = 1.0 if empty else denom
-    bf, bo = (f + half) / safe, (o + half) / safe
+    inverse = 1.0 / (1.0 if empty else denom)
+    bf, bo = (f + half) * inverse, (o + half) * inverse
     return (0.5 if empty else bf), (0.5 if empty else bo)
 
 
@@ -377,8 +377,9 @@ def _normalise_n(conj, out, size):
         out[size - 1] = 1.0
         return
     out[0] = 0.0
+    inverse = 1.0 / denom
     for k in range(1, size):
-        out[k] = conj[k] / denom
+        out[k] = conj[k] * inverse
 
 
 @njit(cache=True, inline="always")
@@ -401,8 +402,9 @@ def _pignistic_n(m, weight, share, bet, n):
         for x in range(n):
             bet[x] = 1.0 / n
     elif denom != 1.0:
+        inverse = 1.0 / denom
         for x in range(n):
-            bet[x] = bet[x] / denom
+            bet[x] = bet[x] * inverse
 
 
 @njit(cache=True, inline="always")
