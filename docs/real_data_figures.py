@@ -16,7 +16,7 @@ from pathlib import Path
 from evgrid.detector import DetectorParams
 from evgrid.io import read_topic
 from evgrid.metrics import static_scene_figures
-from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec, synchronise
+from evgrid.pipeline import PipelineParams, SensorSpec, run_still
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 OUT = Path(__file__).resolve().parent / "REAL_DATA.md"
@@ -27,18 +27,11 @@ REAR = (-0.23832, 0.00542, 3.141592)
 
 
 def run(specs, streams, poses, *, coverage="paper", sensor_grid="memory"):
-    pairs = synchronise([[s.stamp for s in st] for st in streams], tolerance=0.05)
     params = PipelineParams(
         tuple(specs), size=12.0, sensor_grid=sensor_grid,
         detector=DetectorParams(alpha_sensors=(0.05,) * len(specs), coverage=coverage),
     )
-    pipe = Pipeline(params)
-    outs = []
-    for row in pairs:
-        scans = [streams[k][i] if i >= 0 else None for k, i in enumerate(row)]
-        outs.append(pipe.step(scans[0].stamp, scans,
-                              [p if s is not None else None for p, s in zip(poses, scans)]))
-    return outs
+    return run_still(params, streams, poses)
 
 
 def main() -> int:

@@ -17,6 +17,7 @@ from evgrid.pipeline import (
     Pipeline,
     PipelineParams,
     SensorSpec,
+    run_still,
     synchronise,
 )
 from evgrid.sensors import Scan
@@ -164,14 +165,7 @@ def test_missing_scan_is_unknown_and_bad_steps_are_refused():
 
 
 def _run(specs, streams, poses, steps, **kw):
-    pairs = synchronise([[s.stamp for s in st] for st in streams], tolerance=0.05)[:steps]
-    pipe = Pipeline(PipelineParams(tuple(specs), size=12.0, **kw))
-    outs = []
-    for row in pairs:
-        scans = [streams[k][i] if i >= 0 else None for k, i in enumerate(row)]
-        outs.append(pipe.step(scans[0].stamp, scans,
-                              [p if s is not None else None for p, s in zip(poses, scans)]))
-    return outs
+    return run_still(PipelineParams(tuple(specs), size=12.0, **kw), streams, poses, max_steps=steps)
 
 
 def _figures(outs):

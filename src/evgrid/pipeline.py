@@ -50,6 +50,7 @@ __all__ = [
     "PipelineParams",
     "SensorSpec",
     "StepOutput",
+    "run_still",
     "synchronise",
 ]
 
@@ -455,6 +456,42 @@ class Pipeline:
         )
         self.n_steps += 1
         return out
+
+
+def run_still(
+    params: PipelineParams,
+    streams: Sequence[Sequence[Scan]],
+    sensor_poses: Sequence[tuple[float, float, float]],
+    *,
+    tolerance: float = 0.05,
+    max_steps: int | None = None,
+) -> list[StepOutput]:
+    """Run a :class:`Pipeline` over whole scan streams from sensors that do not move.
+
+    Parameters
+    ----------
+    params : PipelineParams
+    streams : sequence of sequence of Scan
+        One stream per sensor of ``params.sensors``, each in stamp order.
+    sensor_poses : sequence of (x, y, yaw)
+        Each sensor's fixed pose in the fixed frame.
+    tolerance : float
+        Synchronisation tolerance, seconds (:func:`synchronise`).
+    max_steps : int, optional
+        Stop after this many steps of the first sensor.
+
+    Returns
+    -------
+    list of StepOutput
+    """
+    pairs = synchronise([[s.stamp for s in st] for st in streams], tolerance=tolerance)
+    pipe = Pipeline(params)
+    outs = []
+    for row in pairs[:max_steps]:
+        scans = [streams[k][i] if i >= 0 else None for k, i in enumerate(row)]
+        poses = [p if s is not None else None for p, s in zip(sensor_poses, scans)]
+        outs.append(pipe.step(scans[0].stamp, scans, poses))
+    return outs
 
 
 def synchronise(stamps: Sequence, *, tolerance: float) -> np.ndarray:
