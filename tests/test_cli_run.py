@@ -306,3 +306,33 @@ def test_occupancy_grids_and_scans_cannot_be_mixed(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: OccupancyGrid sensors cannot be mixed") and err.count("\n") == 1
     assert not out.exists() and _leftovers(tmp_path) == []
+
+
+def test_depth_image_sensor_end_to_end(tmp_path):
+    """A depth camera (16UC1 + CameraInfo) seeing a wall 3 m ahead; from step 3 a person stands
+    2 m ahead in the middle columns. The virtual scan flags her, not the wall."""
+    from rosbag_factory import CAMERA_INFO, IMAGE, camera_info_msg, depth_msg
+
+    path = tmp_path / "depth.bag"
+    ts = typestore_for(path)
+    width, height, fx, cx = 64, 48, 50.0, 31.5
+    messages = []
+    for k in range(8):
+        stamp = 10.0 + 0.1 * k
+        depth = np.full((height, width), 3000, dtype=np.uint16)  # millimetres
+        if k >= 3:
+            depth[:, 28:36] = 2000
+        messages.append(("/camera/camera_info", CAMERA_INFO, stamp,
+                         camera_info_msg(ts, stamp, "camera", width=width, height=height,
+                                         fx=fx, fy=fx, cx=cx, cy=23.5)))
+        messages.append(("/camera/depth", IMAGE, stamp, depth_msg(ts, stamp, "camera", depth)))
+    write_recording(path, messages)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--sensor", "/camera/depth=0,0,0", "--resolution", "0.1",
+                 "--size", "8", "--out", str(out)]) == 0
+    rows = [r for r in _rows(out) if r["kind"] == "recently_occupied"]
+    assert rows, "the person was not flagged"
+    assert {r["step"] for r in rows} == {"3"}  # she arrives at step 3 and then stays
+    for r in rows:  # on the optical axis, 2 m ahead (x forward in the body frame)
+        assert 1.8 < float(r["x"]) < 2.3 and abs(float(r["y"])) < 0.4
+        assert float(r["sensor_x"]) == pytest.approx(float(r["x"]))
