@@ -110,6 +110,18 @@ class Scores:
         }
 
 
+def _scored_mask(scored, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``scored`` as a bool mask that broadcasts against ``shape``, or a GeometryError."""
+    s = np.asarray(scored, dtype=bool)
+    try:
+        np.broadcast_shapes(s.shape, shape)
+    except ValueError:
+        raise GeometryError(
+            f"scored mask of shape {s.shape} does not fit {what} of shape {shape}"
+        ) from None
+    return s
+
+
 def _masks(predicted, truth, scored) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     p = np.asarray(predicted, dtype=bool)
     t = np.asarray(truth, dtype=bool)
@@ -117,14 +129,7 @@ def _masks(predicted, truth, scored) -> tuple[np.ndarray, np.ndarray, np.ndarray
         raise GeometryError(f"predicted mask has shape {p.shape}, truth {t.shape}")
     if scored is None:
         return p, t, None
-    s = np.asarray(scored, dtype=bool)
-    try:
-        np.broadcast_shapes(s.shape, p.shape)
-    except ValueError:
-        raise GeometryError(
-            f"scored mask of shape {s.shape} does not fit masks of shape {p.shape}"
-        ) from None
-    return p, t, s
+    return p, t, _scored_mask(scored, p.shape, "masks")
 
 
 def cell_counts(predicted, truth, scored=None) -> Scores:
@@ -198,13 +203,7 @@ def class_counts(predicted, truth, elements, scored=None) -> dict[str, Scores]:
             f"element grids must hold integers (-1 none, k an element), got {p.dtype}, {t.dtype}"
         )
     if scored is not None:
-        s = np.asarray(scored, dtype=bool)
-        try:
-            np.broadcast_shapes(s.shape, p.shape)
-        except ValueError:
-            raise GeometryError(
-                f"scored mask of shape {s.shape} does not fit grids of shape {p.shape}"
-            ) from None
+        s = _scored_mask(scored, p.shape, "grids")
         p = np.where(s, p, -1)
         t = np.where(s, t, -1)
     out = {}
