@@ -283,12 +283,7 @@ def blocked_cells(
     -------
     (H, W) ndarray of bool
     """
-    distance, _ = _cell_distances(sensor, geometry)
-    low, high = sensor.seen_band(distance)
-    blocked = np.zeros(geometry.shape, dtype=bool)
-    for mask, (z_lo, z_hi) in layers:
-        blocked |= mask & (z_lo <= high) & (z_hi >= low)
-    return blocked
+    return blocking_objects(sensor, geometry, layers) >= 0
 
 
 def blocking_objects(
