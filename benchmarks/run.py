@@ -37,6 +37,7 @@ sys.path.insert(0, str(HERE))
 
 import evgrid  # noqa: E402
 from evgrid import DetectorParams, DynamicGridDetector, Frame  # noqa: E402
+from evgrid import _fastpath  # noqa: E402
 from evgrid._kernels import detector as kernels  # noqa: E402
 
 import peers  # noqa: E402
@@ -216,7 +217,7 @@ def measure_twin_categorical(rng, side, repeats):
 
     def twin():
         masses = det._category_masses(det._codes(grids))
-        det._float_step(masses, evgrid.detector.categorical_posterior(prev, 2))
+        det._float_step(masses, evgrid.algorithm.categorical_posterior(prev, 2))
 
     return median_time(twin, repeats)
 
@@ -241,18 +242,18 @@ def measure_float(rng, sides, repeats, n, *, twin_max_side):
         flat = [m.reshape(cells, size) for m in masses]
         prior = det.posterior.reshape(cells, size)
         st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, size))
-        constants = det._kernel_constants()
+        constants = det._constants
         if n == 2:
             def kern():
                 kernels.binary_step_2(flat[0], flat[1], prior, np.empty(0, np.int8),
-                                      kernels.PRIOR_MASSES, *constants, 1e-6, st, dy, post, True)
+                                      kernels.PRIOR_MASSES, constants, st, dy, post, True)
         else:
-            weights = evgrid.detector._subset_weights(n)
-            targets = evgrid.detector._coarse_targets(n, det._free_mask)
+            weights = _fastpath.subset_weights(n)
+            targets = _fastpath.coarse_targets(n, det._free_mask)
 
             def kern():
                 kernels.frame_step(tuple(flat), prior, np.empty(0, np.int8), kernels.PRIOR_MASSES,
-                                   n, weights, False, targets, *constants, 1e-6, st, dy, post, True)
+                                   n, weights, False, targets, constants, st, dy, post, True)
         row["kernel_s"] = median_time(kern, repeats, min_time=0.3)
         if side <= twin_max_side:
             prior_grid = det.posterior

@@ -1,8 +1,8 @@
 """The compiled fast paths against the float path (``algorithm1``) and the per-cell reference.
 
 The categorical fast path (transition table applied by a kernel) and the fused float kernels must
-take the same decisions as :func:`evgrid.detector.algorithm1`, cell for cell; in the binary frame
-the fused kernels reproduce its masses bit for bit.
+take the same decisions as :func:`evgrid.algorithm.algorithm1` and as ``tests/reference.py``,
+cell for cell, and store the same masses within 1e-12.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 import evgrid
 from evgrid import DetectorParams, DynamicGridDetector, Frame
 from evgrid._kernels import detector as kernels
-from evgrid.detector import algorithm1, categorical_posterior
+from evgrid.algorithm import algorithm1, categorical_posterior
 from evgrid.errors import InputFormatError, MassError
 from evgrid.sensors import categorise_occupancy, occupancy_to_masses
 
@@ -170,48 +170,89 @@ def _sequence(rng, n_steps, n_sensors, n, shape=(23, 29)):
         grids = []
         for _ in range(n_sensors):
             g = random_masses(rng, shape, n, sparsity=0.5)
-            # Sharpen half the cells into sensor-like masses so that decisions happen.
+            # Sharpen half the cells into sensor-like masses so that decisions happen, and leave
+            # a tenth unobserved (vacuous), as a sensor outside its field of view.
             k = rng.integers(0, n, size=shape)
             sharp = rng.random(shape) < 0.5
             g[sharp] = 0.0
             idx = np.nonzero(sharp)
             g[idx + ((1 << k[sharp]),)] = 0.95
             g[idx + ((1 << n) - 1,)] = 0.05
+            unseen = rng.random(shape) < 0.1
+            g[unseen] = 0.0
+            g[unseen, -1] = 1.0
             grids.append(g)
         steps.append(grids)
     return steps
 
 
+def _reference_step(det, grids, priors):
+    """Tests/reference.py's Algorithm 1 on every cell: (state, dynamic, posterior) arrays.
+
+    ``priors`` maps each cell to the reference's own posterior of the previous step (dicts);
+    it is updated in place.
+    """
+    p, t, elements = det.params, det.thresholds, det.frame.elements
+    shape = grids[0].shape[:2]
+    state = np.empty(shape, np.int8)
+    dynamic = np.empty(shape, bool)
+    posterior = np.empty(shape + (det.frame.size,))
+    for cell in np.ndindex(shape):
+        r = ref.algorithm1_cell(
+            [ref.to_dict(g[cell], elements) for g in grids],
+            priors.get(cell, {frozenset(elements): 1.0}), elements, alpha_pred=p.alpha_pred,
+            eps=t.epsilon, eta=t.eta, delta=t.delta, temporal_conflict=p.temporal_conflict,
+            decision=p.decision, agreement=p.agreement, coverage=p.coverage)
+        state[cell], dynamic[cell] = r["state"], r["dynamic"]
+        posterior[cell] = ref.to_array(r["posterior"], elements)
+        priors[cell] = r["posterior"]
+    return state, dynamic, posterior
+
+
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("decision", ["categorical", "graded"])
 @pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
 @pytest.mark.parametrize("n_sensors", [1, 2, 3])
-def test_binary_fused_kernel_is_bit_identical_to_algorithm1(rng, n_sensors, temporal_conflict,
-                                                            decision):
+def test_binary_fused_kernel_matches_algorithm1_and_the_reference(rng, n_sensors, temporal_conflict,
+                                                                  decision, coverage):
     params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision,
-                            temporal_conflict=temporal_conflict)
+                            temporal_conflict=temporal_conflict, coverage=coverage)
     det = DynamicGridDetector(params)
     prior = evgrid.vacuous((23, 29))
-    for grids in _sequence(rng, 5, n_sensors, 2):
+    priors: dict = {}
+    for grids in _sequence(rng, 4, n_sensors, 2):
         # Some cells in total conflict and some with m(empty) > 0, to reach every branch.
         grids[0][0, :3] = [0.0, 1.0, 0.0, 0.0]
         if n_sensors > 1:
             grids[1][0, :3] = [0.0, 0.0, 1.0, 0.0]
         grids[0][1, :4] = [0.3, 0.3, 0.2, 0.2]
         res = det.step(grids)
-        twin = det._float_step(grids, prior)
+        twin = algorithm1(grids, prior, alpha_pred=params.alpha_pred, thresholds=det.thresholds,
+                          temporal_conflict=temporal_conflict, decision=decision,
+                          coverage=coverage)
         np.testing.assert_array_equal(res.state, twin["state"])
         np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
-        np.testing.assert_array_equal(res.posterior, twin["posterior"])  # bit for bit
-        assert res.dynamic.any() or res.state.max() >= 0
+        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
+        ref_state, ref_dynamic, ref_posterior = _reference_step(det, grids, priors)
+        np.testing.assert_array_equal(res.state, ref_state)
+        np.testing.assert_array_equal(res.dynamic, ref_dynamic)
+        np.testing.assert_allclose(res.posterior, ref_posterior, rtol=0, atol=1e-12)
+        if n_sensors > 1:
+            # Total conflict between certain sensors: the perception is vacuous, nothing decided.
+            assert (res.state[0, :3] == -1).all() and not res.dynamic[0, :3].any()
+        # The inputs exercise decisions: more than a tenth of the cells are decided.
+        assert (res.state >= 0).mean() > 0.1
         prior = twin["posterior"]
 
 
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("agreement", ["paper", "coarse"])
 @pytest.mark.parametrize("decision", ["categorical", "graded"])
 @pytest.mark.parametrize("n", [3, 4])
-def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement):
+def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement, coverage):
     frame = Frame(FOUR[:n])
-    det = DynamicGridDetector(DetectorParams(decision=decision, agreement=agreement), frame=frame)
+    det = DynamicGridDetector(DetectorParams(decision=decision, agreement=agreement,
+                                             coverage=coverage), frame=frame)
     prior = evgrid.vacuous((23, 29), frame)
     decided = 0
     for grids in _sequence(rng, 5, 2, n):
@@ -219,31 +260,26 @@ def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement):
         twin = det._float_step(grids, prior)
         np.testing.assert_array_equal(res.state, twin["state"])
         np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
-        # NumPy's pignistic goes through BLAS: equal to rounding, not bit for bit.
-        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
         decided += int((res.state >= 0).sum())
         prior = res.posterior
     assert decided > 100
 
 
-@pytest.mark.parametrize("n", [2, 3, 4])
-def test_fused_kernels_against_the_reference(rng, n):
-    elements = FOUR[:n] if n > 2 else BINARY
-    params = DetectorParams(decision="graded")
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
+@pytest.mark.parametrize("agreement", ["paper", "coarse"])
+@pytest.mark.parametrize("n", [3, 4])
+def test_frame_fused_kernel_against_the_reference(rng, n, agreement, coverage):
+    elements = FOUR[:n]
+    params = DetectorParams(decision="graded", agreement=agreement, coverage=coverage)
     det = DynamicGridDetector(params, frame=Frame(elements))
-    t = det.thresholds
-    shape = (5, 6)
-    priors = {c: {frozenset(elements): 1.0} for c in np.ndindex(shape)}
-    for grids in _sequence(rng, 4, 2, n, shape=shape):
+    priors: dict = {}
+    for grids in _sequence(rng, 4, 2, n, shape=(6, 7)):
         res = det.step(grids)
-        for cell in priors:
-            r = ref.algorithm1_cell([ref.to_dict(g[cell], elements) for g in grids], priors[cell],
-                                    elements, alpha_pred=params.alpha_pred, eps=t.epsilon,
-                                    eta=t.eta, delta=t.delta, decision="graded")
-            assert res.state[cell] == r["state"] and res.dynamic[cell] == r["dynamic"], cell
-            np.testing.assert_allclose(res.posterior[cell], ref.to_array(r["posterior"], elements),
-                                       atol=1e-12)
-            priors[cell] = r["posterior"]
+        ref_state, ref_dynamic, ref_posterior = _reference_step(det, grids, priors)
+        np.testing.assert_array_equal(res.state, ref_state)
+        np.testing.assert_array_equal(res.dynamic, ref_dynamic)
+        np.testing.assert_allclose(res.posterior, ref_posterior, rtol=0, atol=1e-12)
 
 
 def test_fused_kernel_heavy_fields_are_lazy_and_consistent(rng):

@@ -1,17 +1,9 @@
 """Algorithm 1 over whole grids: parameters, the stateful detector and its step results.
 
 One step of :class:`DynamicGridDetector` takes one grid per sensor and runs Algorithm 1 of
-Hadj Henni et al. (CASE 2019) on every cell at once:
-
-1. fuse the sensors (eq. 6) and measure their conflict pair (eq. 7);
-2. discount the previous posterior into the prediction (eq. 8), fuse (eq. 9) and measure the
-   temporal conflict pair (eq. 10);
-3. keep the temporal fusion, or fall back to the perception or to the vacuous mass (thresholds
-   epsilon and eta);
-4. decide the cell's state and flag it dynamic when the evolution of the conflict pair (eq. 11) is
-   at or below delta.
-
-Readings of the paper's ambiguous points follow ``paper/READING.md`` (cited as "convention N").
+Hadj Henni et al. (CASE 2019) on every cell at once, as :func:`evgrid.algorithm.algorithm1`
+states it (the paper's four steps), through the compiled fast paths of :mod:`evgrid._fastpath`
+where the inputs allow. Readings of the paper's ambiguous points follow ``paper/READING.md``.
 """
 
 from __future__ import annotations
@@ -20,38 +12,31 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-import sys
-
 import numpy as np
 
-from evgrid._kernels import detector as _kernels
-from evgrid.belief import (
-    BINARY,
-    Frame,
-    _normalise,
-    combine_conjunctive,
-    difbetp,
-    discount,
-    vacuous,
-    validate_masses,
+from evgrid import _fastpath
+from evgrid.algorithm import (
+    Agreement,
+    Coverage,
+    Decision,
+    TemporalConflict,
+    algorithm1,
+    categorical_posterior,
+    coarsen,
 )
+from evgrid.belief import BINARY, Frame, vacuous, validate_masses
 from evgrid.errors import GeometryError, InputFormatError, MassError, ParameterError
 from evgrid.grid import shift_array
-from evgrid.sensors.occupancy import (
-    categorise_occupancy,
-    check_alpha,
-    occupancy_to_masses,
-    occupied_subset,
-)
+from evgrid.sensors.occupancy import check_alpha, occupancy_to_masses, occupied_subset
 from evgrid.thresholds import Thresholds, check_alpha_pred, derive_thresholds, paper_thresholds
 
 __all__ = ["DetectorParams", "DynamicGridDetector", "StepResult", "algorithm1"]
 
-TemporalConflict = Literal["paper", "liu"]
-Decision = Literal["categorical", "graded"]
+# algorithm1, coarsen and categorical_posterior live in evgrid.algorithm; importable from here too.
+_REEXPORTED = (algorithm1, categorical_posterior, coarsen, Agreement, Coverage, Decision,
+               TemporalConflict)
+
 OccupancyRule = Literal["threshold", "graded"]
-Agreement = Literal["paper", "coarse"]
-Coverage = Literal["paper", "observed"]
 
 
 @dataclass(frozen=True)
@@ -169,206 +154,6 @@ class DetectorParams:
 
 
 # --------------------------------------------------------------------------------------------
-# The float path: Algorithm 1 on mass arrays, plain vectorised NumPy
-# --------------------------------------------------------------------------------------------
-
-
-def _perception(
-    sensor_masses: Sequence[np.ndarray], coverage: Coverage = "paper", tolerance: float = 1e-9
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eqs. (6)-(7) for any number of sensors (convention 8).
-
-    Returns the conjunctive combination of all sensors (its index 0 is ``m_{s1 cap s2}(empty)``),
-    the perception masses (Dempster) and ``DifBetP_perc`` (largest pairwise; with
-    ``coverage="observed"``, over the pairs of sensors that both observe the cell).
-    """
-    conj = sensor_masses[0]
-    for m in sensor_masses[1:]:
-        conj = combine_conjunctive(conj, m)
-    perception = _dempster_from_conjunctive(conj)
-    dif = np.zeros(sensor_masses[0].shape[:-1])
-    if coverage == "observed":
-        observes = [m[..., -1] < 1.0 - tolerance for m in sensor_masses]
-    for i in range(len(sensor_masses)):
-        for j in range(i + 1, len(sensor_masses)):
-            pair = difbetp(sensor_masses[i], sensor_masses[j])
-            if coverage == "observed":
-                pair = np.where(observes[i] & observes[j], pair, 0.0)
-            dif = np.maximum(dif, pair)
-    if len(sensor_masses) == 1:
-        conj = conj.copy()
-        conj[..., 0] = 0.0
-    return conj, perception, dif
-
-
-def _dempster_from_conjunctive(conj: np.ndarray) -> np.ndarray:
-    return _normalise(conj)[0]
-
-
-def algorithm1(
-    sensor_masses: Sequence[np.ndarray],
-    prior: np.ndarray,
-    *,
-    alpha_pred: float,
-    thresholds: Thresholds,
-    temporal_conflict: TemporalConflict = "paper",
-    decision: Decision = "categorical",
-    tolerance: float = 1e-9,
-    agreement: Agreement = "paper",
-    free_mask: int = 1,
-    coverage: Coverage = "paper",
-) -> dict[str, np.ndarray]:
-    """One step of Algorithm 1 on mass arrays, every cell at once (the float path).
-
-    Parameters
-    ----------
-    sensor_masses : sequence of (..., 2**n) ndarray of float64
-        One evidential grid per sensor, already discounted (eq. 5).
-    prior : (..., 2**n) ndarray of float64
-        The posterior stored at the previous step (vacuous before the first, convention 7).
-    alpha_pred : float
-        Discount rate of the prediction, eq. (8).
-    thresholds : Thresholds
-    temporal_conflict : {"paper", "liu"}
-    decision : {"categorical", "graded"}
-    tolerance : float
-    agreement : {"paper", "coarse"}
-        Where the perception pair (eq. 7) is measured: on the full frame (the paper), or on the
-        coarsening ``{free, obstacle}`` of it (:func:`coarsen`), for sensors that cannot all
-        tell the obstacle classes apart.
-    free_mask : int
-        Subset index of the free element (for ``agreement="coarse"``).
-    coverage : {"paper", "observed"}
-        Whether a sensor that does not observe a cell (vacuous mass there) still enters the
-        perception's DifBetP (the paper), or is left out of it (``DetectorParams.coverage``).
-
-    Returns
-    -------
-    dict of ndarray
-        ``state`` (...) int8, ``dynamic`` (...) bool, ``posterior`` (..., 2**n),
-        ``perception_pair`` (..., 2), ``temporal_pair`` (..., 2), ``evolution`` (..., 2),
-        ``perception`` (..., 2**n), ``prediction`` (..., 2**n), ``fused`` (..., 2**n): the
-        masses after step 3.
-
-    References
-    ----------
-    Hadj Henni et al. 2019, Algorithm 1 and eqs. (6)-(11).
-    """
-    n = int(prior.shape[-1]).bit_length() - 1
-    eps, eta, delta = thresholds.epsilon, thresholds.eta, thresholds.delta
-    tol = tolerance
-
-    # Step 1: perception, eqs. (6)-(7).
-    conj_sensors, perception, dif_perc = _perception(sensor_masses, coverage, tol)
-    if agreement == "coarse" and n > 2:
-        coarse = [coarsen(m, free_mask) for m in sensor_masses]
-        coarse_conj, _, dif_perc = _perception(coarse, coverage, tol)
-        perception_pair = np.stack((coarse_conj[..., 0], dif_perc), axis=-1)
-    else:
-        perception_pair = np.stack((conj_sensors[..., 0], dif_perc), axis=-1)
-
-    # Step 2: prediction, eq. (8); temporal fusion, eq. (9); temporal conflict pair, eq. (10).
-    prediction = discount(prior, alpha_pred)
-    conj_temp = combine_conjunctive(perception, prediction)
-    apost = _dempster_from_conjunctive(conj_temp)
-    temporal_pair = np.stack((conj_temp[..., 0], difbetp(perception, prediction)), axis=-1)
-
-    # Step 3: keep the temporal fusion, or trust agreeing sensors, or know nothing.
-    m_temp, dif_apost = temporal_pair[..., 0], temporal_pair[..., 1]
-    if temporal_conflict == "paper":
-        keep = (m_temp < eps[0] - tol) & (dif_apost < eps[1] - tol)
-    else:  # "liu": in conflict only when both components exceed epsilon
-        keep = ~((m_temp > eps[0] + tol) & (dif_apost > eps[1] + tol))
-    agree = (perception_pair[..., 0] <= eta[0] + tol) & (perception_pair[..., 1] <= eta[1] + tol)
-    fused = np.where(
-        keep[..., None], apost, np.where(agree[..., None], perception, vacuous(keep.shape, _frame(n)))
-    )
-
-    # Step 4: decide; eq. (11) against delta.
-    evolution = perception_pair - temporal_pair
-    singletons = fused[..., [1 << k for k in range(n)]]
-    decided = singletons > 0.5 + tol
-    is_decided = decided.any(axis=-1)
-    state = np.where(is_decided, np.argmax(decided, axis=-1), -1).astype(np.int8)
-    dynamic = (
-        is_decided & (evolution[..., 0] <= delta[0] + tol) & (evolution[..., 1] <= delta[1] + tol)
-    )
-    if decision == "categorical":
-        posterior = categorical_posterior(state, n)
-    else:
-        posterior = fused
-    return {
-        "state": state,
-        "dynamic": dynamic,
-        "posterior": posterior,
-        "perception_pair": perception_pair,
-        "temporal_pair": temporal_pair,
-        "evolution": evolution,
-        "perception": perception,
-        "prediction": prediction,
-        "fused": fused,
-    }
-
-
-def coarsen(m: np.ndarray, free_mask: int = 1) -> np.ndarray:
-    """Masses on the coarsening ``{free, obstacle}`` of a frame (outer reduction).
-
-    Each subset ``A`` goes to ``{free}`` if it is ``{free}``, to ``{obstacle}`` if it holds only
-    obstacle classes, to Omega if it holds both, and the empty set stays empty. A laser that
-    reports the union of the obstacle classes and a camera that reports "human" both become
-    ``m(obstacle) = 0.95`` there: they agree on what both can see.
-
-    Parameters
-    ----------
-    m : (..., 2**n) ndarray
-    free_mask : int
-        Subset index of the free element.
-
-    Returns
-    -------
-    (..., 4) ndarray of float64
-        In the binary layout: 0 empty, 1 free, 2 obstacle, 3 both.
-    """
-    size = m.shape[-1]
-    target = np.zeros(size, dtype=np.intp)
-    for subset in range(1, size):
-        target[subset] = (1 if subset & free_mask else 0) | (2 if subset & ~free_mask else 0)
-    out = np.zeros(m.shape[:-1] + (4,))
-    for b in range(4):
-        cols = np.flatnonzero(target == b)
-        if b == 0:
-            cols = cols[:1]  # only the empty set itself
-        out[..., b] = m[..., cols].sum(axis=-1)
-    return out
-
-
-def _frame(n: int) -> Frame:
-    return BINARY if n == 2 else Frame(tuple(f"e{i}" for i in range(n)))
-
-
-def categorical_posterior(state: np.ndarray, n: int) -> np.ndarray:
-    """The stored posterior of the categorical decision (convention 4) from a state grid.
-
-    Parameters
-    ----------
-    state : (...) ndarray of int
-        -1 unknown, else the element index.
-    n : int
-        Number of frame elements.
-
-    Returns
-    -------
-    (..., 2**n) ndarray of float64
-        ``m({state}) = 1``, or ``m(Omega) = 1`` where the state is unknown.
-    """
-    size = 1 << n
-    index = np.where(state >= 0, np.left_shift(1, np.maximum(state, 0).astype(np.int64)), size - 1)
-    posterior = np.zeros(state.shape + (size,))
-    np.put_along_axis(posterior, index[..., None], 1.0, axis=-1)
-    return posterior
-
-
-# --------------------------------------------------------------------------------------------
 # Step results
 # --------------------------------------------------------------------------------------------
 
@@ -453,39 +238,6 @@ class StepResult:
 # --------------------------------------------------------------------------------------------
 
 
-class _OutputPool:
-    """Output arrays of earlier steps, handed out again once nothing else references them.
-
-    A steady loop (``res = det.step(...)``) drops each result after the next step; reusing its
-    arrays saves the kernel from page-faulting fresh memory every step (at 4096**2 that is a
-    quarter of the categorical step's time). An array is reused only when the pool holds the
-    last reference to it, so a result a caller keeps, or any view of it, never changes.
-    """
-
-    def __init__(self, per_kind: int = 3) -> None:
-        self.per_kind = per_kind
-        self._arrays: list[np.ndarray] = []
-
-    def take(self, shape: tuple[int, ...], dtype) -> np.ndarray:
-        """An uninitialised array of ``shape`` and ``dtype``, reused when one is free."""
-        dtype = np.dtype(dtype)
-        same = [i for i, a in enumerate(self._arrays) if a.shape == shape and a.dtype == dtype]
-        for i in same:
-            # Free when the only references are the pool's list and getrefcount's argument.
-            if sys.getrefcount(self._arrays[i]) <= 2:
-                array = self._arrays.pop(i)
-                self._arrays.append(array)
-                return array
-        if len(same) >= self.per_kind:
-            del self._arrays[same[0]]  # all in use: forget the oldest, the caller keeps it
-        array = np.empty(shape, dtype)
-        self._arrays.append(array)
-        return array
-
-    def clear(self) -> None:
-        self._arrays.clear()
-
-
 @dataclass
 class _Inputs:
     masses: list[np.ndarray] | None  # float inputs, converted (validated unless in `unchecked`)
@@ -536,8 +288,12 @@ class DynamicGridDetector:
         self._table: tuple[np.ndarray, np.ndarray] | None = None
         self._lut: np.ndarray | None = None
         self._packed: tuple[np.ndarray, ...] | None = None
-        self._constants: tuple | None = None
-        self._pool = _OutputPool()
+        self._constants = _fastpath.kernel_constants(
+            self.thresholds, alpha_pred=self.params.alpha_pred,
+            temporal_conflict=self.params.temporal_conflict, tolerance=self.params.tolerance,
+            coverage=self.params.coverage,
+        )
+        self._pool = _fastpath.OutputPool()
         self.reset()
 
     # ---- state -------------------------------------------------------------------------------
@@ -572,11 +328,6 @@ class DynamicGridDetector:
         if self.params.decision == "categorical":
             return categorical_posterior(prior, self.frame.n)
         return prior
-
-    def _prior(self) -> np.ndarray:
-        if self._shape is None:
-            raise RuntimeError("no prior before the first step")
-        return self.posterior
 
     def shift(self, drow: int, dcol: int) -> None:
         """Move the stored posterior by whole cells, for a grid window that follows the robot.
@@ -695,7 +446,7 @@ class DynamicGridDetector:
         """Eq. (5) masses of category codes (0 unknown, 1 free, 2 occupied)."""
         p = self.params
         return [
-            occupancy_to_masses(_CODE_VALUE[c], p.alpha_sensors[i], frame=self.frame, occupied=self.occupied)
+            occupancy_to_masses(_fastpath.CODE_VALUE[c], p.alpha_sensors[i], frame=self.frame, occupied=self.occupied)
             for i, c in enumerate(codes)
         ]
 
@@ -707,22 +458,16 @@ class DynamicGridDetector:
         """
         if self._lut is None:
             p = self.params
-            lut = np.full(256, _INVALID, dtype=np.uint8)
-            values = np.arange(-1, 101)
-            lut[values.astype(np.int8).view(np.uint8)] = _VALUE_CODE[
-                categorise_occupancy(values, occupied_thresh=p.occupied_thresh, free_thresh=p.free_thresh)
-                .astype(np.int8).view(np.uint8)
-            ]
-            lut.setflags(write=False)
-            self._lut = lut
+            self._lut = _fastpath.category_lut(occupied_thresh=p.occupied_thresh,
+                                               free_thresh=p.free_thresh)
         return self._lut
 
     def _codes(self, grids: Sequence[np.ndarray]) -> list[np.ndarray]:
         lut = self.category_lut
         codes = [lut[g.view(np.uint8)] for g in grids]
         for i, c in enumerate(codes):
-            if (c == _INVALID).any():
-                bad = np.unique(grids[i][c == _INVALID])
+            if (c == _fastpath.INVALID).any():
+                bad = np.unique(grids[i][c == _fastpath.INVALID])
                 raise InputFormatError(
                     f"sensor {i}: occupancy values must be -1 (unknown) or 0..100, found {bad[:5].tolist()}"
                 )
@@ -769,28 +514,10 @@ class DynamicGridDetector:
             self._table = (out["state"].reshape(shape), out["dynamic"].reshape(shape))
         return self._table
 
-    def _packed_tables(self) -> tuple[np.ndarray, ...]:
-        """The transition table in the kernels' packed layout (see :mod:`evgrid._kernels.detector`).
-
-        ``general``: ``(n + 1, 4, ..., 4)`` indexed by category codes, invalid code 3 flagged;
-        for one and two sensors also ``direct``: indexed by the raw values, the category look-up
-        folded in (``(n + 1) * 256`` and ``(n + 1) * 65536`` entries).
-        """
+    def _packed_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The transition table in the kernels' packed layout (:func:`_fastpath.packed_tables`)."""
         if self._packed is None:
-            state_table, dynamic_table = self.transition_table()
-            n_sensors = self.params.n_sensors
-            general = np.full((self.frame.n + 1,) + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8)
-            general[(slice(None),) + (slice(0, 3),) * n_sensors] = (
-                (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
-            )
-            lut = self.category_lut
-            if n_sensors == 1:
-                direct = general[:, lut]
-            elif n_sensors == 2:
-                direct = general[:, lut[:, None], lut[None, :]]
-            else:
-                direct = general
-            self._packed = (np.ascontiguousarray(general).ravel(), np.ascontiguousarray(direct).ravel())
+            self._packed = _fastpath.packed_tables(*self.transition_table(), self.category_lut)
         return self._packed
 
     def _apply_table(
@@ -801,84 +528,30 @@ class DynamicGridDetector:
         One compiled pass reads the int8 inputs and the previous state and writes only ``state``
         and ``dynamic``; it also flags invalid values, which then raise the one-line error.
         """
-        general, direct = self._packed_tables()
-        shape = prev.shape
-        state = self._pool.take(shape, np.int8)
-        dynamic = self._pool.take(shape, np.bool_)
-        flat = [np.ascontiguousarray(g).reshape(-1).view(np.uint8) for g in grids]
-        prev_flat = np.ascontiguousarray(prev).reshape(-1).view(np.uint8)
-        out_state, out_dynamic = state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8)
-        if len(flat) == 2:
-            seen = _kernels.categorical_2(flat[0], flat[1], prev_flat, direct, out_state, out_dynamic)
-        elif len(flat) == 1:
-            seen = _kernels.categorical_1(flat[0], prev_flat, direct, out_state, out_dynamic)
-        else:
-            seen = _kernels.categorical_n(
-                tuple(flat), prev_flat, self.category_lut, general, out_state, out_dynamic
-            )
-        if seen & _kernels.INVALID_BIT:
+        state, dynamic, invalid = _fastpath.apply_table(
+            self._packed_tables(), self.category_lut, prev, grids, self._pool
+        )
+        if invalid:
             self._codes(grids)  # raises the error that names the sensor and the values
         return state, dynamic
-
-    def _kernel_constants(self) -> tuple:
-        """Thresholds with the tolerance folded in, exactly as :func:`algorithm1` forms them."""
-        p, t = self.params, self.thresholds
-        key = (t, p.temporal_conflict, p.tolerance, p.alpha_pred)
-        if self._constants is None or self._constants[0] != key:
-            tol = p.tolerance
-            liu = p.temporal_conflict == "liu"
-            eps = (t.epsilon[0] + tol, t.epsilon[1] + tol) if liu else (t.epsilon[0] - tol, t.epsilon[1] - tol)
-            values = (float(p.alpha_pred), eps[0], eps[1], t.eta[0] + tol, t.eta[1] + tol,
-                      t.delta[0] + tol, t.delta[1] + tol, 0.5 + tol, liu)
-            self._constants = (key, values)
-        return self._constants[1]
 
     def _fused_float_step(
         self, masses: Sequence[np.ndarray], unchecked: Sequence[int], first: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """The float path in one compiled pass: ``state``, ``dynamic`` and (graded) the posterior.
 
-        Same results as :func:`algorithm1` (bit for bit in the binary frame; to rounding in
-        larger frames, whose pignistic transform NumPy computes through BLAS).
+        Same decisions as :func:`algorithm1`, same masses bit for bit in the binary frame and to
+        rounding in larger frames (whose pignistic transform NumPy computes through BLAS).
         """
-        p, n, size = self.params, self.frame.n, self.frame.size
-        shape = masses[0].shape[:2]
-        cells = shape[0] * shape[1]
-        sensors = tuple(np.ascontiguousarray(m).reshape(cells, size) for m in masses)
-        no_masses = _NO_MASSES.get(size)
-        if no_masses is None:
-            no_masses = _NO_MASSES[size] = np.empty((0, size))
-        prior_masses, prior_state = no_masses, _NO_STATE
-        if first:
-            mode = _kernels.PRIOR_VACUOUS
-        elif p.decision == "categorical":
-            mode = _kernels.PRIOR_STATE
-            prior_state = self._prev_state.reshape(-1)
-        else:
-            mode = _kernels.PRIOR_MASSES
-            prior_masses = np.ascontiguousarray(self._prev_posterior).reshape(cells, size)
-        state = self._pool.take(shape, np.int8)
-        dynamic = self._pool.take(shape, np.bool_)
+        p = self.params
         graded = p.decision == "graded"
-        posterior = self._pool.take(shape + (size,), np.float64) if graded else None
-        out_posterior = posterior.reshape(cells, size) if graded else no_masses
-        constants = self._kernel_constants()
-        if n == 2 and len(sensors) == 2:
-            n_bad = _kernels.binary_step_2(
-                sensors[0], sensors[1], prior_masses, prior_state, mode, *constants, _MASS_ATOL,
-                state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
-            )
-        elif n == 2:
-            n_bad = _kernels.binary_step(
-                sensors, prior_masses, prior_state, mode, *constants, _MASS_ATOL,
-                state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
-            )
-        else:
-            n_bad = _kernels.frame_step(
-                sensors, prior_masses, prior_state, mode, n, _subset_weights(n),
-                p.agreement == "coarse", _coarse_targets(n, self._free_mask), *constants,
-                _MASS_ATOL, state.reshape(-1), dynamic.reshape(-1), out_posterior, graded,
-            )
+        state, dynamic, posterior, n_bad = _fastpath.fused_float_step(
+            masses, n=self.frame.n, constants=self._constants,
+            prior_state=None if first or graded else self._prev_state,
+            prior_masses=None if first or not graded else self._prev_posterior,
+            graded=graded, coarse=p.agreement == "coarse", free_mask=self._free_mask,
+            pool=self._pool,
+        )
         if n_bad:
             self._check_masses(masses, unchecked)
         return state, dynamic, posterior
@@ -922,24 +595,16 @@ class DynamicGridDetector:
                 prior = self._prev_state
             else:
                 prior = self._prev_posterior
-            if p.coverage == "observed":
-                # No fused kernel for this option: the NumPy path, eagerly.
-                self._check_masses(masses, inputs.unchecked)
+            state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
+
+            def heavy() -> dict[str, np.ndarray]:
+                # The NumPy twin recomputes the heavy fields from the same inputs and prior.
                 out = self._float_step(masses, self._prior_masses(prior, shape))
-                result = StepResult(out["state"], out["dynamic"], self.frame, out)
-                posterior = out["posterior"] if p.decision == "graded" else None
-                state = out["state"]
-            else:
-                state, dynamic, posterior = self._fused_float_step(masses, inputs.unchecked, first)
+                if posterior is not None:
+                    out["posterior"] = posterior  # the one stored for the next step
+                return out
 
-                def heavy() -> dict[str, np.ndarray]:
-                    # The NumPy twin recomputes the heavy fields from the same inputs and prior.
-                    out = self._float_step(masses, self._prior_masses(prior, shape))
-                    if posterior is not None:
-                        out["posterior"] = posterior  # the one stored for the next step
-                    return out
-
-                result = StepResult(state, dynamic, self.frame, heavy)
+            result = StepResult(state, dynamic, self.frame, heavy)
             if p.decision == "categorical":
                 self._prev_state = state
             else:
@@ -950,43 +615,6 @@ class DynamicGridDetector:
 
     def __repr__(self) -> str:
         return f"DynamicGridDetector({self.params!r}, frame={self.frame.elements!r})"
-
-
-_INVALID = 3
-_MASS_ATOL = 1e-6  # validate_masses' default tolerance
-_NO_STATE = np.empty(0, np.int8)  # placeholders for the kernels' unused arguments
-_NO_MASSES: dict[int, np.ndarray] = {}
-
-
-def _subset_weights(n: int) -> np.ndarray:
-    """(2**n,) float64: ``1 / |A|`` per subset ``A`` (0 for the empty set), eq. (3)'s weights."""
-    weights = _SUBSET_WEIGHTS.get(n)
-    if weights is None:
-        sizes = np.array([bin(a).count("1") for a in range(1 << n)], dtype=np.float64)
-        weights = np.divide(1.0, sizes, out=np.zeros_like(sizes), where=sizes > 0)
-        _SUBSET_WEIGHTS[n] = weights
-    return weights
-
-
-_SUBSET_WEIGHTS: dict[int, np.ndarray] = {}
-
-
-def _coarse_targets(n: int, free_mask: int) -> np.ndarray:
-    """(2**n,) int64: each subset's index in the coarsening {free, obstacle} (as :func:`coarsen`)."""
-    key = (n, free_mask)
-    targets = _COARSE_TARGETS.get(key)
-    if targets is None:
-        subsets = np.arange(1 << n)
-        targets = np.where(subsets & free_mask, 1, 0) | np.where(subsets & ~free_mask, 2, 0)
-        targets = targets.astype(np.int64)
-        _COARSE_TARGETS[key] = targets
-    return targets
-
-
-_COARSE_TARGETS: dict[tuple[int, int], np.ndarray] = {}
-_CODE_VALUE = np.array([-1, 0, 100], dtype=np.int8)  # category code -> OccupancyGrid value
-_VALUE_CODE = np.full(256, _INVALID, dtype=np.uint8)  # -1/0/100 (as uint8) -> category code
-_VALUE_CODE[_CODE_VALUE.view(np.uint8)] = (0, 1, 2)
 
 
 def _as_int8(a: np.ndarray, i: int) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Compiled kernels of :class:`evgrid.detector.DynamicGridDetector`: no checks, no I/O.
 
-Private. The checked wrapper is :meth:`evgrid.detector.DynamicGridDetector.step`; the plain NumPy
-twin is :func:`evgrid.detector.algorithm1` and the per-cell reference is ``tests/reference.py``.
+Private. The checked wrapper is :meth:`evgrid.detector.DynamicGridDetector.step` (through
+:mod:`evgrid._fastpath`); the plain NumPy
+twin is :func:`evgrid.algorithm.algorithm1` and the per-cell reference is ``tests/reference.py``.
 Grids arrive flattened: ``(N,)`` int8 for categorical grids and states, ``(N, 2**n)`` float64 for
 masses, all C-contiguous.
 
@@ -12,7 +13,7 @@ Two families:
   ``state + 1 | dynamic << 4 | invalid << 7``; the kernels return the OR of every entry they read,
   so bit 7 says that some input value was invalid (the wrapper then raises).
 * **Fused float kernels.** Algorithm 1 on mass arrays, one cell at a time in registers, in the
-  same operation order as :func:`evgrid.detector.algorithm1` (binary frame: bit for bit).
+  same operation order as :func:`evgrid.algorithm.algorithm1` (binary frame: bit for bit).
   They return the number of sensor cells that failed the mass checks (the wrapper then raises
   through :func:`evgrid.belief.validate_masses`).
 """
@@ -178,8 +179,7 @@ def _mass_bad(m, atol, k_size):
 
 
 @njit(cache=True)
-def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0, eps1, eta0,
-                eta1, delta0, delta1, half_tol, liu, atol, state, dynamic, posterior,
+def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
                 write_posterior):
     """Algorithm 1 on binary-frame masses (eqs. 6-11), fused: one pass, no temporaries.
 
@@ -193,18 +193,10 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0
         The previous state (``prior_mode == PRIOR_STATE``); otherwise unused.
     prior_mode : int
         PRIOR_VACUOUS, PRIOR_STATE or PRIOR_MASSES.
-    alpha_pred : float
-        Eq. (8).
-    eps0, eps1 : float
-        ``epsilon - tol`` (paper) or ``epsilon + tol`` (Liu), as :func:`algorithm1` forms them.
-    eta0, eta1, delta0, delta1 : float
-        ``eta + tol`` and ``delta + tol``.
-    half_tol : float
-        ``0.5 + tol``: the decision level of step 4.
-    liu : bool
-        Step 3's reading (convention 3).
-    atol : float
-        Tolerance of the mass checks.
+    const : evgrid._fastpath.KernelConstants
+        The thresholds with the tolerance folded in (``const.eps0``, ``const.eta1``, ...), ``const.liu``
+        (step 3's reading), ``const.observed`` (``coverage="observed"``) and ``const.atol`` (the mass
+        checks' tolerance).
     state : (N,) int8
     dynamic : (N,) bool
     posterior : (N, 4) float64
@@ -217,6 +209,7 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0
         Number of sensor cells that fail the mass checks.
     """
     n_sensors = len(sensors)
+    alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     n_bad = 0
     for i in range(state.size):
@@ -235,6 +228,8 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0
             a = sensors[s]
             for t in range(s + 1, n_sensors):
                 b = sensors[t]
+                if const.observed and not (a[i, 3] < const.observe_below and b[i, 3] < const.observe_below):
+                    continue
                 d = _difbetp2(a[i, 0], a[i, 1], a[i, 2], a[i, 3], b[i, 0], b[i, 1], b[i, 2], b[i, 3])
                 if d > dif_perc:
                     dif_perc = d
@@ -253,25 +248,25 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0
         t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
         dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
         # Step 3.
-        if liu:
-            keep = not (t0 > eps0 and dif_apost > eps1)
+        if const.liu:
+            keep = not (t0 > const.eps0 and dif_apost > const.eps1)
         else:
-            keep = t0 < eps0 and dif_apost < eps1
+            keep = t0 < const.eps0 and dif_apost < const.eps1
         if keep:
             g0, g1, g2, g3 = _normalise2(t0, t1, t2, t3)
-        elif k_perc <= eta0 and dif_perc <= eta1:
+        elif k_perc <= const.eta0 and dif_perc <= const.eta1:
             g0, g1, g2, g3 = pe, pf, po, pu
         else:
             g0, g1, g2, g3 = 0.0, 0.0, 0.0, 1.0
         # Step 4: decide; eq. (11) against delta.
-        if g1 > half_tol:
+        if g1 > const.half_tol:
             cell = 0
-        elif g2 > half_tol:
+        elif g2 > const.half_tol:
             cell = 1
         else:
             cell = -1
         state[i] = cell
-        dynamic[i] = cell >= 0 and k_perc - t0 <= delta0 and dif_perc - dif_apost <= delta1
+        dynamic[i] = cell >= 0 and k_perc - t0 <= const.delta0 and dif_perc - dif_apost <= const.delta1
         if write_posterior:
             posterior[i, 0] = g0
             posterior[i, 1] = g1
@@ -281,11 +276,11 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, alpha_pred, eps0
 
 
 @njit(cache=True)
-def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, alpha_pred, eps0, eps1, eta0,
-                  eta1, delta0, delta1, half_tol, liu, atol, state, dynamic, posterior,
+def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
                   write_posterior):
     """:func:`binary_step` for exactly two sensors ``m0``, ``m1`` ``(N, 4)``: no inner loops and
     selects instead of branches, so that a cell costs its arithmetic and little else."""
+    alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     n_bad = 0
     for i in range(state.size):
@@ -300,6 +295,8 @@ def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, alpha_pred, eps
         k_perc, f, o, u = _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2)
         pe, pf, po, pu = _normalise2(k_perc, f, o, u)
         dif_perc = _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2)
+        if const.observed:  # coverage="observed": only where both sensors observe the cell
+            dif_perc = dif_perc if (u1 < const.observe_below) & (u2 < const.observe_below) else 0.0
         dif_perc = dif_perc if dif_perc > 0.0 else 0.0  # np.maximum(0, d)
         # Step 2.
         if prior_mode == PRIOR_MASSES:
@@ -317,20 +314,20 @@ def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, alpha_pred, eps
         t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
         dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
         # Step 3.
-        if liu:
-            keep = not ((t0 > eps0) & (dif_apost > eps1))
+        if const.liu:
+            keep = not ((t0 > const.eps0) & (dif_apost > const.eps1))
         else:
-            keep = (t0 < eps0) & (dif_apost < eps1)
-        agree = (k_perc <= eta0) & (dif_perc <= eta1)
+            keep = (t0 < const.eps0) & (dif_apost < const.eps1)
+        agree = (k_perc <= const.eta0) & (dif_perc <= const.eta1)
         a0, a1, a2, a3 = _normalise2(t0, t1, t2, t3)
         g1 = a1 if keep else (pf if agree else 0.0)
         g2 = a2 if keep else (po if agree else 0.0)
         g3 = a3 if keep else (pu if agree else 1.0)
         # Step 4.
-        free = g1 > half_tol
-        occupied = g2 > half_tol
+        free = g1 > const.half_tol
+        occupied = g2 > const.half_tol
         state[i] = 0 if free else (1 if occupied else -1)
-        dynamic[i] = (free | occupied) & (k_perc - t0 <= delta0) & (dif_perc - dif_apost <= delta1)
+        dynamic[i] = (free | occupied) & (k_perc - t0 <= const.delta0) & (dif_perc - dif_apost <= const.delta1)
         if write_posterior:
             posterior[i, 0] = 0.0
             posterior[i, 1] = g1
@@ -448,7 +445,7 @@ def _numpy_sum(values, length):
 
 @njit(cache=True, inline="always")
 def _coarsen(m, coarse_target, gather, out):
-    # evgrid.detector.coarsen on one cell: masses on {free, obstacle} in the binary layout.
+    # evgrid.algorithm.coarsen on one cell: masses on {free, obstacle} in the binary layout.
     size = m.size
     out[0] = m[0]
     for b in range(1, 4):
@@ -462,8 +459,7 @@ def _coarsen(m, coarse_target, gather, out):
 
 @njit(cache=True)
 def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse, coarse_target,
-               alpha_pred, eps0, eps1, eta0, eta1, delta0, delta1, half_tol, liu, atol, state,
-               dynamic, posterior, write_posterior):
+               const, state, dynamic, posterior, write_posterior):
     """Algorithm 1 on masses of an n-element frame, fused, with per-cell scratch of 2**n.
 
     Combination goes through commonality products (O(n 2**n) per cell), DifBetP through the
@@ -480,6 +476,7 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
     """
     size = 1 << n
     n_sensors = len(sensors)
+    alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     conj = np.empty(size)
     other = np.empty(size)
@@ -523,12 +520,17 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
                 a = coarse_masses[s]
                 for t in range(s + 1, n_sensors):
                     b = coarse_masses[t]
+                    if const.observed and not (a[3] < const.observe_below and b[3] < const.observe_below):
+                        continue
                     d = _difbetp2(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
                     if d > dif_perc:
                         dif_perc = d
         else:
             for s in range(n_sensors):
                 for t in range(s + 1, n_sensors):
+                    if const.observed and not (sensors[s][i, size - 1] < const.observe_below
+                                           and sensors[t][i, size - 1] < const.observe_below):
+                        continue
                     d = _difbetp_n(sensors[s][i], sensors[t][i], weight, share, bet1, bet2, n)
                     if d > dif_perc:
                         dif_perc = d
@@ -555,13 +557,13 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
         _moebius(conj, n)
         t0 = conj[0]
         # Step 3.
-        if liu:
-            keep = not (t0 > eps0 and dif_apost > eps1)
+        if const.liu:
+            keep = not (t0 > const.eps0 and dif_apost > const.eps1)
         else:
-            keep = t0 < eps0 and dif_apost < eps1
+            keep = t0 < const.eps0 and dif_apost < const.eps1
         if keep:
             _normalise_n(conj, fused, size)
-        elif k_perc <= eta0 and dif_perc <= eta1:
+        elif k_perc <= const.eta0 and dif_perc <= const.eta1:
             for k in range(size):
                 fused[k] = perc[k]
         else:
@@ -571,11 +573,11 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
         # Step 4.
         cell = -1
         for x in range(n):
-            if fused[1 << x] > half_tol:
+            if fused[1 << x] > const.half_tol:
                 cell = x
                 break
         state[i] = cell
-        dynamic[i] = cell >= 0 and k_perc - t0 <= delta0 and dif_perc - dif_apost <= delta1
+        dynamic[i] = cell >= 0 and k_perc - t0 <= const.delta0 and dif_perc - dif_apost <= const.delta1
         if write_posterior:
             for k in range(size):
                 posterior[i, k] = fused[k]
