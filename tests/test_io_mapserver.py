@@ -71,3 +71,32 @@ def test_bad_maps_are_one_line_errors(tmp_path):
         read_map(_yaml(tmp_path / "m.yaml", image="missing.pgm"))
     with pytest.raises(ParameterError, match="-1 or 0..100"):
         write_map(tmp_path / "w.yaml", np.array([[101]]), GridGeometry(1.0, (1, 1)))
+
+
+def test_real_map_yaml_comments_quotes_block_lists(tmp_path):
+    # The shapes of map files found in the wild: a comment line, a quoted image name with a
+    # trailing comment, a block list for the origin, and an unknown key map_server ignores.
+    _pgm(tmp_path / "m.pgm", [[0, 254, 205], [100, 80, 255]])
+    _yaml(tmp_path / "m.yaml")
+    (tmp_path / "real.yaml").write_text(
+        "# saved by map_saver\n"
+        "image: 'm.pgm'  # relative to this file\n"
+        "resolution: 0.050000\n"
+        "origin:\n  - -1.0\n  - 2.5\n  - 0.0\n"
+        'mode: "trinary"\n'
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+        "setting_from_another_tool: {a: 1}\n"
+    )
+    geo, data = read_map(tmp_path / "real.yaml")
+    assert geo.resolution == 0.05
+    np.testing.assert_allclose(geo.origin, (-1.0, 2.5))
+    assert data.shape == read_map(tmp_path / "m.yaml")[1].shape
+
+
+def test_invalid_yaml_is_a_one_line_error(tmp_path):
+    (tmp_path / "bad.yaml").write_text("image: [m.pgm\nresolution: 0.1\n")
+    with pytest.raises(InputFormatError, match=r"bad.yaml line \d+: not valid YAML"):
+        read_map(tmp_path / "bad.yaml")
+    (tmp_path / "list.yaml").write_text("- image\n- resolution\n")
+    with pytest.raises(InputFormatError, match="expected a mapping"):
+        read_map(tmp_path / "list.yaml")

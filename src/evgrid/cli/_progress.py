@@ -1,11 +1,12 @@
-"""A dependency-free progress bar for long CLI work, drawn on stderr."""
+"""The CLI's progress bar: tqdm on stderr (ETA, rate, ``TQDM_DISABLE``, notebook-safe)."""
 
 from __future__ import annotations
 
 import sys
-import time
 from collections.abc import Iterable, Iterator
 from typing import TextIO, TypeVar
+
+from tqdm import tqdm
 
 T = TypeVar("T")
 
@@ -16,42 +17,23 @@ def progress(
     desc: str = "",
     *,
     stream: TextIO | None = None,
-    width: int = 30,
+    unit: str = "step",
 ) -> Iterator[T]:
-    """Yield the items of ``iterable`` while drawing ``desc [####....] k/total  rate/s`` on stderr.
+    """Yield the items of ``iterable`` while tqdm draws ``desc`` with count, rate and ETA.
 
-    The bar is redrawn at most ten times a second; on a stream that is not a terminal it prints
-    one final line only, so logs stay readable.
+    On a stream that is not a terminal tqdm redraws rarely (``mininterval`` 1 s), so logs stay
+    readable; ``TQDM_DISABLE=1`` turns the bar off.
     """
     stream = sys.stderr if stream is None else stream
-    if total is None:
-        try:
-            total = len(iterable)  # type: ignore[arg-type]
-        except TypeError:
-            total = None
     interactive = hasattr(stream, "isatty") and stream.isatty()
-    start = time.perf_counter()
-    last_draw = 0.0
-    count = 0
-
-    def draw(final: bool = False) -> None:
-        elapsed = max(time.perf_counter() - start, 1e-9)
-        rate = count / elapsed
-        if total:
-            filled = int(width * min(count, total) / total)
-            bar = "#" * filled + "." * (width - filled)
-            text = f"{desc} [{bar}] {count}/{total}  {rate:.1f}/s"
-        else:
-            text = f"{desc} {count}  {rate:.1f}/s"
-        end = "\n" if final else ""
-        stream.write(("\r" if interactive else "") + text + end)
-        stream.flush()
-
-    for item in iterable:
-        yield item
-        count += 1
-        now = time.perf_counter()
-        if interactive and now - last_draw > 0.1:
-            draw()
-            last_draw = now
-    draw(final=True)
+    with tqdm(
+        iterable,
+        total=total,
+        desc=desc,
+        file=stream,
+        unit=unit,
+        dynamic_ncols=interactive,
+        mininterval=0.1 if interactive else 1.0,
+        leave=True,
+    ) as bar:
+        yield from bar

@@ -31,34 +31,23 @@ MapMode = Literal["trinary", "scale", "raw"]
 _REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 
 
-def _parse_scalar(text: str):
-    text = text.strip()
-    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
-        return text[1:-1]
-    if text.startswith("[") and text.endswith("]"):
-        return [_parse_scalar(t) for t in text[1:-1].split(",") if t.strip()]
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
 def _parse_yaml(text: str, path: Path) -> dict:
-    """The flat ``key: value`` YAML of map_server (scalars and one-line lists)."""
-    out: dict = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        line = line.split("#", 1)[0].rstrip()
-        if not line.strip():
-            continue
-        if ":" not in line:
-            raise InputFormatError(f"{path.name} line {number}: expected 'key: value', got {line!r}")
-        key, value = line.split(":", 1)
-        out[key.strip()] = _parse_scalar(value)
-    return out
+    """map_server's YAML, read with ruamel.yaml in safe mode (comments, quotes, block lists)."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    try:
+        meta = YAML(typ="safe", pure=True).load(text)
+    except YAMLError as err:
+        where = getattr(err, "problem_mark", None)
+        line = f" line {where.line + 1}" if where is not None else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise InputFormatError(f"{path.name}{line}: not valid YAML ({problem})") from None
+    if not isinstance(meta, dict):
+        raise InputFormatError(
+            f"{path.name}: expected a mapping of 'key: value' lines, got {type(meta).__name__}"
+        )
+    return meta
 
 
 def read_map(yaml_path, *, mode: MapMode | None = None):
