@@ -26,7 +26,6 @@ from evgrid.errors import MassError, ParameterError
 from conftest import random_masses
 import reference as ref
 
-pyds = pytest.importorskip("pyds")
 
 
 # ---- frames ----------------------------------------------------------------------------------
@@ -143,6 +142,7 @@ def test_validate_masses_checks_the_frame():
 
 
 def _to_pyds(m, elements):
+    pyds = pytest.importorskip("pyds")  # per test: the hand-worked and property tests never skip
     return pyds.MassFunction({frozenset(s): v for s, v in ref.to_dict(m, elements).items() if s and v > 0})
 
 
