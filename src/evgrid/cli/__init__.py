@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from evgrid.errors import EvgridError
 
 # Subcommand modules, in the order ``evgrid --help`` lists them.
-_COMMANDS = ("demo", "run", "thresholds", "replay")
+_COMMANDS = ("demo", "run", "batch", "thresholds", "replay")
 
 
 def build_parser() -> argparse.ArgumentParser:
