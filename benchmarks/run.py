@@ -5,16 +5,17 @@ Run from the repository root::
     python benchmarks/run.py            # full run, a few minutes
     python benchmarks/run.py --quick    # fewer repeats, no 4096^2 float grids
 
-Writes ``benchmarks/RESULTS.md`` (``--out`` to change). Everything runs on one thread
-(``NUMBA_NUM_THREADS=1``, ``torch.set_num_threads(1)``); every figure is the median of repeats.
-See ``benchmarks/README.md`` for what each row means.
+Writes ``benchmarks/RESULTS.md`` (``--out`` to change). Each detector path is measured on one
+thread (``DetectorParams(threads=1)``) and on all of numba's threads (``NUMBA_NUM_THREADS``, by
+default the machine's cores), against the copy bandwidth on one thread and on all; BLAS and
+torch run on one thread. Every figure is the median of repeats. See ``benchmarks/README.md`` for
+what each row means.
 """
 
 from __future__ import annotations
 
 import os
 
-os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba is imported
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
@@ -45,7 +46,7 @@ import peers  # noqa: E402
 FOUR = Frame(("free", "human", "robot", "other"))
 CATEGORICAL_VALUES = np.array([-1, 0, 100], np.int8)
 
-# Bytes each path must move per cell (two sensors), reads + writes, float64 masses:
+# Bytes each path must move per cell (two sensors), reads + writes:
 BYTES_PER_CELL = {
     # 2 sensor bytes + 1 previous-state byte read; 1 state + 1 dynamic byte written.
     "categorical": 2 + 1 + 1 + 1,
@@ -53,7 +54,13 @@ BYTES_PER_CELL = {
     "graded binary": 2 * 4 * 8 + 4 * 8 + 4 * 8 + 1 + 1,
     # 2 sensors x 16 x 8 B + prior 16 x 8 B read; posterior 16 x 8 B + state + dynamic written.
     "graded 4-element": 2 * 16 * 8 + 16 * 8 + 16 * 8 + 1 + 1,
+    # The same with float32 masses (DetectorParams(dtype="float32")).
+    "graded binary float32": 2 * 4 * 4 + 4 * 4 + 4 * 4 + 1 + 1,
+    "graded 4-element float32": 2 * 16 * 4 + 16 * 4 + 16 * 4 + 1 + 1,
 }
+PATHS = tuple(BYTES_PER_CELL)
+#: Threads of the "all cores" columns: numba's (NUMBA_NUM_THREADS, by default the cores).
+ALL_THREADS = _fastpath.threads_in_use(None)
 
 
 def median_time(fn, repeats: int, *, min_time: float = 0.0) -> float:
@@ -114,32 +121,41 @@ def machine() -> dict:
         "numba": numba.__version__,
         "evgrid": evgrid.__version__,
         "git commit": commit,
-        "threads": "1 (NUMBA_NUM_THREADS=1; the kernels are not parallel)",
+        "threads": f"1, and all: {ALL_THREADS} (NUMBA_NUM_THREADS; DetectorParams(threads=...))",
     }
 
 
 def _numba_copy():
     from numba import njit
 
-    @njit(cache=False)
-    def copy(src, dst):
-        for i in range(src.size):
+    @njit(cache=False, nogil=True)
+    def copy(src, dst, lo, hi):
+        for i in range(lo, hi):
             dst[i] = src[i]
 
     return copy
 
 
 def bandwidth(repeats: int) -> dict:
-    """Copy bandwidth, (bytes read + bytes written) / s, on 256 MiB arrays."""
+    """Copy bandwidth, (bytes read + bytes written) / s, on 256 MiB arrays.
+
+    The numba loop runs on one thread, and on ``ALL_THREADS`` threads over blocks the way the
+    detector runs its kernels (``evgrid._fastpath``): the all-core bound.
+    """
     src = np.ones(256 << 20, np.uint8)
     dst = np.empty_like(src)
     np.copyto(dst, src)
     numpy_bw = 2 * src.nbytes / median_time(lambda: np.copyto(dst, src), repeats)
     copy = _numba_copy()
     s64, d64 = src.view(np.float64), dst.view(np.float64)
-    copy(s64[:8], d64[:8])
-    numba_bw = 2 * src.nbytes / median_time(lambda: copy(s64, d64), repeats)
-    return {"numpy": numpy_bw, "numba": numba_bw}
+    copy(s64, d64, 0, 8)
+    numba_bw = 2 * src.nbytes / median_time(lambda: copy(s64, d64, 0, s64.size), repeats)
+    rows = 4096
+    args = (s64, d64)
+    shape = (rows, s64.size // rows)
+    multi = 2 * src.nbytes / median_time(
+        lambda: _fastpath._run("frame", copy, args, shape, ALL_THREADS), repeats)
+    return {"numpy": numpy_bw, "numba": numba_bw, "numba_all": multi, "threads": ALL_THREADS}
 
 
 # --------------------------------------------------------------------------------------------
@@ -194,19 +210,47 @@ def measure_categorical(rng, sides, repeats):
     rows = []
     for side in sides:
         grids = categorical_inputs(rng, side)
-        det = DynamicGridDetector()
-        det.step(grids)
-        det.step(grids)
-        step = median_time(lambda: det.step(grids), repeats, min_time=0.3)
-        # The kernel alone, outputs preallocated (no page faults, no Python).
-        general, direct = det._packed_tables()
+        row = {"side": side}
+        for label, threads in (("step_s", 1), ("step_all_s", None)):
+            det = DynamicGridDetector(DetectorParams(threads=threads))
+            det.step(grids)
+            det.step(grids)
+            row[label] = median_time(lambda: det.step(grids), repeats, min_time=0.3)
+        # The kernel alone, one thread, outputs preallocated (no page faults, no Python).
+        tables = det._packed_tables()
         prev = det.step(grids).state.reshape(-1).view(np.uint8)
         raw = [g.reshape(-1).view(np.uint8) for g in grids]
         st, dy = np.empty_like(raw[0]), np.empty_like(raw[0])
-        kern = median_time(lambda: kernels.categorical_2(raw[0], raw[1], prev, direct, st, dy),
-                           repeats, min_time=0.3)
-        rows.append({"side": side, "step_s": step, "kernel_s": kern})
+        n = raw[0].size
+        row["kernel_s"] = median_time(
+            lambda: kernels.categorical_2(raw[0], raw[1], prev, tables.rows, tables.ranges, st, dy,
+                                          0, n), repeats, min_time=0.3)
+        rows.append(row)
     return rows
+
+
+def categorical_assembly() -> dict:
+    """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly."""
+    import re
+
+    kernel = kernels.categorical_2
+    asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+    lines = [line.strip() for line in asm.splitlines()]
+    instructions = [line.split()[0] for line in lines if line and not line.startswith((".", "#"))
+                    and not line.endswith(":")]
+    counts = {
+        "instructions": len(instructions),
+        "on ymm (256-bit) registers": sum("ymm" in line for line in lines),
+        "on zmm (512-bit) registers": sum("zmm" in line for line in lines),
+        "on xmm (128-bit) registers": sum("xmm" in line for line in lines),
+    }
+    for name in ("vpcmpeqb", "vpcmpub", "vpcmpnleub", "vpminub", "vpmaxub", "vpblendvb",
+                 "vmovdqu8", "vpternlogq", "vpternlogd", "vpsubb", "vpaddb", "vpshufb"):
+        n = sum(1 for ins in instructions if ins == name)
+        if n:
+            counts[name] = n
+    counts["masked byte ops ({k1..k7})"] = sum(bool(re.search(r"\{%k[1-7]\}", line)) for line in lines)
+    return counts
 
 
 def measure_twin_categorical(rng, side, repeats):
@@ -222,45 +266,95 @@ def measure_twin_categorical(rng, side, repeats):
     return median_time(twin, repeats)
 
 
-def measure_float(rng, sides, repeats, n, *, twin_max_side):
+def measure_float(rng, sides, repeats, n, *, twin_max_side, dtype="float64"):
     frame = evgrid.BINARY if n == 2 else FOUR
+    itemsize = np.dtype(dtype).itemsize
     rows = []
     for side in sides:
         need = (side * side) * (1 << n) * 8 * 6
         if need > 0.6 * mem_available():
             rows.append({"side": side, "skipped": f"needs ~{need / 2**30:.1f} GiB"})
             continue
-        masses = mass_inputs(rng, side, n)
-        det = DynamicGridDetector(DetectorParams(decision="graded"), frame=frame)
-        det.step(masses)
-        if side * side * (1 << n) > 1 << 28:  # seconds per step: keep the run in minutes
+        masses = [m.astype(dtype) for m in mass_inputs(rng, side, n)]
+        if side * side * (1 << n) * itemsize > 1 << 31:  # seconds per step: keep the run in minutes
             repeats = 3
-        step = median_time(lambda: det.step(masses), repeats, min_time=0.3)
-        row = {"side": side, "step_s": step}
-        # The kernel alone, outputs preallocated.
+        row = {"side": side}
+        for label, threads in (("step_s", 1), ("step_all_s", None)):
+            det = DynamicGridDetector(DetectorParams(decision="graded", dtype=dtype, threads=threads),
+                                      frame=frame)
+            det.step(masses)
+            row[label] = median_time(lambda: det.step(masses), repeats, min_time=0.3)
+        # The kernel alone, one thread, outputs preallocated.
         cells, size = side * side, 1 << n
         flat = [m.reshape(cells, size) for m in masses]
         prior = det.posterior.reshape(cells, size)
-        st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, size))
+        st, dy = np.empty(cells, np.int8), np.empty(cells, np.bool_)
+        post = np.empty((cells, size), dtype)
         constants = det._constants
+        no_state = np.empty(0, np.int8)
         if n == 2:
             def kern():
-                kernels.binary_step_2(flat[0], flat[1], prior, np.empty(0, np.int8),
-                                      kernels.PRIOR_MASSES, constants, st, dy, post, True)
+                kernels.binary_2(flat[0], flat[1], prior, no_state, kernels.PRIOR_MASSES, constants,
+                                 st, dy, post, True, 0, cells)
         else:
             weights = _fastpath.subset_weights(n)
             targets = _fastpath.coarse_targets(n, det._free_mask)
 
             def kern():
-                kernels.frame_step(tuple(flat), prior, np.empty(0, np.int8), kernels.PRIOR_MASSES,
-                                   n, weights, False, targets, constants, st, dy, post, True)
+                kernels.frame(tuple(flat), prior, no_state, kernels.PRIOR_MASSES, (0,) * n, weights, False,
+                              targets, constants, st, dy, post, True, 0, cells)
         row["kernel_s"] = median_time(kern, repeats, min_time=0.3)
-        if side <= twin_max_side:
+        if side <= twin_max_side and dtype == "float64":
             prior_grid = det.posterior
             row["twin_s"] = median_time(lambda: det._float_step(masses, prior_grid), max(3, repeats // 3))
         rows.append(row)
         del masses, det, flat, prior, st, dy, post
     return rows
+
+
+def measure_float32_agreement(rng, n, side=512, steps=10):
+    """float32 masses against float64 over a sequence: same decisions, largest mass difference."""
+    frame = evgrid.BINARY if n == 2 else FOUR
+    sequence = [mass_inputs(rng, side, n) for _ in range(steps)]
+    dets = {dt: DynamicGridDetector(DetectorParams(decision="graded", dtype=dt), frame=frame)
+            for dt in ("float64", "float32")}
+    same, cells, worst = 0, 0, 0.0
+    for masses in sequence:
+        r64 = dets["float64"].step(masses)
+        r32 = dets["float32"].step([m.astype(np.float32) for m in masses])
+        same += int(((r64.state == r32.state) & (r64.dynamic == r32.dynamic)).sum())
+        cells += r64.state.size
+        worst = max(worst, float(np.abs(r64.posterior - r32.posterior).max()))
+    return {"side": side, "steps": steps, "same_fraction": same / cells, "max_mass_diff": worst}
+
+
+def measure_binary_fold(rng, side, repeats):
+    """Binary frame, 1 and 3 sensors: ``binary_step`` against the frame kernel compiled for n = 2.
+
+    Whether ``binary_step`` could be folded into the frame kernel at no cost (issue 11).
+    """
+    cells = side * side
+    base = mass_inputs(rng, side, 2)
+    out = {}
+    for n_sensors in (1, 3):
+        masses = (base * 2)[:n_sensors]
+        det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors,
+                                                 decision="graded", threads=1))
+        det.step(masses)
+        flat = tuple(m.reshape(cells, 4) for m in masses)
+        prior = det.posterior.reshape(cells, 4)
+        st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, 4))
+        c, no_state = det._constants, np.empty(0, np.int8)
+        weights, targets = _fastpath.subset_weights(2), _fastpath.coarse_targets(2, 1)
+        out[n_sensors] = {
+            "binary_step": median_time(lambda: kernels.binary_step(
+                flat, prior, no_state, kernels.PRIOR_MASSES, c, st, dy, post, True, 0, cells),
+                repeats, min_time=0.3),
+            "frame, n = 2": median_time(lambda: kernels.frame(
+                flat, prior, no_state, kernels.PRIOR_MASSES, (0, 0), weights, False, targets, c,
+                st, dy, post, True, 0, cells), repeats, min_time=0.3),
+        }
+    return {"side": side, "kernel_s": out}
 
 
 def measure_pyds(rng, side, repeats):
@@ -443,51 +537,53 @@ def _t(seconds: float) -> str:
     return f"{seconds:.2f} s"
 
 
-def report(results: dict, quick: bool) -> str:
+def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
     bw = results["bandwidth"]
-    bound_bw = bw["numba"]
+    bound_bw, bound_all = bw["numba"], bw["numba_all"]
+    t = bw["threads"]
     lines = ["# evgrid benchmark results", "",
              f"Produced by `python benchmarks/run.py{' --quick' if quick else ''}` on "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(results['started']))}; "
-             f"{results['elapsed']:.0f} s. Medians over repeats, one thread. "
+             f"{results['elapsed']:.0f} s. Medians over repeats; 1 thread and all {t} threads. "
              "See `benchmarks/README.md` for what each row means.", "", "## Machine and versions", "",
              "| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in results["machine"].items()]
     lines += ["", "## Memory bandwidth (the bound)", "",
               "Copy of a 256 MiB array, counted as bytes read + bytes written per second.", "",
               "| copy | GB/s |", "|---|---|",
-              f"| `np.copyto` (glibc memcpy, non-temporal stores) | {bw['numpy'] / 1e9:.2f} |",
-              f"| numba loop (`dst[i] = src[i]`, ordinary stores, as the kernels) | {bw['numba'] / 1e9:.2f} |",
+              f"| `np.copyto` (glibc memcpy, non-temporal stores), 1 thread | {bw['numpy'] / 1e9:.2f} |",
+              f"| numba loop (`dst[i] = src[i]`, ordinary stores, as the kernels), 1 thread | "
+              f"{bound_bw / 1e9:.2f} |",
+              f"| numba loop on {t} threads over row blocks (as the kernels) | {bound_all / 1e9:.2f} |",
               "",
-              f"A path's **bound** is numba-loop bandwidth / bytes per cell (the kernels use ordinary "
-              f"stores, like that loop); the stricter memcpy bound is shown too.", "",
-              "| path (2 sensors) | bytes per cell | bound, cells/s (numba copy) | bound (memcpy) |",
+              "A path's **bound** is numba-loop bandwidth / bytes per cell (the kernels use ordinary "
+              "stores, like that loop): the 1-thread copy for 1-thread rates, the all-thread copy "
+              "for all-thread rates.", "",
+              "| path (2 sensors) | bytes per cell | bound, 1 thread, cells/s | bound, all threads |",
               "|---|---|---|---|"]
     for path, b in BYTES_PER_CELL.items():
-        lines.append(f"| {path} | {b} | {_rate(bound_bw / b)} | {_rate(bw['numpy'] / b)} |")
-
-    # The main table.
+        lines.append(f"| {path} | {b} | {_rate(bound_bw / b)} | {_rate(bound_all / b)} |")
     lines += ["", "## Detector step, cells/s", "",
               "`step` is `DynamicGridDetector.step` in a steady loop (the public call: checks, "
-              "output arrays from the detector's pool, kernel); `kernel` is the compiled kernel alone with preallocated outputs. "
-              "Fractions are of the path's bound (numba copy; memcpy in brackets).", "",
-              "| path | grid | step | cells/s | fraction of bound | kernel cells/s | kernel fraction | "
-              "NumPy twin cells/s | step / twin |", "|---|---|---|---|---|---|---|---|---|"]
+              "output arrays from the detector's pool, kernel), with `DetectorParams(threads=1)` and "
+              f"with all {t} threads; `kernel` is the compiled kernel alone, one thread, outputs "
+              "preallocated. Fractions are of the path's bound (1-thread bound for 1-thread rates, "
+              "all-thread bound for all-thread rates).", "",
+              "| path | grid | step, 1 thread | cells/s | fraction of bound | step, all threads | "
+              "cells/s | fraction of bound | speed-up | kernel cells/s (fraction) | NumPy twin "
+              "cells/s | step / twin |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     twin_cat = results.get("twin_categorical")
-    for path, rows in (("categorical", results["categorical"]),
-                       ("graded binary", results["graded binary"]),
-                       ("graded 4-element", results["graded 4-element"])):
+    for path in PATHS:
         b = BYTES_PER_CELL[path]
-        for row in rows:
+        for row in results[path]:
             side = row["side"]
             cells = side * side
             if "skipped" in row:
-                lines.append(f"| {path} | {side}² | not measured ({row['skipped']}) | | | | | | |")
+                lines.append(f"| {path} | {side}² | not measured ({row['skipped']}) |" + " |" * 9)
                 continue
-            rate = cells / row["step_s"]
+            rate, rate_all = cells / row["step_s"], cells / row["step_all_s"]
             krate = cells / row["kernel_s"]
-            twin = ""
-            ratio = ""
+            twin = ratio = ""
             twin_s = row.get("twin_s")
             if path == "categorical" and twin_cat and twin_cat["side"] == side:
                 twin_s = twin_cat["time_s"]
@@ -495,9 +591,44 @@ def report(results: dict, quick: bool) -> str:
                 twin = _rate(cells / twin_s)
                 ratio = f"{twin_s / row['step_s']:.0f}×"
             lines.append(
-                f"| {path} | {side}² | {_t(row['step_s'])} | {_rate(rate)} | "
-                f"{rate * b / bound_bw:.2f} ({rate * b / bw['numpy']:.2f}) | {_rate(krate)} | "
-                f"{krate * b / bound_bw:.2f} | {twin} | {ratio} |")
+                f"| {path} | {side}² | {_t(row['step_s'])} | {_rate(rate)} | {rate * b / bound_bw:.2f} | "
+                f"{_t(row['step_all_s'])} | {_rate(rate_all)} | {rate_all * b / bound_all:.2f} | "
+                f"{rate_all / rate:.2f}× | {_rate(krate)} ({krate * b / bound_bw:.2f}) | {twin} | "
+                f"{ratio} |")
+    asm = results.get("categorical_assembly")
+    if asm:
+        lines += ["", "### What the compiler made of the categorical kernel", "",
+                  "`evgrid._kernels.detector.categorical_2.inspect_asm(...)`, counted:", "",
+                  "| | count |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in asm.items()]
+    agree = results.get("float32_agreement")
+    if agree:
+        lines += ["", "### float32 masses against float64", "",
+                  "`DetectorParams(dtype=\"float32\")` against the float64 default on the same "
+                  "inputs (graded decision, a sequence of steps, the posterior carried over):", "",
+                  "| frame | grid × steps | cells with the same state and dynamic flag | "
+                  "largest mass difference |", "|---|---|---|---|"]
+        for frame, r in agree.items():
+            lines.append(f"| {frame} | {r['side']}² × {r['steps']} | {r['same_fraction'] * 100:.4f} % | "
+                         f"{r['max_mass_diff']:.2g} |")
+    fold = results.get("binary_fold")
+    if fold:
+        lines += ["", "### Binary frame with 1 or 3 sensors: `binary_step` or the frame kernel", "",
+                  "Kernels alone, graded, one thread, "
+                  f"{fold['side']}²: could `binary_step` be folded into the frame kernel compiled "
+                  "for n = 2 at no cost?", "", "| sensors | `binary_step` cells/s | frame kernel, n = 2, "
+                  "cells/s | frame / binary_step |", "|---|---|---|---|"]
+        for n_sensors, t in fold["kernel_s"].items():
+            b, f = t["binary_step"], t["frame, n = 2"]
+            lines.append(f"| {n_sensors} | {_rate(fold['side'] ** 2 / b)} | {_rate(fold['side'] ** 2 / f)} | "
+                         f"{b / f:.2f} |")
+    return lines
+
+
+def report(results: dict, quick: bool) -> str:
+    bw = results["bandwidth"]
+    bound_bw = bw["numba"]
+    lines = _report_bound_and_steps(results, quick)
 
     # Peers.
     lines += ["", "## Peers", ""]
@@ -579,24 +710,32 @@ def report(results: dict, quick: bool) -> str:
     def frac(row, path):
         return row["side"] ** 2 / row["step_s"] * BYTES_PER_CELL[path] / bound_bw
 
-    if 4096 in cat:
-        f = frac(cat[4096], "categorical")
-        lines.append(f"| categorical 4096² ≥ 0.4 of its bound | {f:.2f} of the numba-copy bound "
-                     f"({cat[4096]['side'] ** 2 / cat[4096]['step_s'] / 1e9:.2f} G cells/s); "
-                     f"{frac(cat[4096], 'categorical') * bound_bw / bw['numpy']:.2f} of memcpy's | "
-                     f"{'yes' if f >= 0.4 else 'no'} |")
+    for path, target in (("categorical", 0.7), ("graded binary", 0.75), ("graded 4-element", 0.4)):
+        rows = {r["side"]: r for r in results[path] if "skipped" not in r}
+        if not rows:
+            continue
+        big = rows[max(rows)]
+        f = frac(big, path)
+        kf = big["side"] ** 2 / big["kernel_s"] * BYTES_PER_CELL[path] / bound_bw
+        lines.append(f"| {path} ≥ {target} of its bound, 1 thread | {f:.2f} at {big['side']}² "
+                     f"({_rate(big['side'] ** 2 / big['step_s'])}cells/s; kernel alone {kf:.2f}) | "
+                     f"{'yes' if f >= target else 'no'} |")
+    for path, target in (("graded 4-element", 1.7), ("graded binary", None), ("categorical", None)):
+        rows = {r["side"]: r for r in results[path] if "skipped" not in r}
+        if not rows:
+            continue
+        big = rows[max(rows)]
+        speedup = big["step_s"] / big["step_all_s"]
+        goal = f"≥ {target}×" if target else "(reported)"
+        met = ("yes" if speedup >= target else "no") if target else ""
+        lines.append(f"| {path}: all {bw['threads']} threads vs 1, {goal} | {speedup:.2f}× at "
+                     f"{big['side']}² | {met} |")
     twin_rows = [r for r in graded.values() if "twin_s" in r]
     if twin_rows:
         r = max(twin_rows, key=lambda r: r["side"])
         ratio = r["twin_s"] / r["step_s"]
         lines.append(f"| graded binary ≥ 10× the NumPy twin | {ratio:.1f}× at {r['side']}² | "
                      f"{'yes' if ratio >= 10 else 'no'} |")
-    if graded:
-        big = graded[max(graded)]
-        f = frac(big, "graded binary")
-        lines.append(f"| graded binary ≥ 0.5 of its bound | {f:.2f} at {big['side']}² (kernel alone "
-                     f"{big['side'] ** 2 / big['kernel_s'] * BYTES_PER_CELL['graded binary'] / bound_bw:.2f}) | "
-                     f"{'yes' if f >= 0.5 else 'no'} |")
     if 160 in cat:
         lines.append(f"| 160² step ≤ 100 µs | {_t(cat[160]['step_s'])} | "
                      f"{'yes' if cat[160]['step_s'] <= 1e-4 else 'no'} |")
@@ -606,7 +745,7 @@ def report(results: dict, quick: bool) -> str:
         lines.append(f"| categorical ≥ 1000× pyds | {ratio:,.0f}× (4096²) | {'yes' if ratio >= 1000 else 'no'} |")
     # What bounds each path: a kernel whose in-cache rate (160², inputs in L1/L2) is no better
     # than its rate at 4096² (inputs in DRAM) is bound by its arithmetic, not by memory.
-    for path in ("categorical", "graded binary", "graded 4-element"):
+    for path in PATHS:
         rows = {r["side"]: r for r in results[path] if "skipped" not in r}
         if 160 in rows and len(rows) > 1:
             big = rows[max(rows)]
@@ -655,13 +794,22 @@ def main(argv=None) -> int:
     results["bandwidth"] = bandwidth(repeats)
     log("categorical path")
     results["categorical"] = measure_categorical(rng, (160, 1024, 4096), repeats)
+    results["categorical_assembly"] = categorical_assembly()
     results["twin_categorical"] = {"side": 1024, "time_s": measure_twin_categorical(rng, 1024, 3)}
     float_sides = (160, 1024) if args.quick else (160, 1024, 4096)
-    log("graded binary")
-    results["graded binary"] = measure_float(rng, float_sides, repeats, 2, twin_max_side=1024)
-    log("graded 4-element")
-    results["graded 4-element"] = measure_float(rng, float_sides, max(3, repeats // 2), 4,
-                                                twin_max_side=1024)
+    for dtype in ("float64", "float32"):
+        suffix = "" if dtype == "float64" else " float32"
+        log(f"graded binary{suffix}")
+        results["graded binary" + suffix] = measure_float(rng, float_sides, repeats, 2,
+                                                          twin_max_side=1024, dtype=dtype)
+        log(f"graded 4-element{suffix}")
+        results["graded 4-element" + suffix] = measure_float(
+            rng, float_sides, max(3, repeats // 2), 4, twin_max_side=1024, dtype=dtype)
+    log("float32 agreement")
+    results["float32_agreement"] = {"binary": measure_float32_agreement(rng, 2),
+                                    "4-element": measure_float32_agreement(rng, 4)}
+    log("binary frame, 1 and 3 sensors")
+    results["binary_fold"] = measure_binary_fold(rng, 1024, repeats)
     log("pyds peer")
     import importlib.metadata
 

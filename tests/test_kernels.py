@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 
+import numba
 import numpy as np
 import pytest
 
@@ -23,6 +24,7 @@ import reference as ref
 from conftest import random_masses
 
 BINARY = ("free", "occupied")
+BINARY_FRAME = Frame(BINARY)
 FOUR = ("free", "human", "robot", "other")
 VALUES = np.array([-1, 0, 100], np.int8)
 
@@ -86,24 +88,48 @@ def test_every_categorical_combination(n_sensors, elements, temporal_conflict):
     assert state.dtype == np.int8 and dynamic.dtype == np.bool_
 
 
-def test_table_kernels_agree_with_the_general_kernel(rng):
-    # The one- and two-sensor kernels read the folded tables; the general one reads codes.
+def test_register_kernels_agree_with_the_table_in_memory(rng):
+    # The one- and two-sensor kernels select entries in registers; the general one reads the
+    # packed table in memory. Every value -1..100, and invalid ones.
     for n_sensors in (1, 2):
         det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors))
-        general, direct = det._packed_tables()
+        tables = det._packed_tables()
+        assert tables.rows is not None
         grids = [rng.integers(-1, 101, size=5000).astype(np.int8) for _ in range(n_sensors)]
         prev = rng.integers(-1, 2, size=5000).astype(np.int8)
         out_fast = (np.empty(5000, np.uint8), np.empty(5000, np.uint8))
         out_general = (np.empty(5000, np.uint8), np.empty(5000, np.uint8))
         raw = [g.view(np.uint8) for g in grids]
+        p = prev.view(np.uint8)
         if n_sensors == 1:
-            kernels.categorical_1(raw[0], prev.view(np.uint8), direct, *out_fast)
+            invalid = kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
         else:
-            kernels.categorical_2(raw[0], raw[1], prev.view(np.uint8), direct, *out_fast)
-        kernels.categorical_n(tuple(raw), prev.view(np.uint8), det.category_lut, general,
-                              *out_general)
+            invalid = kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges, *out_fast,
+                                            0, 5000)
+        invalid_general = kernels.categorical_n(tuple(raw), p, det.category_lut, tables.general,
+                                                *out_general, 0, 5000)
+        assert not invalid and not invalid_general
         np.testing.assert_array_equal(out_fast[0], out_general[0])
         np.testing.assert_array_equal(out_fast[1], out_general[1])
+        for bad in (-2, 101, 127, -128):
+            raw[0][1234] = np.int8(bad).view(np.uint8)
+            if n_sensors == 1:
+                assert kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
+            else:
+                assert kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges,
+                                             *out_fast, 0, 5000)
+            assert kernels.categorical_n(tuple(raw), p, det.category_lut, tables.general,
+                                         *out_general, 0, 5000)
+
+
+@pytest.mark.parametrize("free_thresh, occupied_thresh", [(0.196, 0.65), (0.0, 1.0), (0.5, 0.5)])
+def test_code_ranges_reproduce_the_category_lut(free_thresh, occupied_thresh):
+    det = DynamicGridDetector(DetectorParams(free_thresh=free_thresh, occupied_thresh=occupied_thresh))
+    lut = det.category_lut
+    ranges = det._packed_tables().ranges
+    values = np.arange(-1, 101).astype(np.int8).view(np.uint8)
+    codes = [kernels._code(v, ranges) for v in values]
+    np.testing.assert_array_equal(codes, lut[values])
 
 
 @pytest.mark.parametrize("n_sensors", [1, 2, 3])
@@ -232,7 +258,7 @@ def test_binary_fused_kernel_matches_algorithm1_and_the_reference(rng, n_sensors
                           coverage=coverage)
         np.testing.assert_array_equal(res.state, twin["state"])
         np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
-        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(res.posterior, twin["posterior"])  # bit for bit
         ref_state, ref_dynamic, ref_posterior = _reference_step(det, grids, priors)
         np.testing.assert_array_equal(res.state, ref_state)
         np.testing.assert_array_equal(res.dynamic, ref_dynamic)
@@ -326,6 +352,106 @@ def test_float32_masses_take_the_checked_conversion(rng):
     assert a.shape == c.shape
 
 
+# ---- threads, frame sizes, float32 --------------------------------------------------------------
+
+
+def _run_sequence(params, frame, steps):
+    det = DynamicGridDetector(params, frame=frame)
+    out = []
+    for grids in steps:
+        res = det.step(grids)
+        out.append((res.state.copy(), res.dynamic.copy(),
+                    None if params.decision == "categorical" else res.posterior.copy()))
+    return det, out
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here")
+@pytest.mark.parametrize("path", ["categorical", "graded binary", "graded 4-element", "3 sensors"])
+def test_results_are_bit_identical_for_any_number_of_threads(rng, path):
+    # Grids large enough for several blocks per thread, with a ragged last block.
+    shape = (301, 517)
+    if path in ("categorical", "3 sensors"):
+        n_sensors = 2 if path == "categorical" else 3
+        frame = BINARY_FRAME
+        steps = [[rng.choice(np.array([-1, 0, 100, 30, 70], np.int8), size=shape)
+                  for _ in range(n_sensors)] for _ in range(3)]
+        decision = "categorical"
+    else:
+        n_sensors, n = 2, (2 if path == "graded binary" else 4)
+        frame = BINARY_FRAME if n == 2 else Frame(FOUR)
+        steps = _sequence(rng, 3, n_sensors, n, shape=shape)
+        decision = "graded"
+    outs = []
+    for threads in (1, 2):
+        params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision, threads=threads)
+        det, out = _run_sequence(params, frame, steps)
+        assert det.threads == threads
+        outs.append(out)
+    for (s1, d1, p1), (s2, d2, p2) in zip(*outs):
+        assert s1.tobytes() == s2.tobytes() and d1.tobytes() == d2.tobytes()
+        assert p1 is None or p1.tobytes() == p2.tobytes()
+
+
+def test_threads_default_to_numba_and_are_capped():
+    assert DynamicGridDetector().threads == numba.config.NUMBA_NUM_THREADS
+    big = DynamicGridDetector(DetectorParams(threads=10_000))
+    assert big.threads == numba.config.NUMBA_NUM_THREADS
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(evgrid.ParameterError, match="threads must be None or an integer >= 1"):
+            DetectorParams(threads=bad)
+
+
+@pytest.mark.parametrize("n", [5, 6, 7, 8])
+def test_every_frame_size_matches_algorithm1(rng, n):
+    # Frames 3..8 each get their own compiled frame kernel (3 and 4 are tested above); the
+    # binary frame has its closed-form kernels.
+    frame = Frame(tuple(f"e{i}" for i in range(n - 1)) + ("free",))
+    n_sensors = 2
+    det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision="graded"),
+                              frame=frame)
+    prior = evgrid.vacuous((7, 9), frame)
+    for grids in _sequence(rng, 3, n_sensors, n, shape=(7, 9)):
+        res = det.step(grids)
+        twin = det._float_step(grids, prior)
+        np.testing.assert_array_equal(res.state, twin["state"])
+        np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
+        np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
+        prior = res.posterior
+    # Its own compiled kernel: the frame size is part of the signature.
+    assert any(f"UniTuple(int64 x {n})" in str(sig) or f"UniTuple(int64, {n})" in str(sig)
+               for sig in kernels.frame.signatures)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_float32_masses_agree_with_float64(rng, n):
+    frame = BINARY_FRAME if n == 2 else Frame(FOUR)
+    steps = _sequence(rng, 4, 2, n, shape=(40, 50))
+    out = {}
+    for dtype in ("float64", "float32"):
+        params = DetectorParams(decision="graded", dtype=dtype)
+        single = [[g.astype(dtype) for g in grids] for grids in steps]
+        _, out[dtype] = _run_sequence(params, frame, single)
+    for (s64, d64, p64), (s32, d32, p32) in zip(out["float64"], out["float32"]):
+        assert p32.dtype == np.float32
+        # float32 rounding of the inputs and of the stored posterior, carried over 4 steps.
+        np.testing.assert_allclose(p32, p64, rtol=0, atol=2e-5)
+        # Decisions differ only where a value lies within float32's rounding of a threshold:
+        # none in these inputs.
+        np.testing.assert_array_equal(s32, s64)
+        np.testing.assert_array_equal(d32, d64)
+
+
+def test_float32_option_converts_float64_inputs(rng):
+    m = random_masses(rng, (8, 9), 2)
+    det = DynamicGridDetector(DetectorParams(decision="graded", dtype="float32"))
+    res = det.step([m, m])
+    assert res.posterior.dtype == np.float32
+    with pytest.raises(MassError, match="sensor 0"):
+        det.step([np.full_like(m, 0.5), m])
+    with pytest.raises(evgrid.ParameterError, match="dtype must be 'float64' or 'float32'"):
+        DetectorParams(dtype="float16")
+
+
 # ---- compilation cache ------------------------------------------------------------------------
 
 
@@ -335,7 +461,7 @@ def test_kernels_are_cached_on_disk():
     from numba.core.caching import NullCache
 
     dispatchers = [kernels.categorical_1, kernels.categorical_2, kernels.categorical_n,
-                   kernels.binary_step, kernels.binary_step_2, kernels.frame_step]
+                   kernels.binary_step, kernels.binary_2, kernels.frame]
     for f in dispatchers:
         assert f.targetoptions.get("cache") is True or not isinstance(f._cache, NullCache), f
         assert not isinstance(f._cache, NullCache), f"{f.py_func.__name__} is not cached"

@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from evgrid._kernels import detector as _kernels
@@ -126,9 +128,19 @@ def category_lut(*, occupied_thresh: float, free_thresh: float) -> np.ndarray:
     return lut
 
 
-def packed_tables(
-    state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+class CategoricalTables(NamedTuple):
+    """The transition table laid out for the categorical kernels."""
+
+    #: ((n + 1) * 4**S,) uint8: indexed by category codes in base 4, code 3 flagged invalid.
+    general: np.ndarray
+    #: For one and two sensors: (n + 1) tuples of 3**S packed entries, selected in registers;
+    #: None for more sensors, or for thresholds whose categories are not value ranges.
+    rows: tuple | None
+    #: (free_lo, free_span, occupied_lo, occupied_span) uint8: the value ranges of the codes.
+    ranges: tuple | None
+
+
+def packed_tables(state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.ndarray) -> CategoricalTables:
     """The transition table in the kernels' packed layout (see :mod:`evgrid._kernels.detector`).
 
     Parameters
@@ -140,35 +152,86 @@ def packed_tables(
 
     Returns
     -------
-    general : ((n + 1) * 4**S,) uint8
-        Indexed by category codes, invalid code 3 flagged.
-    direct : uint8
-        For one and two sensors, indexed by the raw values, the category look-up folded in
-        (``(n + 1) * 256`` and ``(n + 1) * 65536`` entries); else ``general``.
+    CategoricalTables
     """
     n_sensors = state_table.ndim - 1
+    packed = (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
     general = np.full(state_table.shape[:1] + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8)
-    general[(slice(None),) + (slice(0, 3),) * n_sensors] = (
-        (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
-    )
-    if n_sensors == 1:
-        direct = general[:, lut]
-    elif n_sensors == 2:
-        direct = general[:, lut[:, None], lut[None, :]]
-    else:
-        direct = general
-    return np.ascontiguousarray(general).ravel(), np.ascontiguousarray(direct).ravel()
+    general[(slice(None),) + (slice(0, 3),) * n_sensors] = packed
+    general = np.ascontiguousarray(general).ravel()
+    ranges = _code_ranges(lut)
+    if n_sensors > 2 or ranges is None:
+        return CategoricalTables(general, None, None)
+    rows = tuple(tuple(np.uint8(v) for v in row.ravel()) for row in packed)
+    return CategoricalTables(general, rows, ranges)
+
+
+def _code_ranges(lut: np.ndarray) -> tuple | None:
+    """The value ranges of the free and occupied codes, or None when they are not ranges."""
+    values = np.arange(256, dtype=np.uint8)
+    spans = []
+    for code in (1, 2):
+        members = np.flatnonzero(lut == code)
+        if members.size == 0:
+            spans += [np.uint8(101), np.uint8(0)]  # 101 is invalid anyway: an empty range
+            continue
+        low, high = int(members.min()), int(members.max())
+        if members.size != high - low + 1:
+            return None
+        spans += [np.uint8(low), np.uint8(high - low)]
+    free = (values - spans[0]).astype(np.uint8) <= spans[1]
+    occupied = (values - spans[2]).astype(np.uint8) <= spans[3]
+    rebuilt = np.where(free, 1, np.where(occupied, 2, 0))
+    valid = lut != INVALID
+    if not (rebuilt[valid] == lut[valid]).all():
+        return None
+    return tuple(spans)
+
+
+def threads_in_use(threads: int | None) -> int:
+    """The number of threads the kernels run on: ``threads``, or numba's thread count
+    (``NUMBA_NUM_THREADS``, by default the machine's cores) when None; capped at numba's."""
+    available = numba.config.NUMBA_NUM_THREADS
+    return available if threads is None else max(1, min(int(threads), available))
+
+
+#: The fewest cells worth spreading over threads (below, one call on the calling thread).
+_PARALLEL_MIN_CELLS = {"categorical": 1 << 17, "binary": 1 << 13, "frame": 1 << 11}
+#: Row blocks per thread: a few, so that a thread slowed by other load is caught up by the rest.
+_BLOCKS_PER_THREAD = 4
+_EXECUTORS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _executor(threads: int) -> ThreadPoolExecutor:
+    pool = _EXECUTORS.get(threads)
+    if pool is None:
+        pool = _EXECUTORS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="evgrid-kernel")
+    return pool
+
+
+def _run(kind: str, kernel, args: tuple, shape: tuple[int, int], threads: int) -> list:
+    """``kernel(*args, lo, hi)`` over blocks of grid rows on ``threads`` threads.
+
+    The kernels release the GIL, so the blocks run at once. Returns each block's result.
+    """
+    rows, width = shape
+    cells = rows * width
+    if threads <= 1 or cells < _PARALLEL_MIN_CELLS[kind] or rows < 2:
+        return [kernel(*args, 0, cells)]
+    per_block = -(-rows // (threads * _BLOCKS_PER_THREAD))
+    bounds = [(r * width, min(rows, r + per_block) * width) for r in range(0, rows, per_block)]
+    return list(_executor(threads).map(lambda b: kernel(*args, *b), bounds))
 
 
 def apply_table(
-    tables: tuple[np.ndarray, np.ndarray], lut: np.ndarray, prev: np.ndarray,
-    grids: Sequence[np.ndarray], pool: OutputPool,
+    tables: CategoricalTables, lut: np.ndarray, prev: np.ndarray, grids: Sequence[np.ndarray],
+    pool: OutputPool, threads: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Look every cell's case up in the transition table, in one compiled pass.
 
     Parameters
     ----------
-    tables : (general, direct)
+    tables : CategoricalTables
         :func:`packed_tables`.
     lut : (256,) uint8
     prev : (H, W) ndarray of int8
@@ -176,6 +239,7 @@ def apply_table(
     grids : sequence of (H, W) ndarray of int8
         OccupancyGrid values, one grid per sensor.
     pool : OutputPool
+    threads : int
 
     Returns
     -------
@@ -184,20 +248,23 @@ def apply_table(
     invalid : bool
         Some input value was outside -1..100 (the outputs are then meaningless).
     """
-    general, direct = tables
     shape = prev.shape
     state = pool.take(shape, np.int8)
     dynamic = pool.take(shape, np.bool_)
     flat = [np.ascontiguousarray(g).reshape(-1).view(np.uint8) for g in grids]
     prev_flat = np.ascontiguousarray(prev).reshape(-1).view(np.uint8)
-    out_state, out_dynamic = state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8)
-    if len(flat) == 2:
-        seen = _kernels.categorical_2(flat[0], flat[1], prev_flat, direct, out_state, out_dynamic)
-    elif len(flat) == 1:
-        seen = _kernels.categorical_1(flat[0], prev_flat, direct, out_state, out_dynamic)
+    outputs = (state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8))
+    if tables.rows is not None and len(flat) == 2:
+        kernel = _kernels.categorical_2
+        args = (flat[0], flat[1], prev_flat, tables.rows, tables.ranges, *outputs)
+    elif tables.rows is not None:
+        kernel = _kernels.categorical_1
+        args = (flat[0], prev_flat, tables.rows, tables.ranges, *outputs)
     else:
-        seen = _kernels.categorical_n(tuple(flat), prev_flat, lut, general, out_state, out_dynamic)
-    return state, dynamic, bool(seen & _kernels.INVALID_BIT)
+        kernel = _kernels.categorical_n
+        args = (tuple(flat), prev_flat, lut, tables.general, *outputs)
+    invalid = any(_run("categorical", kernel, args, shape, threads))
+    return state, dynamic, invalid
 
 
 # --------------------------------------------------------------------------------------------
@@ -206,21 +273,22 @@ def apply_table(
 
 
 def fused_float_step(
-    masses: Sequence[np.ndarray], *, n: int, constants: KernelConstants, prior_state: np.ndarray | None,
-    prior_masses: np.ndarray | None, graded: bool, coarse: bool, free_mask: int, pool: OutputPool,
+    masses: Sequence[np.ndarray], *, n: int, constants: KernelConstants,
+    prior_state: np.ndarray | None, prior_masses: np.ndarray | None, graded: bool, coarse: bool,
+    free_mask: int, pool: OutputPool, threads: int = 1, dtype=np.float64,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, int]:
-    """Algorithm 1 on float64 masses in one compiled pass: ``state``, ``dynamic``, posterior.
+    """Algorithm 1 on float masses in one compiled pass: ``state``, ``dynamic``, posterior.
 
     Parameters
     ----------
-    masses : sequence of (H, W, 2**n) ndarray of float64
+    masses : sequence of (H, W, 2**n) ndarray of ``dtype``
         One per sensor, discounted (eq. 5); checked by the kernel.
     n : int
         Frame size.
     constants : KernelConstants
     prior_state : (H, W) int8 or None
         The previous state (categorical decision), or None.
-    prior_masses : (H, W, 2**n) float64 or None
+    prior_masses : (H, W, 2**n) ``dtype`` or None
         The stored posterior (graded decision), or None. Both None: the first step.
     graded : bool
         Write the posterior (the graded decision).
@@ -228,12 +296,15 @@ def fused_float_step(
         ``agreement="coarse"`` (frames beyond the binary one).
     free_mask : int
     pool : OutputPool
+    threads : int
+    dtype : float64 or float32
+        Of the masses in and the posterior out (the kernels compute in float64).
 
     Returns
     -------
     state : (H, W) int8
     dynamic : (H, W) bool
-    posterior : (H, W, 2**n) float64 or None
+    posterior : (H, W, 2**n) ``dtype`` or None
         For ``graded``.
     n_bad : int
         Number of sensor cells that fail the mass checks (the outputs are then meaningless).
@@ -242,7 +313,7 @@ def fused_float_step(
     shape = masses[0].shape[:2]
     cells = shape[0] * shape[1]
     sensors = tuple(np.ascontiguousarray(m).reshape(cells, size) for m in masses)
-    no_masses = _no_masses(size)
+    no_masses = _no_masses(size, dtype)
     state_in, masses_in = _NO_STATE, no_masses
     if prior_masses is not None:
         mode = _kernels.PRIOR_MASSES
@@ -254,29 +325,33 @@ def fused_float_step(
         mode = _kernels.PRIOR_VACUOUS
     state = pool.take(shape, np.int8)
     dynamic = pool.take(shape, np.bool_)
-    posterior = pool.take(shape + (size,), np.float64) if graded else None
+    posterior = pool.take(shape + (size,), dtype) if graded else None
     out_posterior = posterior.reshape(cells, size) if posterior is not None else no_masses
     out = (state.reshape(-1), dynamic.reshape(-1), out_posterior, graded)
     if n == 2 and len(sensors) == 2:
-        n_bad = _kernels.binary_step_2(sensors[0], sensors[1], masses_in, state_in, mode, constants, *out)
+        args = (sensors[0], sensors[1], masses_in, state_in, mode, constants, *out)
+        n_bad = sum(_run("binary", _kernels.binary_2, args, shape, threads))
     elif n == 2:
-        n_bad = _kernels.binary_step(sensors, masses_in, state_in, mode, constants, *out)
+        args = (sensors, masses_in, state_in, mode, constants, *out)
+        n_bad = sum(_run("binary", _kernels.binary_step, args, shape, threads))
     else:
-        n_bad = _kernels.frame_step(sensors, masses_in, state_in, mode, n, subset_weights(n), coarse,
-                                    coarse_targets(n, free_mask), constants, *out)
+        args = (sensors, masses_in, state_in, mode, (0,) * n, subset_weights(n), coarse,
+                coarse_targets(n, free_mask), constants, *out)
+        n_bad = sum(_run("frame", _kernels.frame, args, shape, threads))
     return state, dynamic, posterior, int(n_bad)
 
 
 _NO_STATE = np.empty(0, np.int8)  # placeholders for the kernels' unused arguments
-_NO_MASSES: dict[int, np.ndarray] = {}
+_NO_MASSES: dict[tuple[int, str], np.ndarray] = {}
 _SUBSET_WEIGHTS: dict[int, np.ndarray] = {}
 _COARSE_TARGETS: dict[tuple[int, int], np.ndarray] = {}
 
 
-def _no_masses(size: int) -> np.ndarray:
-    empty = _NO_MASSES.get(size)
+def _no_masses(size: int, dtype) -> np.ndarray:
+    key = (size, np.dtype(dtype).name)
+    empty = _NO_MASSES.get(key)
     if empty is None:
-        empty = _NO_MASSES[size] = np.empty((0, size))
+        empty = _NO_MASSES[key] = np.empty((0, size), dtype)
     return empty
 
 

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from evgrid import _fastpath
+from evgrid._params import option
 from evgrid.algorithm import (
     Agreement,
     Coverage,
@@ -37,6 +38,7 @@ _REEXPORTED = (algorithm1, categorical_posterior, coarsen, Agreement, Coverage, 
                TemporalConflict)
 
 OccupancyRule = Literal["threshold", "graded"]
+MassDtype = Literal["float64", "float32"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,16 @@ class DetectorParams:
     tolerance : float
         Slack of every threshold comparison (``a <= b`` is ``a <= b + tolerance``, ``a < b`` is
         ``a < b - tolerance``), so that rounding never flips a decision taken on an exact value.
+    dtype : {"float64", "float32"}
+        Of the float masses the compiled kernels read (float mass inputs of another dtype are
+        converted) and of the graded posterior they store. ``"float32"`` halves the bytes a
+        cell moves; the kernels still compute in float64, so the masses agree with float64 to
+        float32's rounding (about 1e-7) and a decision can differ only where a value lies within
+        that of a threshold (``benchmarks/RESULTS.md`` measures how often).
+    threads : int, optional
+        Threads the compiled kernels run on, over blocks of grid rows. ``None``: numba's thread
+        count (``NUMBA_NUM_THREADS``, by default the machine's cores); larger counts are capped
+        at it. Results are identical for any number of threads.
     """
 
     alpha_sensors: tuple[float, ...] = (0.05, 0.05)
@@ -99,6 +111,10 @@ class DetectorParams:
     agreement: Agreement = "paper"
     coverage: Coverage = "paper"
     tolerance: float = 1e-9
+    dtype: MassDtype = option("float64", help="float dtype of the masses the compiled kernels "
+                              "read and store: float64, or float32 (half the memory traffic)")
+    threads: int | None = option(None, help="threads the compiled kernels run on (default: "
+                                 "NUMBA_NUM_THREADS, the machine's cores); results do not depend on it")
 
     def __post_init__(self) -> None:
         try:
@@ -139,6 +155,13 @@ class DetectorParams:
             raise ParameterError(f"coverage must be 'paper' or 'observed', got {self.coverage!r}")
         if not 0.0 <= self.tolerance < 0.01:
             raise ParameterError(f"tolerance must be in [0, 0.01), got {self.tolerance!r}")
+        if self.dtype not in ("float64", "float32"):
+            raise ParameterError(f"dtype must be 'float64' or 'float32', got {self.dtype!r}")
+        if self.threads is not None and (
+            isinstance(self.threads, bool) or not isinstance(self.threads, (int, np.integer))
+            or self.threads < 1
+        ):
+            raise ParameterError(f"threads must be None or an integer >= 1, got {self.threads!r}")
 
     @property
     def n_sensors(self) -> int:
@@ -287,13 +310,15 @@ class DynamicGridDetector:
         self.thresholds = self.params.resolved_thresholds(frame.n)
         self._table: tuple[np.ndarray, np.ndarray] | None = None
         self._lut: np.ndarray | None = None
-        self._packed: tuple[np.ndarray, ...] | None = None
+        self._packed: _fastpath.CategoricalTables | None = None
         self._constants = _fastpath.kernel_constants(
             self.thresholds, alpha_pred=self.params.alpha_pred,
             temporal_conflict=self.params.temporal_conflict, tolerance=self.params.tolerance,
             coverage=self.params.coverage,
         )
         self._pool = _fastpath.OutputPool()
+        self.threads = _fastpath.threads_in_use(self.params.threads)
+        self._dtype = np.dtype(self.params.dtype)
         self.reset()
 
     # ---- state -------------------------------------------------------------------------------
@@ -391,16 +416,17 @@ class DynamicGridDetector:
         masses = []
         unchecked = []
         for i, a in enumerate(arrays):
-            if a.ndim == 3 and a.dtype == np.float64:
+            if a.ndim == 3 and a.dtype == self._dtype:
                 masses.append(a)  # the fused kernel checks it in its single pass
                 unchecked.append(i)
             elif a.ndim == 2:
-                masses.append(self._occupancy_masses(a, i))
+                masses.append(self._occupancy_masses(a, i).astype(self._dtype, copy=False))
             else:
                 try:
-                    masses.append(validate_masses(a, frame=self.frame))
+                    checked = validate_masses(a, frame=self.frame)
                 except MassError as err:
                     raise MassError(f"sensor {i}: {err}") from None
+                masses.append(checked.astype(self._dtype, copy=False))
         return _Inputs(masses=masses, categories=None, unchecked=tuple(unchecked))
 
     def _occupancy_masses(self, grid: np.ndarray, sensor: int) -> np.ndarray:
@@ -514,7 +540,7 @@ class DynamicGridDetector:
             self._table = (out["state"].reshape(shape), out["dynamic"].reshape(shape))
         return self._table
 
-    def _packed_tables(self) -> tuple[np.ndarray, np.ndarray]:
+    def _packed_tables(self) -> _fastpath.CategoricalTables:
         """The transition table in the kernels' packed layout (:func:`_fastpath.packed_tables`)."""
         if self._packed is None:
             self._packed = _fastpath.packed_tables(*self.transition_table(), self.category_lut)
@@ -529,7 +555,7 @@ class DynamicGridDetector:
         and ``dynamic``; it also flags invalid values, which then raise the one-line error.
         """
         state, dynamic, invalid = _fastpath.apply_table(
-            self._packed_tables(), self.category_lut, prev, grids, self._pool
+            self._packed_tables(), self.category_lut, prev, grids, self._pool, self.threads
         )
         if invalid:
             self._codes(grids)  # raises the error that names the sensor and the values
@@ -550,7 +576,7 @@ class DynamicGridDetector:
             prior_state=None if first or graded else self._prev_state,
             prior_masses=None if first or not graded else self._prev_posterior,
             graded=graded, coarse=p.agreement == "coarse", free_mask=self._free_mask,
-            pool=self._pool,
+            pool=self._pool, threads=self.threads, dtype=self._dtype,
         )
         if n_bad:
             self._check_masses(masses, unchecked)

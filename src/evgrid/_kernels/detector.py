@@ -1,27 +1,30 @@
 """Compiled kernels of :class:`evgrid.detector.DynamicGridDetector`: no checks, no I/O.
 
 Private. The checked wrapper is :meth:`evgrid.detector.DynamicGridDetector.step` (through
-:mod:`evgrid._fastpath`); the plain NumPy
-twin is :func:`evgrid.algorithm.algorithm1` and the per-cell reference is ``tests/reference.py``.
-Grids arrive flattened: ``(N,)`` int8 for categorical grids and states, ``(N, 2**n)`` float64 for
-masses, all C-contiguous.
+:mod:`evgrid._fastpath`); the plain NumPy twin is :func:`evgrid.algorithm.algorithm1` and the
+per-cell reference is ``tests/reference.py``. Grids arrive flattened: ``(N,)`` int8 for
+categorical grids and states, ``(N, 2**n)`` float64 or float32 for masses, all C-contiguous.
+
+Every kernel updates the cells ``lo:hi`` only and releases the GIL (``nogil=True``), so that
+:mod:`evgrid._fastpath` runs it on blocks of grid rows in several threads at once. Cells are
+independent, so the results are the same for any number of threads and any block size.
 
 Two families:
 
 * **The categorical fast path.** A cell's update is a pure function of its sensor categories and
-  its previous state, tabulated once from the float path. The tables hold packed entries
-  ``state + 1 | dynamic << 4 | invalid << 7``; the kernels return the OR of every entry they read,
-  so bit 7 says that some input value was invalid (the wrapper then raises).
-* **Fused float kernels.** Algorithm 1 on mass arrays, one cell at a time in registers, in the
-  same operation order as :func:`evgrid.algorithm.algorithm1` (binary frame: bit for bit).
-  They return the number of sensor cells that failed the mass checks (the wrapper then raises
+  its previous state, tabulated once from the float path. Entries are packed
+  ``state + 1 | dynamic << 4`` (``| invalid << 7`` in the in-memory table of
+  :func:`categorical_n`); the kernels return whether some input value was invalid (the wrapper
+  then raises).
+* **Fused float kernels.** Algorithm 1 on mass arrays, one cell at a time in registers. They
+  return the number of sensor cells that failed the mass checks (the wrapper then raises
   through :func:`evgrid.belief.validate_masses`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
 #: Packed-entry layout of the categorical tables.
 STATE_MASK = 0x0F
@@ -40,11 +43,44 @@ PRIOR_MASSES = 2  # graded decision: the stored posterior
 # --------------------------------------------------------------------------------------------
 # The categorical fast path
 # --------------------------------------------------------------------------------------------
+#
+# For one and two sensors the transition table is small ((n + 1) * 3**S entries), so each cell
+# picks its entry with branch-free selects over the table held in registers, in uint8 lanes:
+# LLVM vectorises the cell loop (32 cells per AVX2 register; see benchmarks/RESULTS.md for
+# what the assembly shows). More sensors read the packed table in memory (``categorical_n``).
 
 
-@njit(cache=True)
-def categorical_1(x, prev, table, state, dynamic):
-    """One sensor: ``table[(prev + 1) * 256 + uint8(x)]``.
+@njit(cache=True, inline="always")
+def _code(v, ranges):
+    # Category code of an OccupancyGrid value v (int8 viewed as uint8): 1 free, 2 occupied,
+    # 0 unknown (-1 is 255); ranges = (free_lo, free_span, occupied_lo, occupied_span).
+    free = np.uint8(v - ranges[0]) <= ranges[1]
+    occupied = np.uint8(v - ranges[2]) <= ranges[3]
+    return np.uint8(1) if free else (np.uint8(2) if occupied else np.uint8(0))
+
+
+@njit(cache=True, inline="always")
+def _invalid(v):
+    # Outside -1..100: v + 1 (mod 256) outside 0..101.
+    return np.uint8(v + np.uint8(1)) > np.uint8(101)
+
+
+@njit(cache=True, inline="always")
+def _pick3(t, c):
+    return t[0] if c == 0 else (t[1] if c == 1 else t[2])
+
+
+@njit(cache=True, inline="always")
+def _pick9(t, c0, c1):
+    r0 = t[0] if c1 == 0 else (t[1] if c1 == 1 else t[2])
+    r1 = t[3] if c1 == 0 else (t[4] if c1 == 1 else t[5])
+    r2 = t[6] if c1 == 0 else (t[7] if c1 == 1 else t[8])
+    return r0 if c0 == 0 else (r1 if c0 == 1 else r2)
+
+
+@njit(cache=True, nogil=True)
+def categorical_1(x, prev, rows, ranges, state, dynamic, lo, hi):
+    """One sensor, cells ``lo:hi``: the entry ``rows[prev + 1][code(x)]``.
 
     Parameters
     ----------
@@ -52,46 +88,65 @@ def categorical_1(x, prev, table, state, dynamic):
         The sensor grid's int8 OccupancyGrid values, viewed as uint8.
     prev : (N,) uint8
         The previous state (int8 -1..n-1) viewed as uint8.
-    table : ((n + 1) * 256,) uint8
-        Packed entries.
+    rows : tuple of (n + 1) tuples of 3 uint8
+        Packed entries ``state + 1 | dynamic << 4`` per previous state and category code.
+    ranges : tuple of 4 uint8
+        ``(free_lo, free_span, occupied_lo, occupied_span)``: value v is free when
+        ``uint8(v - free_lo) <= free_span`` (an empty range has ``free_lo = 101``).
     state, dynamic : (N,) uint8
         Outputs: the new state (int8 viewed as uint8) and the dynamic flag (bool viewed as uint8).
+    lo, hi : int
+        The cells to update.
 
     Returns
     -------
-    uint8
-        The OR of every entry read.
+    bool
+        Some input value was outside -1..100.
     """
-    seen = np.uint8(0)
-    for i in range(x.size):
-        p = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
-        e = table[(p << np.uint32(8)) | np.uint32(x[i])]
-        seen |= e
-        state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
-        dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
-    return seen
+    xs, ps, out_state, out_dynamic = x[lo:hi], prev[lo:hi], state[lo:hi], dynamic[lo:hi]
+    invalid = False
+    for i in range(xs.size):
+        v = xs[i]
+        invalid = invalid | _invalid(v)
+        c = _code(v, ranges)
+        s = np.uint8(ps[i] + np.uint8(1))
+        e = np.uint8(0)
+        p = 0
+        for row in literal_unroll(rows):
+            e = _pick3(row, c) if s == p else e
+            p += 1
+        out_state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
+        out_dynamic[i] = e >> np.uint8(DYNAMIC_SHIFT)
+    return invalid
 
 
-@njit(cache=True)
-def categorical_2(x0, x1, prev, table, state, dynamic):
-    """Two sensors: ``table[(prev + 1) * 65536 + uint8(x0) * 256 + uint8(x1)]``.
+@njit(cache=True, nogil=True)
+def categorical_2(x0, x1, prev, rows, ranges, state, dynamic, lo, hi):
+    """Two sensors, cells ``lo:hi``: the entry ``rows[prev + 1][3 * code(x0) + code(x1)]``.
 
-    The table folds the category look-up of both values into one read, so a cell costs three
-    input loads, one table load and two stores. See :func:`categorical_1` for the arguments.
+    ``rows`` holds (n + 1) tuples of 9 packed entries; see :func:`categorical_1` for the rest.
     """
-    seen = np.uint8(0)
-    for i in range(x0.size):
-        p = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
-        e = table[(p << np.uint32(16)) | (np.uint32(x0[i]) << np.uint32(8)) | np.uint32(x1[i])]
-        seen |= e
-        state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
-        dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
-    return seen
+    a0, a1, ps = x0[lo:hi], x1[lo:hi], prev[lo:hi]
+    out_state, out_dynamic = state[lo:hi], dynamic[lo:hi]
+    invalid = False
+    for i in range(a0.size):
+        v0, v1 = a0[i], a1[i]
+        invalid = invalid | _invalid(v0) | _invalid(v1)
+        c0, c1 = _code(v0, ranges), _code(v1, ranges)
+        s = np.uint8(ps[i] + np.uint8(1))
+        e = np.uint8(0)
+        p = 0
+        for row in literal_unroll(rows):
+            e = _pick9(row, c0, c1) if s == p else e
+            p += 1
+        out_state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
+        out_dynamic[i] = e >> np.uint8(DYNAMIC_SHIFT)
+    return invalid
 
 
-@njit(cache=True)
-def categorical_n(sensors, prev, category_lut, table, state, dynamic):
-    """Any number of sensors: ``table[prev + 1, code_0, ..., code_{S-1}]`` in base 4.
+@njit(cache=True, nogil=True)
+def categorical_n(sensors, prev, category_lut, table, state, dynamic, lo, hi):
+    """Any number of sensors, cells ``lo:hi``: ``table[prev + 1, code_0, ..., code_{S-1}]``.
 
     Parameters
     ----------
@@ -101,16 +156,18 @@ def categorical_n(sensors, prev, category_lut, table, state, dynamic):
     category_lut : (256,) uint8
         Value to category code: 0 unknown, 1 free, 2 occupied, 3 invalid.
     table : ((n + 1) * 4**S,) uint8
-        Packed entries; every entry with a code 3 has the invalid bit.
+        Packed entries ``state + 1 | dynamic << 4 | invalid << 7`` in base 4; every entry
+        with a code 3 has the invalid bit.
     state, dynamic : (N,) uint8
+    lo, hi : int
 
     Returns
     -------
-    uint8
-        The OR of every entry read.
+    bool
+        Some input value was outside -1..100.
     """
     seen = np.uint8(0)
-    for i in range(prev.size):
+    for i in range(np.uint64(lo), np.uint64(hi)):
         index = np.uint32((prev[i] + np.uint8(1)) & np.uint8(0xFF))
         for s in sensors:
             index = (index << np.uint32(2)) | np.uint32(category_lut[s[i]])
@@ -118,7 +175,7 @@ def categorical_n(sensors, prev, category_lut, table, state, dynamic):
         seen |= e
         state[i] = (e & np.uint8(STATE_MASK)) - np.uint8(1)
         dynamic[i] = (e >> np.uint8(DYNAMIC_SHIFT)) & np.uint8(1)
-    return seen
+    return (seen & np.uint8(INVALID_BIT)) != 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -134,16 +191,6 @@ def _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2):
     c3 = u1 * u2
     c0 = e1 * (e2 + f2 + o2 + u2) + e2 * (f1 + o1 + u1) + f1 * o2 + o1 * f2
     return c0, c1, c2, c3
-
-
-@njit(cache=True, inline="always")
-def _normalise2(c0, c1, c2, c3):
-    # Branch-free (selects), so that the cell loop has no unpredictable jumps.
-    denom = 1.0 - c0
-    total = denom <= _TOTAL
-    inverse = 1.0 / (1.0 if total else denom)  # one division, as evgrid.belief._normalise
-    a1, a2, a3 = c1 * inverse, c2 * inverse, c3 * inverse
-    return 0.0, (0.0 if total else a1), (0.0 if total else a2), (1.0 if total else a3)
 
 
 @njit(cache=True, inline="always")
@@ -178,14 +225,28 @@ def _mass_bad(m, atol, k_size):
     return bad
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _normalise2(c0, c1, c2, c3):
+    # Branch-free (selects), so that the cell loop has no unpredictable jumps.
+    denom = 1.0 - c0
+    total = denom <= _TOTAL
+    inverse = 1.0 / (1.0 if total else denom)  # one division, as evgrid.algorithm.normalise
+    a1, a2, a3 = c1 * inverse, c2 * inverse, c3 * inverse
+    return 0.0, (0.0 if total else a1), (0.0 if total else a2), (1.0 if total else a3)
+
+
+@njit(cache=True, nogil=True)
 def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
-                write_posterior):
-    """Algorithm 1 on binary-frame masses (eqs. 6-11), fused: one pass, no temporaries.
+                write_posterior, lo, hi):
+    """Algorithm 1 on binary-frame masses of any number of sensors, cells ``lo:hi``, fused.
+
+    Eqs. (6)-(11) in one pass, no temporaries, in :func:`evgrid.algorithm.algorithm1`'s
+    operation order (bit for bit). The frame kernel compiled for n = 2 does the same work 2.2x
+    slower (benchmarks/RESULTS.md), so this closed form stays.
 
     Parameters
     ----------
-    sensors : tuple of (N, 4) float64
+    sensors : tuple of (N, 4) float64 or float32
         Discounted sensor masses (eq. 5).
     prior_masses : (N, 4) float64
         The stored posterior (``prior_mode == PRIOR_MASSES``); otherwise unused.
@@ -202,6 +263,8 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     posterior : (N, 4) float64
         Written when ``write_posterior``: the masses after step 3 (graded decision).
     write_posterior : bool
+    lo, hi : int
+        The cells to update.
 
     Returns
     -------
@@ -212,7 +275,7 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     n_bad = 0
-    for i in range(state.size):
+    for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index test
         # Step 1: perception, eqs. (6)-(7) (convention 8 for S sensors).
         m = sensors[0]
         e, f, o, u = m[i, 0], m[i, 1], m[i, 2], m[i, 3]
@@ -275,33 +338,69 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     return n_bad
 
 
-@njit(cache=True)
-def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
-                  write_posterior):
-    """:func:`binary_step` for exactly two sensors ``m0``, ``m1`` ``(N, 4)``: no inner loops and
-    selects instead of branches, so that a cell costs its arithmetic and little else."""
+@njit(cache=True, nogil=True)
+def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
+             write_posterior, lo, hi):
+    """:func:`binary_step` for exactly two sensors ``m0``, ``m1``, cells ``lo:hi``.
+
+    No inner loops and selects instead of branches, so that a cell costs its arithmetic and
+    little else; in the operation order of :func:`evgrid.algorithm.algorithm1`, whose masses it
+    reproduces bit for bit. (Five divisions a cell: folding them into one reciprocal of their
+    product, through the bilinearity of the temporal combination, measured 9.0-9.6 M cells/s
+    against this form's 11.4-11.6 at 1024**2 in one process on the shared 2-core test machine,
+    2026-12-15: the one division then sits on a long dependency chain. Not kept.)
+
+    Parameters
+    ----------
+    m0, m1 : (N, 4) float64 or float32
+        Discounted sensor masses (eq. 5); computed in float64 either way.
+    prior_masses : (N, 4) float64 or float32
+        The stored posterior (``prior_mode == PRIOR_MASSES``); otherwise unused.
+    prior_state : (N,) int8
+        The previous state (``prior_mode == PRIOR_STATE``); otherwise unused.
+    prior_mode : int
+        PRIOR_VACUOUS, PRIOR_STATE or PRIOR_MASSES.
+    const : evgrid._fastpath.KernelConstants
+        The thresholds with the tolerance folded in (``const.eps0``, ``const.eta1``, ...),
+        ``const.liu`` (step 3's reading), ``const.observed`` (``coverage="observed"``) and
+        ``const.atol`` (the mass checks' tolerance).
+    state : (N,) int8
+    dynamic : (N,) bool
+    posterior : (N, 4) float64 or float32
+        Written when ``write_posterior``: the masses after step 3 (graded decision).
+    write_posterior : bool
+    lo, hi : int
+        The cells to update.
+
+    Returns
+    -------
+    int
+        Number of sensor cells that fail the mass checks.
+    """
     alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     n_bad = 0
-    for i in range(state.size):
-        e1, f1, o1, u1 = m0[i, 0], m0[i, 1], m0[i, 2], m0[i, 3]
-        e2, f2, o2, u2 = m1[i, 0], m1[i, 1], m1[i, 2], m1[i, 3]
+    for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index test per access
+        e1, f1 = np.float64(m0[i, 0]), np.float64(m0[i, 1])
+        o1, u1 = np.float64(m0[i, 2]), np.float64(m0[i, 3])
+        e2, f2 = np.float64(m1[i, 0]), np.float64(m1[i, 1])
+        o2, u2 = np.float64(m1[i, 2]), np.float64(m1[i, 3])
         ok = ((e1 >= -atol) & (f1 >= -atol) & (o1 >= -atol) & (u1 >= -atol)
               & (abs(((e1 + f1) + o1) + u1 - 1.0) <= atol)
               & (e2 >= -atol) & (f2 >= -atol) & (o2 >= -atol) & (u2 >= -atol)
               & (abs(((e2 + f2) + o2) + u2 - 1.0) <= atol))
         n_bad += not ok
-        # Step 1.
+        # Step 1: perception, eqs. (6)-(7).
         k_perc, f, o, u = _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2)
         pe, pf, po, pu = _normalise2(k_perc, f, o, u)
         dif_perc = _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2)
         if const.observed:  # coverage="observed": only where both sensors observe the cell
             dif_perc = dif_perc if (u1 < const.observe_below) & (u2 < const.observe_below) else 0.0
         dif_perc = dif_perc if dif_perc > 0.0 else 0.0  # np.maximum(0, d)
-        # Step 2.
+        # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
         if prior_mode == PRIOR_MASSES:
-            r0, r1, r2, r3 = (prior_masses[i, 0], prior_masses[i, 1], prior_masses[i, 2],
-                              prior_masses[i, 3])
+            r0, r1 = np.float64(prior_masses[i, 0]), np.float64(prior_masses[i, 1])
+            r2, r3 = np.float64(prior_masses[i, 2]), np.float64(prior_masses[i, 3])
         elif prior_mode == PRIOR_STATE:
             previous = prior_state[i]
             r0 = 0.0
@@ -323,11 +422,12 @@ def binary_step_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, d
         g1 = a1 if keep else (pf if agree else 0.0)
         g2 = a2 if keep else (po if agree else 0.0)
         g3 = a3 if keep else (pu if agree else 1.0)
-        # Step 4.
+        # Step 4: decide; eq. (11) against delta.
         free = g1 > const.half_tol
         occupied = g2 > const.half_tol
         state[i] = 0 if free else (1 if occupied else -1)
-        dynamic[i] = (free | occupied) & (k_perc - t0 <= const.delta0) & (dif_perc - dif_apost <= const.delta1)
+        dynamic[i] = ((free | occupied) & (k_perc - t0 <= const.delta0)
+                      & (dif_perc - dif_apost <= const.delta1))
         if write_posterior:
             posterior[i, 0] = 0.0
             posterior[i, 1] = g1
@@ -457,23 +557,28 @@ def _coarsen(m, coarse_target, gather, out):
         out[b] = _numpy_sum(gather, length)
 
 
-@njit(cache=True)
-def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse, coarse_target,
-               const, state, dynamic, posterior, write_posterior):
-    """Algorithm 1 on masses of an n-element frame, fused, with per-cell scratch of 2**n.
+@njit(cache=True, nogil=True)
+def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coarse, coarse_target,
+          const, state, dynamic, posterior, write_posterior, lo, hi):
+    """Algorithm 1 on masses of an n-element frame, cells ``lo:hi``, fused, per-cell scratch.
 
-    Combination goes through commonality products (O(n 2**n) per cell), DifBetP through the
-    pignistic vectors. Arguments as :func:`binary_step`, plus ``n`` (frame size), ``weight``
-    ``(2**n,)``: ``1 / |A|`` per subset (0 for the empty set), and ``coarse``: measure the
-    perception pair on the coarsening ``{free, obstacle}`` (``agreement="coarse"``), whose
-    binary-layout index per subset is ``coarse_target`` ``(2**n,)``. Sensor masses are
-    ``(N, 2**n)``.
+    Compiled once per frame size ``n``, and cached on disk: ``elements`` is a tuple of ``n``
+    zeros, whose length is part of its type, so ``n`` is a compile-time constant and the loops
+    over the 2**n subsets have known trip counts (``numba.literally`` would do the same but
+    re-enter the compiler on every call from Python). Combination goes
+    through commonality products (O(n 2**n) per cell), DifBetP through the pignistic vectors.
+    Arguments as :func:`binary_2`, with sensor masses ``(N, 2**n)`` in a tuple (any number of
+    sensors), plus ``elements`` (the frame size, as above), ``weight`` ``(2**n,)``: ``1 / |A|`` per subset (0 for
+    the empty set), and ``coarse``: measure the perception pair on the coarsening
+    ``{free, obstacle}`` (``agreement="coarse"``), whose binary-layout index per subset is
+    ``coarse_target`` ``(2**n,)``.
 
     Returns
     -------
     int
         Number of sensor cells that fail the mass checks.
     """
+    n = len(elements)
     size = 1 << n
     n_sensors = len(sensors)
     alpha_pred, atol = const.alpha_pred, const.atol
@@ -489,7 +594,7 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
     share = np.empty(size)
     coarse_masses = np.empty((n_sensors, 4))
     n_bad = 0
-    for i in range(state.size):
+    for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index test per access
         # Step 1: perception.
         first = sensors[0]
         n_bad += _mass_bad(first[i], atol, size)
@@ -582,3 +687,5 @@ def frame_step(sensors, prior_masses, prior_state, prior_mode, n, weight, coarse
             for k in range(size):
                 posterior[i, k] = fused[k]
     return n_bad
+
+
