@@ -37,12 +37,14 @@ def test_demo_writes_frames_gif_and_metrics(tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]
 
 
-def test_demo_replaces_previous_output_and_keeps_it_on_failure(tmp_path, monkeypatch, capsys):
+def test_demo_replaces_its_own_output_and_keeps_it_on_failure(tmp_path, monkeypatch, capsys):
     out = tmp_path / "demo"
     out.mkdir()
-    (out / "stale.txt").write_text("old")
-    assert main(["demo", "--scenario", "paper", "--out", str(out), "--steps", "2"]) == 0
-    assert not (out / "stale.txt").exists() and (out / "metrics.json").exists()
+    (out / "stale.txt").write_text("old")  # not evgrid's: refused, then kept beside with --force
+    assert main(["demo", "--scenario", "paper", "--out", str(out), "--steps", "2"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(["demo", "--scenario", "paper", "--out", str(out), "--steps", "2", "--force"]) == 0
+    assert (out / "stale.txt").read_text() == "old" and (out / "metrics.json").exists()
     before = (out / "metrics.json").read_text()
 
     from evgrid import viz
@@ -52,9 +54,13 @@ def test_demo_replaces_previous_output_and_keeps_it_on_failure(tmp_path, monkeyp
 
     monkeypatch.setattr(viz, "save_gif", broken)
     with pytest.raises(OSError):
-        main(["demo", "--scenario", "door", "--out", str(out), "--steps", "2"])
+        main(["demo", "--scenario", "door", "--out", str(out), "--steps", "2", "--force"])
     assert (out / "metrics.json").read_text() == before  # the previous run is untouched
-    assert [p.name for p in tmp_path.iterdir()] == ["demo"]  # no half-written folder left
+    assert [p.name for p in tmp_path.iterdir()] == ["demo"]  # nothing left beside it
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".evgrid-manifest.json", "conflict_pairs.png", "frames", "metrics.json", "run.gif",
+        "stale.txt",
+    ]  # nor inside it
 
 
 def test_demo_bad_arguments_are_one_line_errors(tmp_path, capsys):

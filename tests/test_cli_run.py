@@ -40,7 +40,13 @@ def _rows(out):
 
 
 def _leftovers(folder):
-    return [p.name for p in folder.iterdir() if ".tmp-" in p.name]
+    """Temporary or staging entries beside the outputs and inside every output folder."""
+    found = [p.name for p in folder.iterdir() if ".tmp-" in p.name or "staging" in p.name]
+    for sub in folder.iterdir():
+        if sub.is_dir():
+            found += [f"{sub.name}/{p.name}" for p in sub.iterdir()
+                      if ".tmp-" in p.name or "staging" in p.name]
+    return found
 
 
 @needs_data
@@ -51,7 +57,7 @@ def test_stationary_bag_subset(tmp_path, capsys):
                "--out", str(out)])
     assert rc == 0
     assert sorted(p.name for p in out.iterdir()) == [
-        "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif", "run.json", "summary.png"]
+        ".evgrid-manifest.json", "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif", "run.json", "summary.png"]
     assert _leftovers(tmp_path) == []
     summary = json.loads((out / "run.json").read_text())
     assert summary["steps"] == 60 and summary["fixed_frame"] == "map"
@@ -241,12 +247,12 @@ def test_nan_ranges(tmp_path, capsys):
 def test_two_sensors_without_tf_need_extrinsics_and_old_output_survives(tmp_path, capsys):
     out = tmp_path / "kept"
     out.mkdir()
-    (out / "objects.csv").write_text("old\n")
+    (out / "notes.txt").write_text("old\n")
     rc = main(["run", str(TWO_LASERS), "--sensor", "/front_scan", "--sensor", "/rear_scan",
-               "--out", str(out)])
+               "--out", str(out), "--force"])
     assert rc == 2
     assert "no tf and no odometry" in capsys.readouterr().err
-    assert (out / "objects.csv").read_text() == "old\n" and _leftovers(tmp_path) == []
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"] and _leftovers(tmp_path) == []
     line = _bad_run(tmp_path, capsys, [str(TWO_LASERS), "--sensor", "/front_scan=1,2"])
     assert "three numbers x,y,yaw" in line
 

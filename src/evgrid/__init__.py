@@ -22,6 +22,7 @@ from evgrid.errors import (
     GeometryError,
     InputFormatError,
     MassError,
+    OutputError,
     ParameterError,
 )
 from evgrid.thresholds import Thresholds, derive_thresholds, paper_thresholds
@@ -37,6 +38,7 @@ __all__ = [
     "GeometryError",
     "InputFormatError",
     "MassError",
+    "OutputError",
     "ParameterError",
     "StepResult",
     "Thresholds",

@@ -22,3 +22,8 @@ class GeometryError(EvgridError, ValueError):
 class InputFormatError(EvgridError, ValueError):
     """A file or message cannot be read: truncated or malformed bag, missing topic, NaN where
     a number is required, unknown frame."""
+
+
+class OutputError(EvgridError):
+    """An output folder cannot be used: it holds files evgrid did not write, it is a file, or it
+    cannot be written (permissions, a read-only or full disk)."""

@@ -169,6 +169,9 @@ class PipelineParams:
             raise ParameterError(
                 f"min_object_cells must be an integer >= 1, got {self.min_object_cells!r}"
             )
+        if self.max_range is not None and not (math.isfinite(self.max_range)
+                                               and self.max_range > 0):
+            raise ParameterError(f"max_range must be finite and > 0 metres, got {self.max_range!r}")
         if self.no_return not in ("free", "ignore"):
             raise ParameterError(f"no_return must be 'free' or 'ignore', got {self.no_return!r}")
 

@@ -15,8 +15,10 @@ agreement (``conflict_pair``), the coarse one (``conflict_pair_coarse``) and the
 one colour per class (:mod:`evgrid.viz`); every method of ``metrics.json`` gets a ``per_class``
 block (recently human, robot, other and free), and a per-class table is printed.
 
-Everything is written into a temporary folder beside ``--out`` and moved into place at the end, so
-an interrupted run leaves the previous output as it was.
+The folder follows evgrid's output contract (:mod:`evgrid.io.outputs`): only these outputs and a
+manifest are written, a folder holding other files is refused (``--force`` writes beside them),
+and the outputs appear all at once at the end, so an interrupted run leaves the previous output as
+it was.
 """
 
 from __future__ import annotations
@@ -24,10 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,8 @@ from evgrid.cli._progress import progress
 
 DEFAULT_OUT = Path("evgrid-out") / "demo"
 DEFAULT_SCENARIO = "paper"
+#: What ``evgrid demo`` writes into ``--out`` (and nothing else, besides the manifest).
+OUTPUTS = ("frames", "run.gif", "conflict_pairs.png", "metrics.json")
 
 
 def register(subparsers) -> None:
@@ -60,6 +61,11 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="write into a folder that holds other files too (they are left alone; evgrid "
+        "replaces only its own earlier outputs)",
     )
     p.add_argument(
         "--steps", type=int, default=None, help="number of steps (default: the scenario's, 40)"
@@ -125,43 +131,28 @@ def class_table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """Replace ``out`` by ``tmp``: the old folder is moved aside first, removed last."""
-    old = None
-    if out.exists():
-        if not out.is_dir():
-            raise FileExistsError(f"--out {out} exists and is not a folder")
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / out.name)
-    os.replace(tmp, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
 def run_demo(
-    scenario_name: str, out: Path, *, steps: int | None, seed: int, mode: str, stream=None
+    scenario_name: str, out: Path, *, steps: int | None, seed: int, mode: str, stream=None,
+    force: bool = False,
 ) -> dict:
     """Run one demo into ``out``; returns the metrics dict (as written to ``metrics.json``)."""
     from evgrid import viz
     from evgrid.errors import ParameterError
     from evgrid.evaluation import evaluate
+    from evgrid.io.files import atomic_write
+    from evgrid.io.outputs import OutputFolder
     from evgrid.sim import scenario
 
     if steps is not None and steps < 1:
         raise ParameterError(f"--steps must be >= 1, got {steps}")
+    if seed < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
     stream = sys.stderr if stream is None else stream
+    folder = OutputFolder(out, OUTPUTS, force=force, command="evgrid demo")
+    folder.check()  # refuse an occupied folder before simulating anything
     sc = scenario(scenario_name, seed=seed)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        os.chmod(tmp, 0o777 & ~_umask())
+    with folder:
+        tmp = folder.staging
         (tmp / "frames").mkdir()
         view = viz.view_of(sc)
         classes = sc.frame is not None
@@ -241,18 +232,13 @@ def run_demo(
         )
         metrics = ev.as_dict()
         metrics["description"] = sc.description
-        with open(tmp / "metrics.json", "w", encoding="utf-8") as f:
-            json.dump(metrics, f, indent=2)
-            f.write("\n")
-        _move_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        atomic_write(tmp / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
     return metrics
 
 
 def run(args: argparse.Namespace) -> int:
-    metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode)
+    metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode,
+                       force=args.force)
     print(
         f"scenario {metrics['scenario']} ({metrics['mode']} mode), {metrics['steps']} steps, "
         f"seed {metrics['seed']}; scored: {metrics['n_scored_cells']} cells in both sensors' view"

@@ -17,8 +17,10 @@ Where each sensor is, at each scan's stamp, in the fixed frame:
 - else the robot stands still at the fixed frame's origin and each sensor is at its extrinsic
   (identity for a single sensor without one).
 
-Outputs go to a temporary folder beside DIR and are moved into DIR only when everything is
-written, so an error leaves no half-written output behind.
+DIR follows evgrid's output contract (:mod:`evgrid.io.outputs`): only the outputs listed above
+and a manifest are written into it; a folder holding other files is refused (``--force`` writes
+beside them, never over them); the outputs are staged and appear all at once when everything is
+written, so an error or a stop leaves DIR as it was.
 """
 
 from __future__ import annotations
@@ -29,9 +31,7 @@ import json
 import math
 import os
 import re
-import shutil
 import sys
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,6 +76,9 @@ def register(subparsers) -> None:
                    help="side of the square window that follows the robot (default: twice the "
                    "largest range_max plus 1 m, at most 30 m)")
     p.add_argument("--out", default="evgrid-run", metavar="DIR", help="output folder")
+    p.add_argument("--force", action="store_true",
+                   help="write into a folder that holds other files too (they are left alone; "
+                   "evgrid replaces only its own earlier outputs)")
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
@@ -375,7 +378,7 @@ def _window_size(args, loaded: _Loaded) -> float:
         x_min, x_max, y_min, y_max = loaded.scans[0][0].geometry.extent
         return float(max(x_max - x_min, y_max - y_min))
     reach = max(max(s.range_max for s in sensor) for sensor in loaded.scans)
-    if args.max_range is not None:
+    if args.max_range is not None and args.max_range > 0:  # else PipelineParams says why
         reach = min(reach, float(args.max_range))
     return float(min(2.0 * reach + 1.0, 30.0))
 
@@ -410,17 +413,53 @@ def _select_steps(args, loaded: _Loaded) -> np.ndarray:
     return pairs
 
 
-def _commit(tmp: Path, out: Path) -> list[Path]:
-    out.mkdir(parents=False, exist_ok=True)
-    placed = []
-    for entry in sorted(tmp.iterdir()):
-        target = out / entry.name
-        if target.is_dir() and not target.is_symlink():
-            shutil.rmtree(target)
-        os.replace(entry, target)
-        placed.append(target)
-    tmp.rmdir()
-    return placed
+#: Largest side of a GIF frame, pixels: a larger window is shown one pixel per few cells.
+GIF_MAX_SIDE = 640
+
+
+def _gif_frame(viz, step) -> np.ndarray:
+    """One GIF frame of a step: about 320 pixels a side for small windows, at most 640."""
+    shape = step.state.shape
+    scale = max(1, int(round(320 / max(shape))))
+    stride = max(1, int(math.ceil(max(shape) / GIF_MAX_SIDE)))
+    state, occupied, free = step.state, step.recently_occupied, step.recently_free
+    if stride > 1:  # keep every flag: a block is flagged when any of its cells is
+        rows, cols = shape[0] // stride * stride, shape[1] // stride * stride
+
+        def pooled(flags):
+            blocks = flags[:rows, :cols].reshape(rows // stride, stride, cols // stride, stride)
+            return blocks.any(axis=(1, 3))
+
+        state, occupied, free = state[:rows:stride, :cols:stride], pooled(occupied), pooled(free)
+    return viz.run_frame(state, occupied, free, scale=scale)
+
+
+def _check_memory(args, params, canvas_shape, *, n_frames: int) -> None:
+    """Refuse, before allocating, a run that would not fit in the memory available."""
+    from evgrid.io.system import available_memory
+    from evgrid.memory import check_memory, estimate_run_memory
+
+    side = max(params.shape)
+    frame_side = min(side * max(1, int(round(320 / side))), GIF_MAX_SIDE)
+    estimate = estimate_run_memory(
+        params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
+        decision=params.detector.decision, gif_frames=n_frames,
+        gif_frame_shape=(frame_side, frame_side),
+    )
+    check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
+        "window": f"use a smaller --size (now {params.size:g} m) or a coarser --resolution "
+                  f"(now {params.resolution:g} m)",
+        "canvas": f"use a coarser --resolution (now {params.resolution:g} m) or a smaller "
+                  f"--size (now {params.size:g} m); the canvas spans the robot's path plus one "
+                  "window, so a shorter --duration or --max-steps lowers it too",
+        "pictures": "use fewer --gif-frames",
+    })
+
+
+def run_outputs(output_format: str) -> tuple[str, ...]:
+    """The names ``evgrid run`` writes into ``--out`` for ``--format output_format``."""
+    return (_FORMAT_NAMES[output_format], "objects.csv", "summary.png", "run.gif", "map.yaml",
+            "map.pgm", "run.json")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -429,6 +468,7 @@ def run(args: argparse.Namespace) -> int:
     from evgrid.detector import DetectorParams
     from evgrid.io.bag_writer import GridBagWriter
     from evgrid.io.mapserver import write_map
+    from evgrid.io.outputs import OutputFolder
     from evgrid.pipeline import Pipeline, PipelineParams
     from evgrid.transforms import inverse, transform_points
 
@@ -436,8 +476,9 @@ def run(args: argparse.Namespace) -> int:
     if not path.exists():
         raise InputFormatError(f"input {str(path)!r} does not exist")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
+    outputs = run_outputs(args.format)
+    folder = OutputFolder(out, outputs, force=args.force, command="evgrid run")
+    folder.check()  # refuse an occupied --out before reading the recording
     specs = [parse_sensor(text) for text in args.sensor]
     loaded = _load_carmen(path, args, specs) if _is_carmen(path) else _load_bag(path, args, specs)
     pairs = _select_steps(args, loaded)
@@ -466,13 +507,12 @@ def run(args: argparse.Namespace) -> int:
         canvas_shape = tuple(int(v) for v in np.ceil((hi - lo) / params.resolution)[::-1])
         canvas = GridGeometry(params.resolution, canvas_shape, (float(lo[0]), float(lo[1])),
                               loaded.fixed_frame)
+    _check_memory(args, params, canvas.shape, n_frames=min(len(pairs), max(1, args.gif_frames)))
     canvas_state = np.full(canvas.shape, -1, dtype=np.int8)
     flag_counts = np.zeros(canvas.shape, dtype=np.int32)
 
-    out.resolve().parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.resolve().parent / f".{out.resolve().name}.tmp-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with folder:
+        tmp = folder.staging
         gif_every = max(1, int(math.ceil(len(pairs) / max(1, args.gif_frames))))
         frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
         objects_xy: list[tuple[float, float]] = []
@@ -526,9 +566,7 @@ def run(args: argparse.Namespace) -> int:
                 rf_counts.append(int(step.recently_free.sum()))
                 occupied_counts.append(int((step.state == 1).sum()))
                 if step.step % gif_every == 0:
-                    scale = max(1, int(round(320 / max(geo.shape))))
-                    frames.append(viz.run_frame(step.state, step.recently_occupied,
-                                                step.recently_free, scale=scale))
+                    frames.append(_gif_frame(viz, step))
         viz.save_gif(tmp / "run.gif", frames, fps=10)
         map_values = np.where(canvas_state == 1, 100, np.where(canvas_state == 0, 0, -1))
         write_map(tmp / "map.yaml", map_values, canvas)
@@ -561,14 +599,9 @@ def run(args: argparse.Namespace) -> int:
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
-            "outputs": [_FORMAT_NAMES[args.format], "objects.csv", "summary.png", "run.gif",
-                        "map.yaml", "map.pgm", "run.json"],
+            "outputs": list(outputs),
         }
         (tmp / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
-        _commit(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     print(
         f"{len(pairs)} steps, {n_objects['recently_occupied']} recently occupied and "
         f"{n_objects['recently_free']} recently free objects; "

@@ -24,15 +24,20 @@ def register(subparsers) -> None:
                         help="number of frame elements (default 2: free, occupied); N > 2 needs --derived")
     parser.add_argument("--derived", action="store_true",
                         help="derive the thresholds from the paper's conditions instead of printing its values")
-    parser.add_argument("--prediction", choices=("categorical", "range"), default="categorical",
+    parser.add_argument("--prediction", choices=("categorical", "range"), default=None,
                         help="with --derived: the prediction masses delta ranges over (default categorical)")
     parser.add_argument("--json", action="store_true", help="print JSON {epsilon, eta, delta}")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.prediction is not None and not args.derived:
+        raise ParameterError(
+            f"--prediction {args.prediction} applies to the derived thresholds only; add --derived"
+        )
     if args.derived:
-        thresholds = derive_thresholds(args.alpha_pred, args.elements, prediction=args.prediction)
+        thresholds = derive_thresholds(args.alpha_pred, args.elements,
+                                       prediction=args.prediction or "categorical")
     else:
         if args.elements != 2:
             raise ParameterError(

@@ -186,10 +186,14 @@ class GridBagWriter:
             from rosbags.rosbag2 import Writer as Writer2
             from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
+            # rosbags names the data file after its folder: write evgrid/evgrid.db3 (or
+            # evgrid.mcap) inside a hidden container, so the names are final from the start.
             self._tmp = self.path.parent / tag
+            self._tmp.mkdir()
+            stem = self.path.stem if self.format == "mcap" else self.path.name
             self._typestore = get_typestore(Stores.ROS2_HUMBLE)
             plugin = StoragePlugin.MCAP if self.format == "mcap" else StoragePlugin.SQLITE3
-            self._writer = Writer2(self._tmp, version=8, storage_plugin=plugin)
+            self._writer = Writer2(self._tmp / stem, version=8, storage_plugin=plugin)
             if self.compress and self.format == "mcap":
                 self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
@@ -238,7 +242,9 @@ class GridBagWriter:
     def _commit(self) -> None:
         assert self._tmp is not None
         if self.format == "mcap":
-            source = self._tmp / f"{self._tmp.name}.mcap"
+            source = self._tmp / self.path.stem / f"{self.path.stem}.mcap"
+        elif self.format == "rosbag2":
+            source = self._tmp / self.path.name
         else:
             source = self._tmp
         if self.path.is_dir() and not self.path.is_symlink():

@@ -122,6 +122,10 @@ def read_map(yaml_path, *, mode: MapMode | None = None):
         with Image.open(image_path) as image:
             image.load()
             pixels = np.asarray(image)
+    except Image.DecompressionBombError as err:
+        raise InputFormatError(
+            f"map image {str(image_path)!r} is too large to decode safely ({err})"
+        ) from None
     except (OSError, ValueError) as err:
         raise InputFormatError(f"cannot read map image {str(image_path)!r}: {err}") from None
     if pixels.ndim == 3:

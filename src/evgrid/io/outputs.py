@@ -1,0 +1,582 @@
+"""Output folders: the contract between evgrid and the user's disk.
+
+Every command that writes results (``evgrid demo``, ``evgrid run``, and ``evgrid batch`` once per
+recording) goes through :class:`OutputFolder`, which keeps these promises:
+
+1. **Only named outputs.** A run declares its outputs up front (``run.json``, ``frames``, ...);
+   it writes those into the folder, plus its manifest ``.evgrid-manifest.json`` and, while it is
+   under way, one hidden staging folder ``.evgrid-staging-<pid>-<id>``. Nothing else.
+2. **Never another's file.** The manifest lists every file evgrid wrote (with its size and
+   modification time). Only those, unchanged, are ever replaced or removed. A file the user
+   wrote, or one of evgrid's that the user changed since, is never touched.
+3. **A folder holding other files is refused** with a one-line :class:`~evgrid.errors.OutputError`
+   saying how to go on: another folder, or ``force=True`` (``--force``) to write beside those
+   files. Even then a name clash with a file evgrid did not write is refused.
+4. **All at once.** Outputs are written into the staging folder; at the end, under a lock, the
+   previous run's outputs are moved into the staging folder, the new ones moved out of it, and the
+   new manifest moved into place last: the commit point. A failure before it moves everything back;
+   a run killed in that short window is rolled back by the next run into the same folder. The
+   staging folder lives *inside* the output folder, so every move is a rename on one file system
+   (``--out /mnt/usb``, ``--out .`` and ``--out ../x`` from inside ``x`` all work).
+5. **Leftovers are cleared.** A killed run's staging folder is recognisable by its name and by
+   the lock its run no longer holds; the next run into the same folder removes it.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> out = pathlib.Path(tempfile.mkdtemp()) / "results"
+>>> with OutputFolder(out, ["numbers.txt"]) as staged:
+...     _ = staged.path("numbers.txt").write_text("1 2 3")
+>>> sorted(p.name for p in out.iterdir())
+['.evgrid-manifest.json', 'numbers.txt']
+>>> _ = (out / "notes.txt").write_text("mine")
+>>> OutputFolder(out, ["numbers.txt"]).open()
+Traceback (most recent call last):
+...
+evgrid.errors.OutputError: ...
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import shutil
+import signal
+import uuid
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from evgrid.errors import OutputError
+from evgrid.io.files import atomic_write, current_umask
+
+try:  # POSIX: advisory locks tell a live run from a killed one
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = [
+    "MANIFEST",
+    "STAGING_PREFIX",
+    "OutputFolder",
+    "OwnedOutputs",
+    "inspect_folder",
+]
+
+#: The manifest of evgrid's own outputs in a folder (written last, the commit point).
+MANIFEST = ".evgrid-manifest.json"
+#: Name prefix of the staging folder of a run under way (or of a killed run's leftover).
+STAGING_PREFIX = ".evgrid-staging-"
+_REPLACED = ".replaced"  # inside a staging folder: the previous outputs, during the swap
+_MANIFEST_KIND = "evgrid output manifest"
+_SIGNALS = tuple(
+    s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None
+)
+
+
+@dataclass(frozen=True)
+class OwnedOutputs:
+    """What a folder holds, as seen against its manifest.
+
+    Attributes
+    ----------
+    owned : tuple of str
+        Top-level entries evgrid wrote and nobody changed since: it may replace them.
+    foreign : tuple of str
+        Top-level entries evgrid did not write, or changed after it wrote them: never touched.
+    changed : tuple of str
+        The subset of ``foreign`` that the manifest lists but whose content changed.
+    staging : tuple of str
+        Staging folders of runs (live or killed).
+    """
+
+    owned: tuple[str, ...]
+    foreign: tuple[str, ...]
+    changed: tuple[str, ...]
+    staging: tuple[str, ...]
+
+
+# ---------------------------------------------------------------------------------------------
+# the manifest
+# ---------------------------------------------------------------------------------------------
+
+
+def _stat_key(path: Path) -> list[int]:
+    st = path.lstat()
+    return [int(st.st_size), int(st.st_mtime_ns)]
+
+
+def _walk(root: Path, name: str) -> tuple[dict[str, list[int]], list[str], bool]:
+    """Files (relative path -> [size, mtime_ns]) and folders under ``root / name``.
+
+    The third value is False where something is neither a plain file nor a folder (a link, a
+    socket): evgrid never writes those, so their presence makes the entry foreign.
+    """
+    files: dict[str, list[int]] = {}
+    folders: list[str] = []
+    top = root / name
+    if top.is_symlink() or not (top.is_file() or top.is_dir()):
+        return files, folders, False
+    if top.is_file():
+        files[name] = _stat_key(top)
+        return files, folders, True
+    folders.append(name)
+    plain = True
+    for dirpath, dirnames, filenames in os.walk(top):
+        base = Path(dirpath)
+        for d in dirnames:
+            p = base / d
+            if p.is_symlink():
+                plain = False
+            folders.append(p.relative_to(root).as_posix())
+        for f in filenames:
+            p = base / f
+            if p.is_symlink() or not p.is_file():
+                plain = False
+                continue
+            files[p.relative_to(root).as_posix()] = _stat_key(p)
+    return files, folders, plain
+
+
+def _read_manifest(folder: Path) -> dict | None:
+    """The folder's manifest, or None without one; a manifest evgrid cannot read is foreign."""
+    path = folder / MANIFEST
+    if not path.exists() and not path.is_symlink():
+        return None
+    try:
+        if path.is_symlink() or not path.is_file():
+            raise ValueError("not a plain file")
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(data, dict) or data.get("kind") != _MANIFEST_KIND:
+            raise ValueError("not evgrid's manifest")
+        if not (isinstance(data.get("outputs"), list) and isinstance(data.get("files"), dict)
+                and isinstance(data.get("folders"), list)):
+            raise ValueError("incomplete")
+    except (OSError, ValueError) as err:
+        raise OutputError(
+            f"{path} is not a manifest evgrid can read ({err}); evgrid never overwrites a file "
+            "it did not write: move it away or choose another folder"
+        ) from None
+    return data
+
+
+def _manifest_for(folder: Path, names: Sequence[str], command: str) -> dict:
+    from evgrid import __version__
+
+    files: dict[str, list[int]] = {}
+    folders: list[str] = []
+    for name in names:
+        f, d, _ = _walk(folder, name)
+        files.update(f)
+        folders.extend(d)
+    return {
+        "kind": _MANIFEST_KIND,
+        "evgrid": __version__,
+        "command": command,
+        "outputs": list(names),
+        "files": files,
+        "folders": folders,
+    }
+
+
+def _is_staging(name: str) -> bool:
+    return name.startswith(STAGING_PREFIX)
+
+
+def inspect_folder(folder: str | os.PathLike[str]) -> OwnedOutputs:
+    """Sort a folder's entries into evgrid's own outputs, foreign entries and staging folders.
+
+    Parameters
+    ----------
+    folder : path-like
+        An existing folder.
+
+    Returns
+    -------
+    OwnedOutputs
+
+    Raises
+    ------
+    OutputError
+        The folder holds a ``.evgrid-manifest.json`` that is not evgrid's.
+    """
+    folder = Path(folder)
+    manifest = _read_manifest(folder)
+    listed = set(manifest["outputs"]) if manifest else set()
+    files = manifest["files"] if manifest else {}
+    known_folders = set(manifest["folders"]) if manifest else set()
+    owned, foreign, changed, staging = [], [], [], []
+    for entry in sorted(os.listdir(folder)):
+        if entry == MANIFEST:
+            continue
+        if _is_staging(entry) and (folder / entry).is_dir() and not (folder / entry).is_symlink():
+            staging.append(entry)
+            continue
+        if entry not in listed:
+            foreign.append(entry)
+            continue
+        now_files, now_folders, plain = _walk(folder, entry)
+        unchanged = plain and all(files.get(k) == v for k, v in now_files.items()) and set(
+            now_folders
+        ) <= known_folders
+        if unchanged:
+            owned.append(entry)
+        else:
+            foreign.append(entry)
+            changed.append(entry)
+    return OwnedOutputs(tuple(owned), tuple(foreign), tuple(changed), tuple(staging))
+
+
+# ---------------------------------------------------------------------------------------------
+# locks and signals
+# ---------------------------------------------------------------------------------------------
+
+
+def _open_dir(path: Path) -> int:
+    return os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+
+
+def _try_lock(fd: int, *, wait: bool) -> bool:
+    if fcntl is None:  # pragma: no cover - not POSIX: no way to tell live from killed runs
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except BlockingIOError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path) -> Iterator[None]:
+    """Hold the folder's lock: one run at a time cleans up, checks or swaps outputs in it."""
+    fd = _open_dir(folder)
+    try:
+        _try_lock(fd, wait=True)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP during the swap; they are delivered right after it."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# ---------------------------------------------------------------------------------------------
+# the swap, its undo, and recovery of killed runs
+# ---------------------------------------------------------------------------------------------
+
+
+def _swap(folder: Path, staging: Path, new: Sequence[str], old: Sequence[str]) -> None:
+    """Replace the ``old`` outputs of ``folder`` by the ``new`` ones of ``staging``.
+
+    The old manifest goes first, the new one last: at every instant the folder's manifest (or
+    its absence) says which run the folder holds, and :func:`_undo` can restore the old one.
+    """
+    replaced = staging / _REPLACED
+    replaced.mkdir()
+    if (folder / MANIFEST).exists():
+        os.replace(folder / MANIFEST, replaced / MANIFEST)
+    for name in old:
+        os.replace(folder / name, replaced / name)
+    for name in new:
+        os.replace(staging / name, folder / name)
+    os.replace(staging / MANIFEST, folder / MANIFEST)  # the commit point
+
+
+def _undo(folder: Path, staging: Path) -> None:
+    """Roll back an unfinished :func:`_swap`: new outputs back into staging, old ones out."""
+    replaced = staging / _REPLACED
+    manifest = json.loads((staging / MANIFEST).read_text(encoding="utf-8"))
+    for name in manifest["outputs"]:
+        if not (staging / name).exists() and (folder / name).exists():
+            os.replace(folder / name, staging / name)
+    if replaced.is_dir():
+        for entry in os.listdir(replaced):
+            os.replace(replaced / entry, folder / entry)
+
+
+def _recover(folder: Path, name: str) -> bool:
+    """Clear a staging folder whose run is gone; False (left alone) while its run is alive."""
+    staging = folder / name
+    try:
+        fd = _open_dir(staging)
+    except OSError:
+        return False
+    try:
+        if not _try_lock(fd, wait=False):
+            return False
+        swapping = (staging / _REPLACED).is_dir()
+        committed = not (staging / MANIFEST).exists()
+        if swapping and not committed:
+            _undo(folder, staging)  # killed between the first and the last move
+        shutil.rmtree(staging)
+        return True
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------------------------------
+# the public API
+# ---------------------------------------------------------------------------------------------
+
+
+def _listing(names: Iterable[str], limit: int = 4) -> str:
+    names = list(names)
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _os_error(err: OSError, option: str, folder: Path) -> OutputError:
+    reason = {
+        errno.EACCES: "permission denied",
+        errno.EPERM: "permission denied",
+        errno.EROFS: "the file system is read-only",
+        errno.ENOSPC: "no space left on the device",
+        errno.EDQUOT: "disk quota exceeded",
+        errno.ENOTDIR: "a part of the path is a file, not a folder",
+        errno.EEXIST: "a part of the path is a file, not a folder",
+    }.get(err.errno, err.strerror or type(err).__name__)
+    return OutputError(f"cannot write into {option} {folder}: {reason}")
+
+
+class OutputFolder:
+    """One run's outputs, staged and committed into a folder all at once (the module's contract).
+
+    Parameters
+    ----------
+    folder : path-like
+        The output folder (``--out``); created, with its parents, if missing.
+    outputs : sequence of str
+        The names the run writes into the folder: files or folders, no paths. Nothing else can
+        be committed.
+    force : bool, keyword-only
+        Write into a folder that also holds files evgrid did not write (they are left alone).
+    option : str, keyword-only
+        How the folder is named in error messages (default ``"--out"``).
+    command : str, keyword-only
+        Recorded in the manifest (for example ``"evgrid run"``).
+
+    Examples
+    --------
+    A batch of recordings is one folder per recording, each its own contract::
+
+        for bag in bags:
+            with OutputFolder(out / bag.stem, ["objects.csv", "run.json"]) as staged:
+                write_results(staged.path("objects.csv"), ...)
+    """
+
+    def __init__(self, folder: str | os.PathLike[str], outputs: Sequence[str], *,
+                 force: bool = False, option: str = "--out", command: str = "evgrid"):
+        self.folder = Path(folder)
+        self.outputs = tuple(outputs)
+        for name in self.outputs:
+            if not name or name in (".", "..") or "/" in name or os.sep in name or name in (
+                MANIFEST,
+            ) or _is_staging(name) or name.startswith("."):
+                raise ValueError(f"output names are plain visible names, got {name!r}")
+        if len(set(self.outputs)) != len(self.outputs):
+            raise ValueError(f"output names repeat: {self.outputs!r}")
+        self.force = bool(force)
+        self.option = option
+        self.command = command
+        self.staging: Path | None = None
+        self.committed = False
+        self.removed_leftovers: tuple[str, ...] = ()
+        self._staging_fd: int | None = None
+        self._created: Path | None = None
+        self._keep_staging = False
+
+    # -- checks --------------------------------------------------------------------------------
+    def _refusal(self, seen: OwnedOutputs) -> OutputError | None:
+        where = f"{self.option} {self.folder}"
+        clash = [n for n in self.outputs if n in seen.foreign]
+        if clash:
+            changed = [n for n in clash if n in seen.changed]
+            what = "changed since evgrid wrote it" if changed and len(changed) == len(clash) else (
+                "not written by evgrid"
+            )
+            return OutputError(
+                f"{where} already holds {_listing(clash)}, {what}; evgrid never overwrites "
+                "such a file: move it away or choose another folder"
+            )
+        if seen.foreign and not self.force:
+            return OutputError(
+                f"{where} holds files evgrid did not write ({_listing(seen.foreign)}); choose "
+                "another (new or empty) folder, or pass --force to write beside them (evgrid "
+                "then replaces only its own outputs)"
+            )
+        return None
+
+    def check(self) -> None:
+        """Raise the :class:`OutputError` that :meth:`open` would raise, touching nothing."""
+        try:
+            self._check()
+        except OSError as err:
+            raise _os_error(err, self.option, self.folder) from None
+
+    def _check(self) -> None:
+        folder = self.folder
+        if folder.exists() and not folder.is_dir():
+            raise OutputError(f"{self.option} {folder} is a file, not a folder; choose a folder")
+        for parent in folder.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise OutputError(
+                        f"cannot create {self.option} {folder}: {parent} is a file, not a folder"
+                    )
+                break
+        if folder.is_dir():
+            seen = inspect_folder(folder)
+            if any((folder / name / _REPLACED).is_dir() for name in seen.staging):
+                return  # a swap was cut short: only open() can tell, after rolling it back
+            problem = self._refusal(seen)
+            if problem is not None:
+                raise problem
+
+    # -- the life of a run ---------------------------------------------------------------------
+    def open(self) -> Path:
+        """Check the folder, clear killed runs' leftovers, and create the staging folder.
+
+        Returns
+        -------
+        Path
+            The staging folder: write each output ``name`` to ``staging / name``.
+
+        Raises
+        ------
+        OutputError
+            The folder is refused (see the module's contract) or cannot be written.
+        """
+        if self.staging is not None:
+            return self.staging
+        folder = self.folder
+        try:
+            self._check()
+            missing = [p for p in (folder, *folder.parents) if not p.exists()]
+            folder.mkdir(parents=True, exist_ok=True)
+            self._created = missing[-1] if missing else None
+            with _folder_lock(folder):
+                seen = inspect_folder(folder)
+                self.removed_leftovers = tuple(n for n in seen.staging if _recover(folder, n))
+                problem = self._refusal(inspect_folder(folder))
+                if problem is not None:
+                    raise problem
+                staging = folder / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+                staging.mkdir()
+                os.chmod(staging, 0o777 & ~current_umask())
+                self._staging_fd = _open_dir(staging)
+                _try_lock(self._staging_fd, wait=False)  # held until commit or abort
+                self.staging = staging
+        except OutputError:
+            self._remove_created()
+            raise
+        except OSError as err:
+            self._remove_created()
+            raise _os_error(err, self.option, folder) from None
+        return staging
+
+    def path(self, name: str) -> Path:
+        """Where to write output ``name`` (inside the staging folder)."""
+        if name not in self.outputs:
+            raise ValueError(f"{name!r} is not one of this run's outputs {self.outputs!r}")
+        if self.staging is None:
+            self.open()
+        assert self.staging is not None
+        return self.staging / name
+
+    def commit(self) -> list[Path]:
+        """Move the staged outputs into the folder at once, replacing evgrid's previous ones.
+
+        Returns
+        -------
+        list of Path
+            The outputs now in the folder.
+        """
+        if self.staging is None:
+            raise RuntimeError("OutputFolder.commit() before open()")
+        staging, folder = self.staging, self.folder
+        staged = sorted(n for n in os.listdir(staging) if n not in (MANIFEST, _REPLACED))
+        extra = [n for n in staged if n not in self.outputs]
+        if extra:
+            raise RuntimeError(f"staged entries {extra!r} are not declared outputs {self.outputs!r}")
+        try:
+            atomic_write(staging / MANIFEST, (json.dumps(
+                _manifest_for(staging, staged, self.command), indent=1) + "\n").encode())
+            with _folder_lock(folder), _signals_deferred():
+                seen = inspect_folder(folder)
+                problem = self._refusal(seen)
+                if problem is not None:
+                    raise problem
+                try:
+                    _swap(folder, staging, staged, seen.owned)
+                except BaseException:
+                    try:
+                        _undo(folder, staging)
+                    except BaseException:
+                        self._keep_staging = True  # the next run into the folder rolls it back
+                    raise
+                self.committed = True
+                with contextlib.suppress(OSError):
+                    fd = _open_dir(folder)
+                    try:
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
+        except OSError as err:
+            self.abort()
+            raise _os_error(err, self.option, folder) from None
+        except BaseException:
+            self.abort()
+            raise
+        self._release()
+        return [folder / n for n in staged]
+
+    def abort(self) -> None:
+        """Drop the staged outputs; the folder keeps what it held (nothing is left behind)."""
+        if (self.staging is not None and not self.committed and not self._keep_staging
+                and self.staging.exists()):
+            shutil.rmtree(self.staging, ignore_errors=True)
+        self._release()
+        if not self.committed:
+            self._remove_created()
+
+    def _release(self) -> None:
+        if self.committed and self.staging is not None and self.staging.exists():
+            shutil.rmtree(self.staging, ignore_errors=True)  # the replaced outputs
+        if self._staging_fd is not None:
+            os.close(self._staging_fd)
+            self._staging_fd = None
+
+    def _remove_created(self) -> None:
+        """Remove the folders :meth:`open` created, if they are still empty."""
+        if self._created is None:
+            return
+        path = self.folder
+        while True:
+            with contextlib.suppress(OSError):
+                path.rmdir()
+            if path == self._created or path.parent == path:
+                break
+            path = path.parent
+        self._created = None
+
+    def __enter__(self) -> OutputFolder:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()

@@ -1,0 +1,440 @@
+"""Issue 10: evgrid never touches what it did not write, survives every stop and every bad input.
+
+Each defect of the issue has a test here that failed on main before the fix; the bad inputs that
+already passed have one too, so that they stay passing.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbag_factory import moving_robot_messages, write_recording
+
+from evgrid.cli import describe_error, main
+from evgrid.errors import OutputError
+from evgrid.io import outputs
+from evgrid.io.outputs import MANIFEST, STAGING_PREFIX, OutputFolder, inspect_folder
+
+RUN_OUTPUTS = [MANIFEST, "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif",
+               "run.json", "summary.png"]
+
+
+@pytest.fixture(scope="module")
+def small_bag(tmp_path_factory):
+    """A robot driving down a corridor past a person: 8 scans with odometry."""
+    path = tmp_path_factory.mktemp("bags") / "small.bag"
+    messages, _ = moving_robot_messages(path, steps=8)
+    return write_recording(path, messages)
+
+
+def _run(bag, out, *extra):
+    return main(["run", str(bag), "--sensor", "/scan", "--odom", "/odom", "--resolution", "0.1",
+                 "--size", "6", "--gif-frames", "2", "--out", str(out), *extra])
+
+
+def _names(folder):
+    return sorted(p.name for p in Path(folder).iterdir())
+
+
+def _staging(folder):
+    return [p.name for p in Path(folder).iterdir() if p.name.startswith(STAGING_PREFIX)]
+
+
+def _error_line(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    lines = [line for line in err if line.startswith("error:")]
+    assert len(lines) == 1 and "Traceback" not in "\n".join(err), err
+    return lines[0]
+
+
+# ---- defect 1: demo --out replaced the whole folder ---------------------------------------------
+
+
+def test_demo_refuses_a_folder_with_user_files_and_keeps_them(tmp_path, capsys):
+    user = tmp_path / "u"
+    (user / "sub").mkdir(parents=True)
+    (user / "thesis.tex").write_text("draft")
+    (user / "sub" / "data.csv").write_text("s")
+    assert main(["demo", "--out", str(user), "--steps", "1"]) == 2
+    line = _error_line(capsys)
+    assert "did not write (sub, thesis.tex)" in line and "--force" in line
+    assert _names(user) == ["sub", "thesis.tex"] and _names(tmp_path) == ["u"]
+    # --force writes beside them and leaves them alone
+    assert main(["demo", "--out", str(user), "--steps", "1", "--force"]) == 0
+    assert (user / "thesis.tex").read_text() == "draft"
+    assert (user / "sub" / "data.csv").read_text() == "s"
+    assert _names(user) == [MANIFEST, "conflict_pairs.png", "frames", "metrics.json", "run.gif",
+                            "sub", "thesis.tex"]
+
+
+def test_demo_into_the_current_folder_and_into_itself_from_inside(tmp_path, monkeypatch, capsys):
+    here = tmp_path / "x"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    assert main(["demo", "--out", ".", "--steps", "1"]) == 0  # main: EBUSY traceback
+    first = json.loads((here / MANIFEST).read_text())
+    (here / "mine.txt").write_text("mine")
+    assert main(["demo", "--out", "../x", "--steps", "1"]) == 2  # main: files stranded, exit 2
+    assert "mine.txt" in _error_line(capsys)
+    assert main(["demo", "--out", "../x", "--steps", "1", "--seed", "1", "--force"]) == 0
+    assert (here / "mine.txt").read_text() == "mine"
+    assert json.loads((here / MANIFEST).read_text())["outputs"] == first["outputs"]
+    assert json.loads((here / "metrics.json").read_text())["seed"] == 1
+    assert _names(tmp_path) == ["x"] and _staging(here) == []
+
+
+def test_demo_out_naming_a_file_is_one_line(tmp_path, capsys):
+    target = tmp_path / "afile"
+    target.write_text("f")
+    assert main(["demo", "--out", str(target), "--steps", "1"]) == 2  # main: FileExistsError
+    assert "is a file, not a folder" in _error_line(capsys)
+    assert target.read_text() == "f"
+
+
+# ---- defect 2: run --out overwrote or deleted files it did not write -----------------------------
+
+
+def test_run_never_overwrites_user_files(tmp_path, small_bag, capsys):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "objects.csv").write_text("mine")
+    (out / "run.json").write_text("mine")
+    for extra in ([], ["--force"]):  # a name clash is refused even with --force
+        assert _run(small_bag, out, *extra) == 2
+        assert "objects.csv, run.json, not written by evgrid" in _error_line(capsys)
+        assert (out / "objects.csv").read_text() == "mine" == (out / "run.json").read_text()
+        assert _names(out) == ["objects.csv", "run.json"]
+
+
+def test_run_never_removes_a_user_folder_named_like_an_output(tmp_path, small_bag, capsys):
+    out = tmp_path / "r2"
+    (out / "evgrid").mkdir(parents=True)
+    (out / "evgrid" / "important.db").write_text("keep")
+    assert _run(small_bag, out, "--format", "rosbag2", "--force") == 2  # main: rmtree'd it
+    assert "evgrid, not written by evgrid" in _error_line(capsys)
+    assert (out / "evgrid" / "important.db").read_text() == "keep"
+
+
+def test_a_rerun_replaces_only_evgrids_own_outputs(tmp_path, small_bag, capsys):
+    out = tmp_path / "r3"
+    assert _run(small_bag, out) == 0
+    assert _names(out) == RUN_OUTPUTS
+    (out / "notes.txt").write_text("mine")
+    assert _run(small_bag, out, "--format", "mcap") == 2  # a foreign file: refused
+    assert "notes.txt" in _error_line(capsys)
+    assert _run(small_bag, out, "--format", "mcap", "--force") == 0
+    # main kept evgrid.bag beside evgrid.mcap while run.json listed only the new outputs
+    assert _names(out) == sorted([n for n in RUN_OUTPUTS if n != "evgrid.bag"]
+                                 + ["evgrid.mcap", "notes.txt"])
+    summary = json.loads((out / "run.json").read_text())
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert sorted(summary["outputs"]) == sorted(manifest["outputs"])
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_an_output_the_user_changed_is_no_longer_evgrids(tmp_path, small_bag, capsys):
+    out = tmp_path / "r4"
+    assert _run(small_bag, out) == 0
+    (out / "objects.csv").write_text("edited by hand\n")
+    assert _run(small_bag, out, "--force") == 2
+    assert "objects.csv, changed since evgrid wrote it" in _error_line(capsys)
+    assert (out / "objects.csv").read_text() == "edited by hand\n"
+    (out / "frames").mkdir()  # and a file dropped into an output folder makes it foreign
+    assert inspect_folder(out).foreign == ("frames", "objects.csv")
+
+
+def test_rosbag2_output_data_file_has_its_final_name(tmp_path, small_bag):
+    out = tmp_path / "r5"
+    assert _run(small_bag, out, "--format", "rosbag2") == 0
+    assert _names(out / "evgrid") == ["evgrid.db3", "metadata.yaml"]  # main: .evgrid.tmp-XXXX.db3
+    from evgrid.io import Recording
+
+    with Recording(out / "evgrid") as rec:
+        assert {i.count for i in rec.topics.values()} == {8}
+
+
+# ---- defect 5: outputs appear all at once or not at all ----------------------------------------
+
+
+def test_a_failure_during_the_final_move_keeps_the_previous_run(tmp_path, small_bag, monkeypatch,
+                                                               capsys):
+    out = tmp_path / "r6"
+    assert _run(small_bag, out) == 0
+    before = {name: (out / name).read_bytes() for name in RUN_OUTPUTS}
+    real = os.replace
+
+    def failing(src, dst, *args, **kwargs):
+        if Path(src).name == "summary.png" and Path(src).parent.name.startswith(STAGING_PREFIX):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(outputs.os, "replace", failing)
+    assert _run(small_bag, out, "--max-steps", "3") == 2
+    assert "no space left on the device" in _error_line(capsys)
+    # main: the new run.json and objects.csv beside the old summary.png
+    assert {name: (out / name).read_bytes() for name in RUN_OUTPUTS} == before
+    assert _names(out) == RUN_OUTPUTS
+
+
+def _write_run(folder, text, names=("a.txt", "b.txt", "c")):
+    with OutputFolder(folder, names) as staged:
+        for name in names[:-1]:
+            staged.path(name).write_text(f"{text} {name}")
+        staged.path(names[-1]).mkdir()
+        (staged.path(names[-1]) / "inner.txt").write_text(f"{text} inner")
+
+
+def _contents(folder):
+    return {p.relative_to(folder).as_posix(): p.read_text() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != MANIFEST}
+
+
+@pytest.mark.parametrize("moves", range(8))
+def test_a_run_killed_during_the_swap_is_rolled_back_by_the_next(tmp_path, monkeypatch, moves):
+    """Kill the swap after each possible number of renames: the next run restores the old
+    outputs exactly (or, once the manifest moved, keeps the new ones), never a mix."""
+    folder = tmp_path / "out"
+    _write_run(folder, "old")
+    old = _contents(folder)
+    real = os.replace
+    done = []
+
+    class Killed(BaseException):
+        pass
+
+    def dying(src, dst, *args, **kwargs):
+        if len(done) == moves:
+            raise Killed
+        done.append(src)
+        return real(src, dst, *args, **kwargs)
+
+    run = OutputFolder(folder, ("a.txt", "b.txt", "c"))
+    run.open()
+    for name in ("a.txt", "b.txt"):
+        run.path(name).write_text(f"new {name}")
+    run.path("c").mkdir()
+    (run.path("c") / "inner.txt").write_text("new inner")
+    # a kill runs no clean-up: no undo, no abort
+    monkeypatch.setattr(outputs, "_undo", lambda *a: (_ for _ in ()).throw(Killed()))
+    monkeypatch.setattr(run, "abort", lambda: None)
+    monkeypatch.setattr(outputs.os, "replace", dying)
+    with pytest.raises(Killed):
+        run.commit()
+    monkeypatch.undo()
+    os.close(run._staging_fd)  # the process is gone: its lock with it
+    run._staging_fd = None
+    seen = inspect_folder(folder)
+    assert seen.staging  # the killed run's staging folder is still there, recognisable
+    _write_run(folder, "next")  # the next run clears it first
+    assert _contents(folder) == {k: v.replace("old", "next") for k, v in old.items()}
+    assert _staging(folder) == []
+
+
+# ---- defect 7: OS errors reach the user as tracebacks --------------------------------------------
+
+
+def test_read_only_out_is_one_line(tmp_path, small_bag, monkeypatch, capsys):
+    real = os.mkdir
+
+    def denied(path, *args, **kwargs):
+        if "ro" in Path(path).parts:
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "mkdir", denied)
+    assert _run(small_bag, tmp_path / "ro" / "sub") == 2
+    assert "permission denied" in _error_line(capsys)
+    assert _names(tmp_path) == []
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0,
+                    reason="root writes into read-only folders")
+def test_read_only_out_for_real(tmp_path, small_bag, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        assert _run(small_bag, ro) == 2
+        assert "permission denied" in _error_line(capsys)
+    finally:
+        ro.chmod(0o755)
+
+
+def test_out_under_a_file_is_one_line(tmp_path, small_bag, capsys):
+    (tmp_path / "afile").write_text("f")
+    assert _run(small_bag, tmp_path / "afile" / "sub") == 2  # main: FileExistsError traceback
+    assert "afile is a file, not a folder" in _error_line(capsys)
+
+
+def test_the_error_handler_decides_in_one_place(tmp_path):
+    from PIL import Image
+
+    assert describe_error(PermissionError(errno.EACCES, "Permission denied", "/x")) == (
+        "Permission denied: '/x'")
+    assert describe_error(FileExistsError(errno.EEXIST, "File exists", "/x")) == (
+        "File exists: '/x'")
+    assert describe_error(OSError(errno.ENOSPC, "No space left on device")) == (
+        "No space left on device")
+    assert "not enough memory" in describe_error(MemoryError("Unable to allocate 135. TiB"))
+    assert "too large" in describe_error(Image.DecompressionBombError("Image size exceeds"))
+    assert describe_error(OutputError("x")) == "x"
+    for bug in (ZeroDivisionError(), ValueError("operands could not be broadcast"),
+                OSError("no errno"), KeyError("k")):
+        assert describe_error(bug) is None  # a bug keeps its traceback
+
+
+def test_memory_error_and_bugs_through_main(monkeypatch, capsys):
+    from evgrid.cli import thresholds
+
+    def out_of_memory(args):
+        raise MemoryError("Unable to allocate 23.8 GiB")
+
+    monkeypatch.setattr(thresholds, "run", out_of_memory)
+    assert main(["thresholds"]) == 2
+    assert "not enough memory (Unable to allocate 23.8 GiB)" in _error_line(capsys)
+
+    def bug(args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(thresholds, "run", bug)
+    with pytest.raises(ZeroDivisionError):
+        main(["thresholds"])
+
+
+def test_decompression_bomb_map_is_an_input_error(tmp_path):
+    from evgrid.errors import InputFormatError
+    from evgrid.io import read_map
+
+    (tmp_path / "bomb.pgm").write_bytes(b"P5\n30000 30000\n255\n" + bytes(100))
+    (tmp_path / "bomb.yaml").write_text(
+        "image: bomb.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    with pytest.raises(InputFormatError, match="too large"):
+        read_map(tmp_path / "bomb.yaml")
+
+
+# ---- defect 3: memory is estimated before anything is allocated --------------------------------
+
+
+@pytest.mark.parametrize("extra, part", [
+    (["--size", "2000"], "the world canvas"),         # main: 23.8 GB, then the OOM killer
+    (["--resolution", "1e-6"], "the world canvas"),   # main: "Unable to allocate 135. TiB"
+    (["--size", "1e9"], "the world canvas"),          # main: NumPy's "array is too big"
+])
+def test_absurd_sizes_are_refused_before_allocating(tmp_path, small_bag, capsys, extra, part):
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    assert _run(small_bag, tmp_path / "big", *extra) == 2
+    line = _error_line(capsys)
+    assert "would need about" in line and "available" in line and part in line
+    assert "--resolution" in line and "--size" in line
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # kB
+    assert _names(tmp_path) == []
+
+
+def test_memory_limit_names_the_option_of_the_largest_part(tmp_path, small_bag, monkeypatch,
+                                                           capsys):
+    from evgrid.io import system
+
+    monkeypatch.setattr(system, "available_memory", lambda: 1000)
+    assert _run(small_bag, tmp_path / "tight") == 2
+    line = _error_line(capsys)
+    assert "more than the 1 kB available" in line
+
+
+def test_memory_estimate_is_pure_and_grows_with_each_part():
+    from evgrid.memory import estimate_run_memory
+
+    small = estimate_run_memory((100, 100), n_sensors=1, canvas_shape=(100, 100))
+    assert estimate_run_memory((200, 200), n_sensors=1, canvas_shape=(100, 100)).window == (
+        4 * small.window)
+    assert estimate_run_memory((100, 100), n_sensors=2, canvas_shape=(100, 100)).window > (
+        small.window)
+    assert estimate_run_memory((100, 100), n_sensors=1, canvas_shape=(1000, 100)).canvas == (
+        10 * small.canvas)
+    assert estimate_run_memory((100, 100), n_sensors=1, decision="graded").window > small.window
+    huge = estimate_run_memory((2 * 10**10,) * 2, n_sensors=1, canvas_shape=(2 * 10**10,) * 2)
+    assert huge.total > 10**20  # Python integers: no overflow
+
+
+# ---- defect 8: messages ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["demo", "--seed", "-1", "--steps", "1"], "--seed must be a non-negative integer, got -1"),
+    (["thresholds", "--prediction", "range"], "--prediction range applies to the derived"),
+])
+def test_messages_name_the_option(tmp_path, capsys, argv, expected):
+    assert main([*argv, *(["--out", str(tmp_path / "o")] if argv[0] == "demo" else [])]) == 2
+    assert expected in _error_line(capsys)
+
+
+def test_max_range_message_names_max_range(tmp_path, small_bag, capsys):
+    assert _run(small_bag, tmp_path / "m", "--max-range", "-1") == 2
+    line = _error_line(capsys)
+    assert "max_range must be finite and > 0 metres, got -1.0" in line and "size" not in line
+
+
+def test_a_misspelt_option_gets_the_subcommands_usage_and_a_suggestion(small_bag, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["run", str(small_bag), "--sensr", "/scan"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: evgrid run ")
+    assert "unrecognized arguments: --sensr /scan (did you mean --sensor?)" in err
+
+
+# ---- defect 4: SIGINT, SIGTERM, SIGHUP and SIGKILL, each followed by a rerun --------------------
+
+
+@pytest.fixture(scope="module")
+def long_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bags") / "long.bag"
+    messages, _ = moving_robot_messages(path, steps=400, speed=0.05)
+    return write_recording(path, messages)
+
+
+def _start_run(bag, out):
+    command = [sys.executable, "-m", "evgrid", "run", str(bag), "--sensor", "/scan", "--odom",
+               "/odom", "--resolution", "0.02", "--size", "16", "--gif-frames", "2", "--out",
+               str(out), "--force"]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signame, code", [("SIGINT", 130), ("SIGTERM", 143), ("SIGHUP", 129),
+                                           ("SIGKILL", -9)])
+def test_a_stopped_run_leaves_the_previous_output_and_the_rerun_cleans_up(
+        tmp_path, small_bag, long_bag, signame, code):
+    out = tmp_path / "out"
+    assert _run(small_bag, out) == 0
+    before = {name: (out / name).read_bytes() for name in RUN_OUTPUTS}
+    proc = _start_run(long_bag, out)
+    deadline = time.monotonic() + 120
+    while not _staging(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    time.sleep(0.3)  # well inside the steps
+    proc.send_signal(getattr(signal, signame))
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert {name: (out / name).read_bytes() for name in RUN_OUTPUTS} == before
+    if signame == "SIGKILL":
+        (left,) = _staging(out)  # recognisable: the killed run's pid is in its name
+        assert left.startswith(f"{STAGING_PREFIX}{proc.pid}-")
+    else:
+        assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("error: ")
+        assert _staging(out) == []
+    assert _run(small_bag, out, "--max-steps", "4") == 0
+    assert _staging(out) == [] and _names(out) == RUN_OUTPUTS
+    assert json.loads((out / "run.json").read_text())["steps"] == 4
