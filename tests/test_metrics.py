@@ -10,6 +10,7 @@ import pytest
 
 from evgrid import metrics
 from evgrid.errors import GeometryError, ParameterError
+from evgrid.grid import GridGeometry
 
 
 def masks(*rows):
@@ -79,12 +80,15 @@ def test_object_counts_match_within_radius_one_to_one():
     predicted[1, 2] = True  # 0.5 cells from agent 0
     predicted[1, 0] = True  # a second cluster? no: 8-connected to nothing -> separate, 1.5 away
     predicted[4, 4] = True  # far from everything
-    s = metrics.object_counts(predicted, truth, resolution=1.0, radius=1.0)
+    s = metrics.object_counts(predicted, truth, geometry=GridGeometry(1.0, (8, 10)), radius=1.0)
     # clusters: {(1,0)} and {(1,2)} are not adjacent, {(4,4)}; agent 0 matches one of them
     assert (s.tp, s.fp, s.fn) == (1, 2, 1)
     # a larger radius lets the far cluster take agent 3 (distance hypot(2, 3) = 3.6)
-    s = metrics.object_counts(predicted, truth, resolution=1.0, radius=4.0)
+    s = metrics.object_counts(predicted, truth, geometry=GridGeometry(1.0, (8, 10)), radius=4.0)
     assert (s.tp, s.fp, s.fn) == (2, 1, 0)
+
+
+G15 = GridGeometry(0.15, (4, 4), origin=(-3.0, 7.0))  # an origin away from 0 changes nothing
 
 
 def test_object_counts_resolution_scored_and_min_cells():
@@ -92,15 +96,15 @@ def test_object_counts_resolution_scored_and_min_cells():
     truth[0, 0] = 1
     predicted = np.zeros((4, 4), bool)
     predicted[0, 1] = True  # one cell away: 0.15 m at 0.15 m per cell
-    assert metrics.object_counts(predicted, truth, resolution=0.15, radius=0.2).tp == 1
-    assert metrics.object_counts(predicted, truth, resolution=0.15, radius=0.1).tp == 0
+    assert metrics.object_counts(predicted, truth, geometry=G15, radius=0.2).tp == 1
+    assert metrics.object_counts(predicted, truth, geometry=G15, radius=0.1).tp == 0
     scored = np.ones((4, 4), bool)
     scored[0, 0] = False  # the event is outside the scored region: it does not count
-    s = metrics.object_counts(predicted, truth, resolution=0.15, radius=0.2, scored=scored)
+    s = metrics.object_counts(predicted, truth, geometry=G15, radius=0.2, scored=scored)
     assert (s.tp, s.fp, s.fn) == (0, 1, 0)
-    s = metrics.object_counts(predicted, truth, resolution=0.15, radius=0.2, min_cells=2)
+    s = metrics.object_counts(predicted, truth, geometry=G15, radius=0.2, min_cells=2)
     assert (s.tp, s.fp, s.fn) == (0, 0, 1)  # a one-cell cluster is no detection
-    assert metrics.object_scores(predicted, truth, resolution=0.15)["precision"] == 1.0
+    assert metrics.object_scores(predicted, truth, geometry=G15)["precision"] == 1.0
 
 
 def test_class_counts_by_hand():

@@ -627,14 +627,15 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
 
 def test_example_files_match_the_node():
     yaml = pytest.importorskip("yaml")  # PyYAML comes with the ros extra
-    from evgrid.cli.run import parse_sensor
+    from evgrid.ros.parameters import parameter_table
+    from evgrid.streams import parse_sensor
 
     params = yaml.safe_load(PARAMS_FILE.read_text())["evgrid"]["ros__parameters"]
     names = set(params)
-    # the parameter names are the node's (PARAMETERS in evgrid/ros/node.py, read as text so
-    # that this test needs no rclpy)
-    source = (REPO / "src" / "evgrid" / "ros" / "node.py").read_text()
-    assert all(f'    "{name}": (' in source for name in names), names
+    # the parameter names are the node's (its table needs no rclpy)
+    table = parameter_table()
+    assert names <= set(table), names - set(table)
+    assert all(type(params[n]) is type(table[n][0]) for n in names), names
     specs = [parse_sensor(s) for s in params["sensors"]]
     assert [s.extrinsic for s in specs] == [parse_sensor(FRONT).extrinsic,
                                             parse_sensor(REAR).extrinsic]

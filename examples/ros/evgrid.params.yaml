@@ -19,7 +19,7 @@ evgrid:
     size: 0.0                          # window side (m); 0: 2 * range_max + 1 (here 12.2 m)
     sensor_grid: "memory"              # "memory" (hit/miss memory per sensor) or "scan"
     memory_decay: 0.7
-    alpha_sensor: 0.05                 # eq. 5, every sensor
+    alpha_sensors: [0.05]              # eq. 5: one value for every sensor, or one per sensor
     alpha_pred: 0.2                    # eq. 8
     temporal_conflict: "paper"         # or "liu"
     decision: "categorical"            # or "graded"

@@ -25,6 +25,7 @@ import sys
 import numpy as np
 
 from evgrid._kernels import detector as _kernels
+from evgrid._params import check_choices, option
 from evgrid.belief import (
     BINARY,
     Frame,
@@ -43,7 +44,13 @@ from evgrid.sensors.occupancy import (
     occupancy_to_masses,
     occupied_subset,
 )
-from evgrid.thresholds import Thresholds, check_alpha_pred, derive_thresholds, paper_thresholds
+from evgrid.thresholds import (
+    PAPER_ALPHA_PRED,
+    Thresholds,
+    check_alpha_pred,
+    derive_thresholds,
+    paper_thresholds,
+)
 
 __all__ = ["DetectorParams", "DynamicGridDetector", "StepResult", "algorithm1"]
 
@@ -103,17 +110,32 @@ class DetectorParams:
         ``a < b - tolerance``), so that rounding never flips a decision taken on an exact value.
     """
 
-    alpha_sensors: tuple[float, ...] = (0.05, 0.05)
-    alpha_pred: float = 0.2
-    thresholds: Thresholds | None = None
-    temporal_conflict: TemporalConflict = "paper"
-    decision: Decision = "categorical"
-    occupancy_rule: OccupancyRule = "threshold"
-    occupied_thresh: float = 0.65
-    free_thresh: float = 0.196
-    agreement: Agreement = "paper"
-    coverage: Coverage = "paper"
-    tolerance: float = 1e-9
+    alpha_sensors: tuple[float, ...] = option(
+        (0.05, 0.05), per_sensor=True, aliases=("--alpha-sensor",), metavar="A[,A...]",
+        help="discount rate alpha_s of each sensor, eq. 5 (one value: every sensor)",
+    )
+    alpha_pred: float = option(PAPER_ALPHA_PRED, help="discount rate of the prediction, eq. 8")
+    thresholds: Thresholds | None = option(None, front_end=False,
+                                           help="epsilon, eta, delta; None: the paper's")
+    temporal_conflict: TemporalConflict = option(
+        "paper", help="step 3's test: the paper's product order or Liu's 'in conflict'"
+    )
+    decision: Decision = option(
+        "categorical", help="step 4: categorical posterior, or the fused masses kept (graded)"
+    )
+    occupancy_rule: OccupancyRule = option(
+        "threshold", help="how OccupancyGrid values 1..99 are read"
+    )
+    occupied_thresh: float = option(0.65, help="map_server's occupied threshold (rule threshold)")
+    free_thresh: float = option(0.196, help="map_server's free threshold (rule threshold)")
+    agreement: Agreement = option(
+        "paper", help="where the sensors' agreement is measured: full frame or {free, obstacle}"
+    )
+    coverage: Coverage = option(
+        "paper", help="with several sensors: 'paper' decides only cells every sensor sees; "
+        "'observed' judges a cell by the sensors that see it"
+    )
+    tolerance: float = option(1e-9, help="slack of every threshold comparison")
 
     def __post_init__(self) -> None:
         try:
@@ -133,25 +155,12 @@ class DetectorParams:
                 raise ParameterError(
                     f"thresholds must be an evgrid.Thresholds or None, got {type(self.thresholds).__name__}"
                 )
-        if self.temporal_conflict not in ("paper", "liu"):
-            raise ParameterError(
-                f"temporal_conflict must be 'paper' or 'liu', got {self.temporal_conflict!r}"
-            )
-        if self.decision not in ("categorical", "graded"):
-            raise ParameterError(f"decision must be 'categorical' or 'graded', got {self.decision!r}")
-        if self.occupancy_rule not in ("threshold", "graded"):
-            raise ParameterError(
-                f"occupancy_rule must be 'threshold' or 'graded', got {self.occupancy_rule!r}"
-            )
+        check_choices(self)
         if not 0.0 <= self.free_thresh <= self.occupied_thresh <= 1.0:
             raise ParameterError(
                 "need 0 <= free_thresh <= occupied_thresh <= 1, got "
                 f"free_thresh={self.free_thresh:g}, occupied_thresh={self.occupied_thresh:g}"
             )
-        if self.agreement not in ("paper", "coarse"):
-            raise ParameterError(f"agreement must be 'paper' or 'coarse', got {self.agreement!r}")
-        if self.coverage not in ("paper", "observed"):
-            raise ParameterError(f"coverage must be 'paper' or 'observed', got {self.coverage!r}")
         if not 0.0 <= self.tolerance < 0.01:
             raise ParameterError(f"tolerance must be in [0, 0.01), got {self.tolerance!r}")
 
@@ -572,11 +581,6 @@ class DynamicGridDetector:
         if self.params.decision == "categorical":
             return categorical_posterior(prior, self.frame.n)
         return prior
-
-    def _prior(self) -> np.ndarray:
-        if self._shape is None:
-            raise RuntimeError("no prior before the first step")
-        return self.posterior
 
     def shift(self, drow: int, dcol: int) -> None:
         """Move the stored posterior by whole cells, for a grid window that follows the robot.

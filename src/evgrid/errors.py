@@ -22,3 +22,9 @@ class GeometryError(EvgridError, ValueError):
 class InputFormatError(EvgridError, ValueError):
     """A file or message cannot be read: truncated or malformed bag, missing topic, NaN where
     a number is required, unknown frame."""
+
+
+class PoseUnavailableError(InputFormatError):
+    """A stamp has no pose (yet): the odometry or a tf link has not started, or the stamp lies
+    in a gap beyond the tolerance. A front end skips such a scan and counts it, as ROS's tf
+    message filter does, instead of stopping."""

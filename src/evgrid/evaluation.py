@@ -172,7 +172,6 @@ def evaluate(
     # obstacle classes first, "free" last, as the metrics report them
     class_order = [e for k, e in enumerate(frame.elements) if k != free] + [frame.elements[free]]
     scored = scenario.scored_cells()
-    resolution = scenario.geometry.resolution
     scores = {name: MethodScores() for name in names}
     if per_class:
         for s in scores.values():
@@ -196,7 +195,8 @@ def evaluate(
             ):
                 s.cells[kind] = s.cells[kind] + cell_counts(flags, events, scored)
                 s.objects[kind] = s.objects[kind] + object_counts(
-                    flags, labels, resolution=resolution, radius=object_radius, scored=scored
+                    flags, labels, geometry=scenario.geometry, radius=object_radius,
+                    scored=scored,
                 )
             if per_class:
                 counts = class_counts(det.element, became, frame.elements, scored)

@@ -22,7 +22,7 @@ import numpy as np
 
 from evgrid.errors import GeometryError
 
-__all__ = ["GridGeometry", "RollingWindow", "align", "shift_array", "unknown_fill"]
+__all__ = ["GridGeometry", "RollingWindow", "align", "paste", "shift_array", "unknown_fill"]
 
 # Coordinates within this many cells of a cell boundary are snapped onto it before flooring, so
 # that 0.3 / 0.1 = 2.9999999999999996 lands in cell 3 as intended rather than in cell 2.
@@ -132,6 +132,42 @@ class GridGeometry:
         res = float(resolution)
         origin = (float(x) - (int(cols) // 2 + 0.5) * res, float(y) - (int(rows) // 2 + 0.5) * res)
         return cls(resolution=resolution, shape=shape, origin=origin, frame_id=frame_id)
+
+    @classmethod
+    def around(
+        cls,
+        points,
+        *,
+        margin: float,
+        resolution: float,
+        frame_id: str = "map",
+    ) -> GridGeometry:
+        """The smallest grid covering points plus ``margin`` metres on every side.
+
+        Parameters
+        ----------
+        points : (N, 2) array_like
+            World ``(x, y)``, N >= 1.
+        margin : float, keyword-only
+            Metres added around the points' bounding box.
+        resolution : float, keyword-only
+        frame_id : str, keyword-only
+
+        Returns
+        -------
+        GridGeometry
+            Origin at the box's lower corner; ``ceil(side / resolution)`` cells a side.
+
+        Examples
+        --------
+        >>> GridGeometry.around([[0.0, 0.0], [2.0, 1.0]], margin=1.0, resolution=0.5).shape
+        (6, 8)
+        """
+        xy = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        lo = xy.min(axis=0) - margin
+        hi = xy.max(axis=0) + margin
+        shape = tuple(int(v) for v in np.ceil((hi - lo) / resolution)[::-1])
+        return cls(resolution, shape, (float(lo[0]), float(lo[1])), frame_id)
 
     @property
     def height(self) -> int:
@@ -246,6 +282,111 @@ class GridGeometry:
         ox, oy = self.origin
         origin = (ox + int(dcol) * self.resolution, oy + int(drow) * self.resolution)
         return GridGeometry(self.resolution, self.shape, origin, self.frame_id)
+
+    def shift_from(self, previous: GridGeometry) -> tuple[int, int] | None:
+        """Whole cells this grid's origin moved since ``previous``, or None if it is not the
+        same grid moved on its lattice (another shape, resolution or frame, or a fractional
+        move).
+
+        Returns
+        -------
+        (drow, dcol) or None
+            For :func:`shift_array` and :meth:`evgrid.DynamicGridDetector.shift`.
+
+        Examples
+        --------
+        >>> g = GridGeometry(0.5, (4, 4))
+        >>> g.shifted(1, -2).shift_from(g), g.shifted(1, 0).shift_from(GridGeometry(0.5, (4, 5)))
+        ((1, -2), None)
+        """
+        if (previous.shape != self.shape or previous.resolution != self.resolution
+                or previous.frame_id != self.frame_id):
+            return None
+        drow = (self.origin[1] - previous.origin[1]) / self.resolution
+        dcol = (self.origin[0] - previous.origin[0]) / self.resolution
+        if abs(drow - round(drow)) >= 1e-6 or abs(dcol - round(dcol)) >= 1e-6:
+            return None
+        return int(round(drow)), int(round(dcol))
+
+    def overlap(self, other: GridGeometry) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+        """The cells two grids of one lattice share, as slices into each.
+
+        ``other``'s cell ``(0, 0)`` is placed on the cell of this grid that holds its centre, so
+        grids of the same resolution whose origins differ by whole cells overlap exactly.
+
+        Returns
+        -------
+        mine, theirs : (slice, slice)
+            ``array_of_self[mine]`` and ``array_of_other[theirs]`` cover the same cells (both
+            empty when the grids do not meet).
+
+        Raises
+        ------
+        GeometryError
+            Different frames or resolutions.
+
+        Examples
+        --------
+        >>> canvas = GridGeometry(1.0, (4, 4))
+        >>> canvas.overlap(GridGeometry(1.0, (2, 2), origin=(3.0, -1.0)))
+        ((slice(0, 1, None), slice(3, 4, None)), (slice(1, 2, None), slice(0, 1, None)))
+        """
+        if other.frame_id != self.frame_id or other.resolution != self.resolution:
+            raise GeometryError(
+                f"cannot overlap a grid in {other.frame_id!r} at {other.resolution} m onto one in "
+                f"{self.frame_id!r} at {self.resolution} m"
+            )
+        r0, c0 = (int(v) for v in self.world_to_cell(*other.cell_to_world(0, 0)))
+        rows = slice(max(r0, 0), max(min(r0 + other.shape[0], self.shape[0]), max(r0, 0)))
+        cols = slice(max(c0, 0), max(min(c0 + other.shape[1], self.shape[1]), max(c0, 0)))
+        theirs = (slice(rows.start - r0, rows.stop - r0), slice(cols.start - c0, cols.stop - c0))
+        return (rows, cols), theirs
+
+
+def paste(canvas: np.ndarray, canvas_geometry: GridGeometry, window, window_geometry: GridGeometry,
+          *, where=None, add: bool = False) -> np.ndarray:
+    """Write (or add) a window's cells into a larger canvas of the same lattice, in place.
+
+    Parameters
+    ----------
+    canvas : (H, W) ndarray
+        Changed in place (an accumulator, such as a run's world map) and returned.
+    canvas_geometry, window_geometry : GridGeometry
+        Where each lies (:meth:`GridGeometry.overlap`).
+    window : (h, w) array_like
+    where : (h, w) array_like of bool, optional, keyword-only
+        Only these window cells are written (default all).
+    add : bool, keyword-only
+        Add the window's values instead of writing them.
+
+    Returns
+    -------
+    ndarray
+        ``canvas``.
+
+    Examples
+    --------
+    >>> canvas = np.zeros((3, 3), int)
+    >>> paste(canvas, GridGeometry(1.0, (3, 3)), np.ones((2, 2), int),
+    ...       GridGeometry(1.0, (2, 2), origin=(2.0, 2.0)), add=True).tolist()
+    [[0, 0, 0], [0, 0, 0], [0, 0, 1]]
+    """
+    window = _check_grid(window, window_geometry, "window")
+    _check_grid(canvas, canvas_geometry, "canvas")
+    mine, theirs = canvas_geometry.overlap(window_geometry)
+    part = window[theirs]
+    if add:
+        if where is None:
+            canvas[mine] += part
+        else:
+            canvas[mine] += np.where(np.asarray(where)[theirs], part, 0)
+        return canvas
+    if where is None:
+        canvas[mine] = part
+    else:
+        keep = np.asarray(where, dtype=bool)[theirs]
+        canvas[mine][keep] = part[keep]
+    return canvas
 
 
 def _pair(value, name: str) -> tuple:

@@ -45,12 +45,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from evgrid.errors import GeometryError, ParameterError
+from evgrid.grid import GridGeometry
 from evgrid.objects import find_objects
 
 __all__ = [
@@ -217,12 +217,13 @@ def class_counts(predicted, truth, elements, scored=None) -> dict[str, Scores]:
     return out
 
 
-def _centroids(labels: np.ndarray, resolution: float) -> np.ndarray:
+def _centroids(labels: np.ndarray, geometry: GridGeometry) -> np.ndarray:
+    """(K, 2) world ``(x, y)`` of each labelled object's mean cell centre."""
     ids = np.unique(labels[labels >= 0])
     out = np.empty((len(ids), 2))
     for k, i in enumerate(ids):
         rows, cols = np.nonzero(labels == i)
-        out[k] = ((rows.mean() + 0.5) * resolution, (cols.mean() + 0.5) * resolution)
+        out[k] = geometry.cell_to_world(rows.mean(), cols.mean())
     return out
 
 
@@ -230,7 +231,7 @@ def object_counts(
     predicted,
     truth_labels,
     *,
-    resolution: float,
+    geometry: GridGeometry,
     radius: float = 0.5,
     scored=None,
     min_cells: int = 1,
@@ -244,8 +245,8 @@ def object_counts(
     truth_labels : (H, W) array_like of int
         The agent behind each event cell, -1 elsewhere
         (:attr:`evgrid.sim.GroundTruth.entered_labels` or ``left_labels``).
-    resolution : float
-        Metres per cell.
+    geometry : GridGeometry
+        Where the grids lie (centroids are compared in metres).
     radius : float
         Largest centroid distance of a match, metres.
     scored : (H, W) array_like of bool, optional
@@ -263,16 +264,17 @@ def object_counts(
         raise GeometryError(
             f"predicted mask {p.shape} and truth labels {labels.shape} must be one (H, W)"
         )
-    if not (resolution > 0 and radius >= 0):
-        raise ParameterError(f"need resolution > 0 and radius >= 0, got {resolution!r}, {radius!r}")
+    if p.shape != geometry.shape:
+        raise GeometryError(f"predicted mask {p.shape} does not fit the geometry {geometry.shape}")
+    if not radius >= 0:
+        raise ParameterError(f"need radius >= 0 metres, got {radius!r}")
     if scored is not None:
         s = np.asarray(scored, dtype=bool)
         p = p & s
         labels = np.where(s, labels, -1)
-    geometry = SimpleNamespace(resolution=resolution, shape=p.shape, origin=(0.0, 0.0))
     found = find_objects(p, np.zeros_like(p), geometry, min_cells=min_cells)
-    detections = np.array([(o.y, o.x) for o in found]).reshape(-1, 2)
-    objects = _centroids(labels, resolution)
+    detections = np.array([(o.x, o.y) for o in found]).reshape(-1, 2)
+    objects = _centroids(labels, geometry)
     if len(detections) == 0 or len(objects) == 0:
         return Scores(0, len(detections), len(objects))
     distance = np.hypot(*(detections[:, None, :] - objects[None, :, :]).transpose(2, 0, 1))

@@ -9,15 +9,13 @@ recently free (``state == free`` and ``dynamic``). Each kind is clustered on its
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from scipy import ndimage
 
 from evgrid.errors import GeometryError, ParameterError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from evgrid.grid import GridGeometry
+from evgrid.grid import GridGeometry
 
 __all__ = ["DynamicObject", "find_objects", "objects_from_state"]
 
@@ -91,8 +89,7 @@ def find_objects(
 
     Examples
     --------
-    >>> from types import SimpleNamespace
-    >>> geo = SimpleNamespace(resolution=0.5, shape=(4, 4), origin=(0.0, 0.0))
+    >>> geo = GridGeometry(resolution=0.5, shape=(4, 4))
     >>> occ = np.zeros((4, 4), bool); occ[0, 0:2] = True
     >>> [(o.kind, o.x, o.y, o.cells) for o in find_objects(occ, np.zeros((4, 4), bool), geo,
     ...                                                      min_cells=2)]
@@ -104,7 +101,6 @@ def find_objects(
         raise ParameterError(f"min_cells must be an integer >= 1, got {min_cells!r}")
     shape = tuple(int(v) for v in geometry.shape)
     resolution = float(geometry.resolution)
-    origin_x, origin_y = (float(v) for v in geometry.origin)
     objects: list[DynamicObject] = []
     for kind, mask in (("recently_occupied", recently_occupied), ("recently_free", recently_free)):
         mask = np.asarray(mask, dtype=bool)
@@ -120,11 +116,10 @@ def find_objects(
         for size, (row, col) in zip(sizes, centres.reshape(-1, 2)):
             if size < min_cells:
                 continue
-            # cell (r, c) spans [origin + c*res, origin + (c+1)*res): its centre is at c + 0.5
+            x, y = geometry.cell_to_world(col=col, row=row)
             found.append(DynamicObject(
                 kind=kind,  # type: ignore[arg-type]
-                x=float(origin_x + (col + 0.5) * resolution),
-                y=float(origin_y + (row + 0.5) * resolution),
+                x=float(x), y=float(y),
                 row=float(row), col=float(col), cells=int(size),
                 area=float(size) * resolution * resolution,
             ))

@@ -32,17 +32,20 @@ recently occupied object more than 0.3 m from any wall: the walking people.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
+from evgrid._params import FrontEndOption, check_choices, front_end_options, option
 from evgrid.detector import DetectorParams, DynamicGridDetector
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.grid import GridGeometry, RollingWindow, align, shift_array
 from evgrid.objects import DynamicObject, find_objects
 from evgrid.sensors import Scan, scan_to_grid
+from evgrid.streams import MAX_WINDOW, SensorSpec, StreamParams, synchronise, window_size
+from evgrid.thresholds import derive_thresholds
 
 __all__ = [
     "HitMissMemory",
@@ -50,45 +53,16 @@ __all__ = [
     "PipelineParams",
     "SensorSpec",
     "StepOutput",
+    "pipeline_params",
+    "run_options",
     "run_still",
+    "stream_params",
     "synchronise",
 ]
 
 SensorGridMode = Literal["memory", "scan"]
-
-
-@dataclass(frozen=True)
-class SensorSpec:
-    """One sensor of a pipeline.
-
-    Attributes
-    ----------
-    topic : str
-        Where its scans come from (a topic, or ``"FLASER"`` for CARMEN logs).
-    frame : str, optional
-        Its tf frame; ``None``: the scans' ``frame_id``.
-    extrinsic : (x, y, yaw), optional
-        Its pose in the robot frame, given explicitly instead of looked up in tf.
-    """
-
-    topic: str
-    frame: str | None = None
-    extrinsic: tuple[float, float, float] | None = None
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.topic, str) or not self.topic:
-            raise ParameterError(f"sensor topic must be a non-empty str, got {self.topic!r}")
-        if self.extrinsic is not None:
-            try:
-                values = tuple(float(v) for v in self.extrinsic)
-            except (TypeError, ValueError):
-                values = ()
-            if len(values) != 3 or not all(math.isfinite(v) for v in values):
-                raise ParameterError(
-                    f"sensor {self.topic}: extrinsic must be three finite numbers x,y,yaw, "
-                    f"got {self.extrinsic!r}"
-                )
-            object.__setattr__(self, "extrinsic", values)
+NoReturn = Literal["free", "ignore"]
+_ALPHA_SENSORS = next(o for o in front_end_options(DetectorParams) if o.name == "alpha_sensors")
 
 
 @dataclass(frozen=True)
@@ -101,8 +75,9 @@ class PipelineParams:
         One or more; their order is the detector's sensor order.
     resolution : float
         Metres per cell.
-    size : float
-        Side of the square rolling window, metres.
+    size : float, optional
+        Side of the square rolling window, metres. ``None``: sized at the first step by
+        :func:`evgrid.streams.window_size` from the largest ``range_max`` of that step's scans.
     fixed_frame : str
         The frame the window (and every output) is in.
     detector : DetectorParams, optional
@@ -120,43 +95,63 @@ class PipelineParams:
         What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
     """
 
-    sensors: tuple[SensorSpec, ...]
-    resolution: float = 0.05
-    size: float = 20.0
-    fixed_frame: str = "map"
-    detector: DetectorParams | None = None
-    sensor_grid: SensorGridMode = "memory"
-    memory_decay: float = 0.7
-    occupied_ratio: float = 0.25
-    memory_min_weight: float = 0.5
-    min_object_cells: int = 2
-    max_range: float | None = None
-    no_return: Literal["free", "ignore"] = "free"
+    sensors: tuple[SensorSpec, ...] = option(front_end=False, help="the sensors, in order")
+    resolution: float = option(0.05, metavar="R", help="metres per cell")
+    size: float | None = option(
+        None, metavar="METRES", help="side of the square window that follows the robot, "
+        f"metres (default: twice the largest range_max plus 1 m, at most {MAX_WINDOW:g} m)",
+    )
+    fixed_frame: str = option("map", front_end=False, help="the frame of the window")
+    detector: DetectorParams | None = option(None, front_end=False, help="Algorithm 1's")
+    sensor_grid: SensorGridMode = option(
+        "memory", help="sensor grid per scan: a short-memory hit/miss map or the raw scan grid"
+    )
+    memory_decay: float = option(0.7, help="forgetting factor of the hit/miss memory per scan")
+    occupied_ratio: float = option(
+        0.25, help="hit ratio above which the hit/miss memory says occupied (gmapping's 0.25)"
+    )
+    memory_min_weight: float = option(
+        0.5, help="weight hits + misses a cell needs in the hit/miss memory to be known"
+    )
+    min_object_cells: int = option(
+        2, help="smallest cluster of dynamic cells reported as an object"
+    )
+    max_range: float | None = option(
+        None, metavar="M", help="use beams only up to this range, metres (default: each scan's "
+        "range_max)",
+    )
+    no_return: NoReturn = option("free", help="what a beam without a return does")
 
     def __post_init__(self) -> None:
         sensors = tuple(self.sensors)
         if not sensors or not all(isinstance(s, SensorSpec) for s in sensors):
             raise ParameterError("sensors must be one or more SensorSpec")
         object.__setattr__(self, "sensors", sensors)
-        for name in ("resolution", "size"):
+        check_choices(self)
+        names = ("resolution",) if self.size is None else ("resolution", "size")
+        for name in names:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be finite and > 0 metres, got {value!r}")
             object.__setattr__(self, name, value)
-        if self.size < 2 * self.resolution:
+        if self.size is not None and self.size < 2 * self.resolution:
             raise ParameterError(
                 f"size {self.size} m must be at least two cells of {self.resolution} m"
             )
+        if self.max_range is not None:
+            value = float(self.max_range)
+            if not (value > 0):
+                raise ParameterError(f"max_range must be > 0 metres or None, got {value!r}")
+            object.__setattr__(self, "max_range", value)
         if self.detector is None:
             object.__setattr__(
-                self, "detector", DetectorParams(alpha_sensors=(0.05,) * len(sensors))
+                self, "detector",
+                DetectorParams(alpha_sensors=_ALPHA_SENSORS.for_sensors(None, len(sensors))),
             )
         elif self.detector.n_sensors != len(sensors):
             raise ParameterError(
                 f"detector has {self.detector.n_sensors} alpha_sensors for {len(sensors)} sensors"
             )
-        if self.sensor_grid not in ("memory", "scan"):
-            raise ParameterError(f"sensor_grid must be 'memory' or 'scan', got {self.sensor_grid!r}")
         if not 0.0 < self.memory_decay < 1.0:
             raise ParameterError(f"memory_decay must be in (0, 1), got {self.memory_decay!r}")
         if not 0.0 < self.occupied_ratio < 1.0:
@@ -169,14 +164,25 @@ class PipelineParams:
             raise ParameterError(
                 f"min_object_cells must be an integer >= 1, got {self.min_object_cells!r}"
             )
-        if self.no_return not in ("free", "ignore"):
-            raise ParameterError(f"no_return must be 'free' or 'ignore', got {self.no_return!r}")
 
     @property
     def shape(self) -> tuple[int, int]:
-        """The window's ``(H, W)``: ``ceil(size / resolution)`` cells a side."""
-        n = int(math.ceil(self.size / self.resolution - 1e-9))
-        return (n, n)
+        """The window's ``(H, W)``: ``ceil(size / resolution)`` cells a side.
+
+        Raises
+        ------
+        ParameterError
+            ``size`` is None (the pipeline sizes its window at its first step).
+        """
+        if self.size is None:
+            raise ParameterError("size is None: the window is sized at the first step")
+        return window_shape(self.size, self.resolution)
+
+
+def window_shape(size: float, resolution: float) -> tuple[int, int]:
+    """``(n, n)`` with ``n = ceil(size / resolution)`` cells a side."""
+    n = int(math.ceil(size / resolution - 1e-9))
+    return (n, n)
 
 
 class HitMissMemory:
@@ -361,14 +367,18 @@ class Pipeline:
                 raise InputFormatError(f"step at {stamp:.6f} s has no scan from any sensor")
             robot_xy = (first[0], first[1])
         if self._window is None:
+            size = p.size
+            if size is None:
+                size = window_size(max(s.range_max for s in scans if s is not None), p.max_range)
+            shape = window_shape(size, p.resolution)
             geometry = GridGeometry.centered_at(
-                float(robot_xy[0]), float(robot_xy[1]), resolution=p.resolution, shape=p.shape,
+                float(robot_xy[0]), float(robot_xy[1]), resolution=p.resolution, shape=shape,
                 frame_id=p.fixed_frame,
             )
             self._window = RollingWindow(geometry)
             if p.sensor_grid == "memory":
                 self._memories = [
-                    HitMissMemory(p.shape, decay=p.memory_decay, occupied_ratio=p.occupied_ratio,
+                    HitMissMemory(shape, decay=p.memory_decay, occupied_ratio=p.occupied_ratio,
                                   min_weight=p.memory_min_weight)
                     for _ in p.sensors
                 ]
@@ -425,12 +435,9 @@ class Pipeline:
         geometry = grids[0].geometry
         previous = self._grid_geometry
         if previous is not None and previous != geometry:
-            drow = (geometry.origin[1] - previous.origin[1]) / geometry.resolution
-            dcol = (geometry.origin[0] - previous.origin[0]) / geometry.resolution
-            whole = abs(drow - round(drow)) < 1e-6 and abs(dcol - round(dcol)) < 1e-6
-            if (previous.shape == geometry.shape and previous.resolution == geometry.resolution
-                    and previous.frame_id == geometry.frame_id and whole):
-                self.detector.shift(int(round(drow)), int(round(dcol)))
+            moved = geometry.shift_from(previous)
+            if moved is not None:
+                self.detector.shift(*moved)
             else:
                 self.detector.reset()
                 self.n_resets += 1
@@ -494,47 +501,70 @@ def run_still(
     return outs
 
 
-def synchronise(stamps: Sequence, *, tolerance: float) -> np.ndarray:
-    """Pair the messages of several streams by nearest stamp, the first stream being the clock.
+# ---------------------------------------------------------------------------------------------
+# the front ends' options: every field of the three records, built back into the records
+# ---------------------------------------------------------------------------------------------
+
+#: The records whose fields ``evgrid run`` and ``evgrid-ros`` expose, in the order they list them.
+FRONT_END_RECORDS = (StreamParams, PipelineParams, DetectorParams)
+
+
+def run_options() -> list[FrontEndOption]:
+    """Every front-end option of :data:`FRONT_END_RECORDS` (:func:`evgrid._params.front_end_options`).
+
+    Raises
+    ------
+    TypeError
+        Two records expose a field of the same name.
+    """
+    options = front_end_options(*FRONT_END_RECORDS)
+    names = [o.name for o in options]
+    if len(set(names)) != len(names):
+        raise TypeError(f"front-end option names must be unique, got {names}")
+    return options
+
+
+def _values_for(cls: type, values: Mapping[str, Any]) -> dict[str, Any]:
+    return {o.name: values[o.name] for o in front_end_options(cls) if o.name in values}
+
+
+def stream_params(values: Mapping[str, Any]) -> StreamParams:
+    """The :class:`~evgrid.streams.StreamParams` of front-end ``values`` (missing: defaults)."""
+    return StreamParams(**_values_for(StreamParams, values))
+
+
+def pipeline_params(
+    values: Mapping[str, Any],
+    sensors: Sequence[SensorSpec],
+    *,
+    fixed_frame: str,
+    size: float | None = None,
+) -> PipelineParams:
+    """The :class:`PipelineParams` (and its :class:`~evgrid.DetectorParams`) of front-end
+    ``values`` (missing names: the fields' defaults).
 
     Parameters
     ----------
-    stamps : sequence of (N_k,) array_like of float
-        Each stream's stamps in seconds, in any order.
-    tolerance : float, keyword-only
-        Largest allowed ``|stamp_k - stamp_0|`` (seconds, >= 0).
-
-    Returns
-    -------
-    (N_0, K) ndarray of int64
-        Row ``i`` holds, for every stream ``k``, the index (into ``stamps[k]``) of the message
-        nearest to ``stamps[0][i]``, or -1 when none is within ``tolerance``. Column 0 is
-        ``0..N_0-1``. Ties go to the earlier message.
-
-    Examples
-    --------
-    >>> synchronise([[0.0, 0.1, 0.2], [0.04, 0.23]], tolerance=0.05).tolist()
-    [[0, 0], [1, -1], [2, 1]]
+    values : mapping of option name to value
+        As the front ends parse them: a per-sensor option may hold one value for every sensor
+        or one per sensor (``None``: its default); ``derived_thresholds`` picks
+        :func:`~evgrid.derive_thresholds` of ``alpha_pred``.
+    sensors : sequence of SensorSpec
+    fixed_frame : str, keyword-only
+        The pose source's fixed frame (:func:`evgrid.streams.pose_source`).
+    size : float, optional, keyword-only
+        Overrides ``values["size"]`` when that is None (the window the front end measured).
     """
-    if not stamps:
-        raise ParameterError("synchronise needs at least one stream")
-    if not (math.isfinite(tolerance) and tolerance >= 0):
-        raise ParameterError(f"tolerance must be finite and >= 0 seconds, got {tolerance!r}")
-    clock = np.asarray(stamps[0], dtype=np.float64).reshape(-1)
-    out = np.full((clock.size, len(stamps)), -1, dtype=np.int64)
-    out[:, 0] = np.arange(clock.size)
-    for k, stream in enumerate(stamps[1:], start=1):
-        s = np.asarray(stream, dtype=np.float64).reshape(-1)
-        if s.size == 0:
-            continue
-        if not (np.isfinite(s).all() and np.isfinite(clock).all()):
-            raise InputFormatError(f"stream {k}: stamps must be finite")
-        order = np.argsort(s, kind="stable")
-        sorted_s = s[order]
-        right = np.clip(np.searchsorted(sorted_s, clock, side="left"), 0, s.size - 1)
-        left = np.clip(right - 1, 0, s.size - 1)
-        pick = np.where(np.abs(sorted_s[left] - clock) <= np.abs(sorted_s[right] - clock),
-                        left, right)
-        ok = np.abs(sorted_s[pick] - clock) <= tolerance
-        out[ok, k] = order[pick[ok]]
-    return out
+    detector = _values_for(DetectorParams, values)
+    for option in front_end_options(DetectorParams):
+        if option.per_sensor:
+            detector[option.name] = option.for_sensors(detector.get(option.name), len(sensors))
+    if values.get("derived_thresholds"):
+        detector["thresholds"] = derive_thresholds(
+            detector.get("alpha_pred", DetectorParams.alpha_pred)
+        )
+    pipeline = _values_for(PipelineParams, values)
+    if pipeline.get("size") is None:
+        pipeline["size"] = size
+    return PipelineParams(sensors=tuple(sensors), fixed_frame=fixed_frame,
+                          detector=DetectorParams(**detector), **pipeline)

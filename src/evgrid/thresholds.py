@@ -21,9 +21,18 @@ from typing import Literal
 from evgrid.belief import MAX_ELEMENTS
 from evgrid.errors import ParameterError
 
-__all__ = ["Thresholds", "check_alpha_pred", "derive_thresholds", "paper_thresholds"]
+__all__ = [
+    "PAPER_ALPHA_PRED",
+    "Thresholds",
+    "check_alpha_pred",
+    "derive_thresholds",
+    "paper_thresholds",
+]
 
 Pair = tuple[float, float]
+
+#: The prediction discount rate of the paper's experiments (Section V-A), the default everywhere.
+PAPER_ALPHA_PRED = 0.2
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,7 @@ def _check_elements(n_elements: int) -> int:
     return n
 
 
-def paper_thresholds(alpha_pred: float = 0.2) -> Thresholds:
+def paper_thresholds(alpha_pred: float = PAPER_ALPHA_PRED) -> Thresholds:
     """The thresholds printed in the paper, for the binary frame.
 
     * ``epsilon = (0.25, 0.25)``, "according to the computation method of [14]" (Section IV-C);
@@ -117,7 +126,7 @@ def paper_thresholds(alpha_pred: float = 0.2) -> Thresholds:
 
 
 def derive_thresholds(
-    alpha_pred: float = 0.2,
+    alpha_pred: float = PAPER_ALPHA_PRED,
     n_elements: int = 2,
     *,
     prediction: Literal["categorical", "range"] = "categorical",

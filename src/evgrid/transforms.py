@@ -13,12 +13,12 @@ converted to plain :class:`Transform2D` records by :mod:`evgrid.io.bag`).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
-from evgrid.errors import InputFormatError
+from evgrid.errors import InputFormatError, PoseUnavailableError
 
 __all__ = [
     "TfBuffer",
@@ -32,6 +32,10 @@ __all__ = [
 ]
 
 Pose2D = tuple[float, float, float]
+
+#: A /tf edge whose samples differ by at most this (metres, radians) is a re-published static
+#: link: held from its first stamp on, as ROS 1's tf treats it.
+HELD_TOLERANCE = 1e-6
 
 
 def wrap_angle(angle):
@@ -161,7 +165,8 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
     Raises
     ------
     InputFormatError
-        Empty history, NaN in it, or a query outside the covered time span.
+        Empty history or NaN in it; :class:`~evgrid.errors.PoseUnavailableError` (a subclass)
+        for a query outside the covered time span.
 
     Examples
     --------
@@ -189,7 +194,7 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
     outside = (q < low) | (q > high)
     if outside.any():
         bad = float(q[outside][0])
-        raise InputFormatError(
+        raise PoseUnavailableError(
             f"{what}: stamp {bad:.6f} s is outside the poses' time span "
             f"[{stamps[0]:.6f}, {stamps[-1]:.6f}] s (tolerance {tolerance} s)"
         )
@@ -238,6 +243,11 @@ def _strip(frame: str) -> str:
 class TfBuffer:
     """A tf tree in the plane: each child frame has one parent, stamped or static.
 
+    A ``/tf`` edge whose two or more samples are all equal (within :data:`HELD_TOLERANCE`) is
+    a static link re-published on ``/tf`` (ROS 1 style): it holds from its first stamp on, with
+    no end. Before its first stamp it has no pose yet
+    (:class:`~evgrid.errors.PoseUnavailableError`).
+
     Parameters
     ----------
     transforms : iterable of Transform2D
@@ -259,7 +269,7 @@ class TfBuffer:
         self._parent: dict[str, str] = {}
         self._static: dict[str, Pose2D] = {}
         self._samples: dict[str, list[tuple[float, float, float, float]]] = {}
-        self._arrays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._arrays: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
         for t in transforms:
             self.add(t)
 
@@ -335,12 +345,24 @@ class TfBuffer:
             return np.asarray(self._static[child], dtype=np.float64)
         if child not in self._arrays:
             samples = np.asarray(sorted(self._samples[child]), dtype=np.float64)
-            self._arrays[child] = (samples[:, 0], samples[:, 1:])
-        stamps, poses = self._arrays[child]
+            self._arrays[child] = (samples[:, 0], samples[:, 1:], self._is_held(samples[:, 1:]))
+        stamps, poses, held = self._arrays[child]
+        if held and stamp >= stamps[0] - self.tolerance:
+            return poses[0].copy()
         return interpolate_poses(
             stamps, poses, stamp, tolerance=self.tolerance,
             what=f"tf {self._parent[child]!r} -> {child!r}",
         )
+
+    @staticmethod
+    def _is_held(poses: np.ndarray) -> bool:
+        """Whether an edge's samples never change: a static link re-published on ``/tf``
+        (ROS 1's ``static_transform_publisher``), valid from its first stamp on."""
+        if len(poses) < 2:
+            return False
+        change = np.abs(poses - poses[0])
+        change[:, 2] = np.abs(wrap_angle(poses[:, 2] - poses[0, 2]))
+        return bool(change.max() <= HELD_TOLERANCE)
 
     def lookup(self, target: str, source: str, stamp: float) -> np.ndarray:
         """The pose of frame ``source`` in frame ``target`` at ``stamp``.
@@ -360,7 +382,9 @@ class TfBuffer:
         Raises
         ------
         InputFormatError
-            An unknown frame, frames in different trees, or a stamp outside an edge's span.
+            An unknown frame or frames in different trees;
+            :class:`~evgrid.errors.PoseUnavailableError` (a subclass) for a stamp outside an
+            edge's span.
         """
         to_source, to_target = self._paths(target, source)
         source_in_common = np.zeros(3)
@@ -370,7 +394,3 @@ class TfBuffer:
         for child in reversed(to_target):
             target_in_common = compose(target_in_common, self._edge(child, stamp))
         return compose(inverse(target_in_common), source_in_common)
-
-    def lookup_many(self, target: str, source: str, stamps: Sequence[float]) -> np.ndarray:
-        """:meth:`lookup` at several stamps, ``(M, 3)``."""
-        return np.asarray([self.lookup(target, source, s) for s in stamps]).reshape(-1, 3)

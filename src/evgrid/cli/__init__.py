@@ -29,13 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"evgrid {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:
-        try:
-            module = importlib.import_module(f"evgrid.cli.{name}")
-        except ModuleNotFoundError as err:
-            if err.name == f"evgrid.cli.{name}":
-                continue  # subcommand not part of this build
-            raise
-        module.register(subparsers)
+        importlib.import_module(f"evgrid.cli.{name}").register(subparsers)
     return parser
 
 

@@ -8,14 +8,12 @@
 INPUT is a ROS1 ``.bag``, a ROS2 bag folder, an ``.mcap`` file, or a CARMEN ``.log``/``.log.gz``
 (whose FLASER scans come with their poses; ``--sensor`` is then optional).
 
-Where each sensor is, at each scan's stamp, in the fixed frame:
-
-- with ``--odom``: the robot's pose from odometry (interpolated), times the sensor's extrinsic
-  (``=x,y,yaw``, else tf from the odometry's child frame to the sensor frame);
-- else with tf in the recording: tf from the fixed frame to the sensor frame (or to
-  ``--robot-frame`` times the explicit extrinsic);
-- else the robot stands still at the fixed frame's origin and each sensor is at its extrinsic
-  (identity for a single sensor without one).
+Where each sensor is, at each scan's stamp, in the fixed frame, is :mod:`evgrid.streams`'s
+choice (odometry times the extrinsic, else tf, else a robot standing still); a scan with no pose
+yet (odometry or tf not started, a gap beyond ``--pose-tolerance``) is skipped, counted per
+sensor in run.json and reported in one warning line. The detector, pipeline and stream options
+are generated from the fields of :class:`~evgrid.DetectorParams`,
+:class:`~evgrid.pipeline.PipelineParams` and :class:`~evgrid.streams.StreamParams`.
 
 Outputs go to a temporary folder beside DIR and are moved into DIR only when everything is
 written, so an error leaves no half-written output behind.
@@ -28,22 +26,23 @@ import csv
 import json
 import math
 import os
-import re
 import shutil
 import sys
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from evgrid.errors import InputFormatError, ParameterError
 
-_SENSOR_RE = re.compile(r"^(?P<topic>[^@=]+)(?:@(?P<frame>[^=]+))?(?:=(?P<extrinsic>.+))?$")
 _FORMAT_NAMES = {"bag": "evgrid.bag", "mcap": "evgrid.mcap", "rosbag2": "evgrid"}
 
 
 def register(subparsers) -> None:
+    from evgrid.cli._options import add_options
+    from evgrid.pipeline import run_options
+
     p = subparsers.add_parser(
         "run",
         help="run the detector over a recording (ROS bag, MCAP or CARMEN log)",
@@ -63,44 +62,10 @@ def register(subparsers) -> None:
         "messages' frame_id; =x,y,yaw is its pose in the robot frame (m, m, rad). Repeat for "
         "more sensors; the first one is the clock. CARMEN logs: FLASER (default)",
     )
-    p.add_argument("--odom", metavar="TOPIC", help="nav_msgs/Odometry topic giving the robot pose")
-    p.add_argument("--fixed-frame", metavar="F",
-                   help="frame of the grid and the outputs (default: the odometry's frame, the "
-                   "root of the tf tree, or 'map')")
-    p.add_argument("--robot-frame", metavar="F",
-                   help="frame that explicit extrinsics are relative to when poses come from tf "
-                   "(default: base_link, or the odometry's child frame)")
-    p.add_argument("--resolution", type=float, default=0.05, metavar="R",
-                   help="metres per cell (default 0.05)")
-    p.add_argument("--size", type=float, default=None, metavar="METRES",
-                   help="side of the square window that follows the robot (default: twice the "
-                   "largest range_max plus 1 m, at most 30 m)")
     p.add_argument("--out", default="evgrid-run", metavar="DIR", help="output folder")
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
-    p.add_argument("--sensor-grid", choices=("memory", "scan"), default="memory",
-                   help="sensor grid per scan: a short-memory hit/miss map (default) or the raw "
-                   "scan grid")
-    p.add_argument("--memory-decay", type=float, default=0.7,
-                   help="forgetting factor of the hit/miss memory per scan (default 0.7)")
-    p.add_argument("--alpha-sensor", type=float, default=0.05,
-                   help="discount rate of every sensor, eq. 5 (default 0.05)")
-    p.add_argument("--alpha-pred", type=float, default=0.2,
-                   help="discount rate of the prediction, eq. 8 (default 0.2)")
-    p.add_argument("--coverage", choices=("paper", "observed"), default="paper",
-                   help="with several sensors: 'paper' decides only cells every sensor sees (a "
-                        "cell one sensor misses stays unknown); 'observed' judges a cell by the "
-                        "sensors that see it (DetectorParams.coverage)")
-    p.add_argument("--min-object-cells", type=int, default=2,
-                   help="smallest cluster of dynamic cells reported as an object (default 2)")
-    p.add_argument("--sync-tolerance", type=float, default=0.05, metavar="S",
-                   help="largest stamp difference paired with the first sensor (default 0.05 s)")
-    p.add_argument("--max-range", type=float, default=None, metavar="M",
-                   help="use beams only up to this range (default: each scan's range_max)")
-    p.add_argument("--height-band", default="-0.5,0.5", metavar="MIN,MAX",
-                   help="z band (m, in the cloud's or camera body frame) kept from point clouds "
-                   "and depth images (default -0.5,0.5)")
     p.add_argument("--start", type=float, default=0.0, metavar="S",
                    help="skip the first S seconds of the first sensor")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -109,44 +74,8 @@ def register(subparsers) -> None:
                    help="process at most N steps")
     p.add_argument("--gif-frames", type=int, default=80, metavar="N",
                    help="at most N frames in run.gif (default 80)")
+    add_options(p.add_argument_group("detector, pipeline and stream options"), run_options())
     p.set_defaults(func=run)
-
-
-# ---------------------------------------------------------------------------------------------
-# arguments
-# ---------------------------------------------------------------------------------------------
-
-
-def parse_sensor(text: str):
-    """``TOPIC[@FRAME][=x,y,yaw]`` as a :class:`evgrid.pipeline.SensorSpec`."""
-    from evgrid.pipeline import SensorSpec
-
-    match = _SENSOR_RE.match(text.strip())
-    if not match:
-        raise ParameterError(f"--sensor {text!r}: expected TOPIC[@FRAME][=x,y,yaw]")
-    extrinsic = None
-    if match["extrinsic"] is not None:
-        parts = match["extrinsic"].split(",")
-        try:
-            extrinsic = tuple(float(v) for v in parts)
-        except ValueError:
-            extrinsic = ()
-        if len(extrinsic) != 3 or not all(math.isfinite(v) for v in extrinsic):
-            raise ParameterError(
-                f"--sensor {text!r}: the extrinsic must be three numbers x,y,yaw "
-                f"(metres, metres, radians), got {match['extrinsic']!r}"
-            )
-    return SensorSpec(topic=match["topic"], frame=match["frame"], extrinsic=extrinsic)
-
-
-def _height_band(text: str) -> tuple[float, float]:
-    try:
-        low, high = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ParameterError(f"--height-band must be MIN,MAX in metres, got {text!r}") from None
-    if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        raise ParameterError(f"--height-band needs finite MIN < MAX, got {text!r}")
-    return low, high
 
 
 def _is_carmen(path: Path) -> bool:
@@ -162,31 +91,17 @@ def _is_carmen(path: Path) -> bool:
 @dataclass
 class _Loaded:
     specs: tuple  # SensorSpec per sensor
-    scans: list  # per sensor: list of Scan, sorted by stamp
+    scans: list  # per sensor: list of Scan (or OccupancyGridRecord), sorted by stamp
     poses: list  # per sensor: (N_k, 3) poses in the fixed frame (NaN rows: no pose)
     fixed_frame: str
     pose_source: str
-
-
-def _virtual_scan(record, kind: str, band, intrinsics):
-    from evgrid.sensors import depth_image_to_scan, points_to_scan
-
-    low, high = band
-    if kind == "cloud":
-        return points_to_scan(
-            record.points, min_height=low, max_height=high, angle_min=-math.pi,
-            angle_max=math.pi - math.radians(0.5), angle_increment=math.radians(0.5),
-            range_min=0.05, range_max=10.0, stamp=record.stamp, frame_id=record.frame_id,
-        )
-    return depth_image_to_scan(
-        record.depth, fx=intrinsics.fx, fy=intrinsics.fy, cx=intrinsics.cx, cy=intrinsics.cy,
-        min_height=low, max_height=high, range_min=0.3, range_max=8.0, stamp=record.stamp,
-        frame_id=record.frame_id,
-    )
+    without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
+    lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
 
 
 def _read_sensor(rec, spec, band) -> list:
     from evgrid.io.bag import CAMERA_INFO, IMAGE, LASER_SCAN, OCCUPANCY_GRID, POINT_CLOUD2
+    from evgrid.streams import cloud_to_scan, depth_to_scan
 
     msgtype = rec.topic_type(spec.topic)
     if msgtype == OCCUPANCY_GRID:  # a map per sensor (gmapping): the paper's own setup
@@ -197,7 +112,7 @@ def _read_sensor(rec, spec, band) -> list:
     if msgtype == LASER_SCAN:
         scans = rec.read(spec.topic)
     elif msgtype == POINT_CLOUD2:
-        scans = [_virtual_scan(c, "cloud", band, None) for c in rec.read(spec.topic)]
+        scans = [cloud_to_scan(c, band) for c in rec.read(spec.topic)]
     elif msgtype == IMAGE:
         infos = [t for t, i in rec.topics.items() if i.msgtype == CAMERA_INFO]
         parent = spec.topic.rsplit("/", 1)[0]
@@ -210,7 +125,7 @@ def _read_sensor(rec, spec, band) -> list:
         intrinsics = rec.read(sorted(candidates)[0])
         if not intrinsics:
             raise InputFormatError(f"sensor {spec.topic}: {sorted(candidates)[0]} is empty")
-        scans = [_virtual_scan(d, "depth", band, intrinsics[0]) for d in rec.read(spec.topic)]
+        scans = [depth_to_scan(d, band, intrinsics[0]) for d in rec.read(spec.topic)]
     else:
         raise InputFormatError(
             f"sensor {spec.topic} has type {msgtype}; evgrid run reads sensor_msgs LaserScan, "
@@ -237,11 +152,12 @@ def _frame_id(record) -> str:
     return record.geometry.frame_id if hasattr(record, "geometry") else record.frame_id
 
 
-def _load_bag(path: Path, args, specs) -> _Loaded:
-    from evgrid.io.bag import Recording
-    from evgrid.transforms import TfBuffer, compose, interpolate_poses
+def _read_bag(path: Path, specs, stream):
+    """The sensors' records, the odometry (or None) and the tf tree (or None) of a recording."""
+    from evgrid.io.bag import ODOMETRY, Recording
+    from evgrid.streams import Odometry
+    from evgrid.transforms import TfBuffer
 
-    band = _height_band(args.height_band)
     with Recording(path) as rec:
         if not specs:
             lasers = sorted(t for t, i in rec.topics.items() if i.msgtype.endswith("LaserScan"))
@@ -249,106 +165,47 @@ def _load_bag(path: Path, args, specs) -> _Loaded:
                 "give at least one --sensor TOPIC; LaserScan topics in the recording: "
                 + (", ".join(lasers) or "none")
             )
-        scans = [_read_sensor(rec, spec, band) for spec in specs]
-        kinds = {_is_grid(sensor) for sensor in scans}
-        if len(kinds) > 1:
+        scans = [_read_sensor(rec, spec, stream.height_band) for spec in specs]
+        if len({_is_grid(sensor) for sensor in scans}) > 1:
             raise InputFormatError(
                 "OccupancyGrid sensors cannot be mixed with scan sensors (LaserScan, "
                 "PointCloud2, depth Image) in one run"
             )
         transforms = rec.transforms()
-        odom = None
-        if args.odom:
-            from evgrid.io.bag import ODOMETRY
-
-            if rec.topic_type(args.odom) != ODOMETRY:
+        odometry = None
+        if stream.odom:
+            if rec.topic_type(stream.odom) != ODOMETRY:
                 raise InputFormatError(
-                    f"--odom {args.odom} has type {rec.topic_type(args.odom)}, not nav_msgs/Odometry"
+                    f"--odom {stream.odom} has type {rec.topic_type(stream.odom)}, not "
+                    "nav_msgs/Odometry"
                 )
-            odom = rec.read(args.odom)
-            if not odom:
-                raise InputFormatError(f"--odom {args.odom} has no messages")
-    tf = TfBuffer(transforms) if transforms else None
+            odometry = Odometry.from_records(stream.odom, rec.read(stream.odom))
+    tf = TfBuffer(transforms, tolerance=stream.pose_tolerance) if transforms else None
+    return scans, odometry, tf
+
+
+def _load_bag(path: Path, stream, specs) -> _Loaded:
+    from evgrid.streams import estimate_pose_lag, place_scans, pose_source
+
+    scans, odometry, tf = _read_bag(path, specs, stream)
     frames = [spec.frame or _frame_id(s[0]) for spec, s in zip(specs, scans)]
-    poses: list[np.ndarray] = []
-
-    def extrinsic_of(k: int, robot_frame: str, stamp: float):
-        if specs[k].extrinsic is not None:
-            return np.asarray(specs[k].extrinsic)
-        if tf is None:
-            raise InputFormatError(
-                f"sensor {specs[k].topic}: no tf in the recording to place frame {frames[k]!r} "
-                f"on the robot; give its pose as --sensor {specs[k].topic}=x,y,yaw"
-            )
-        return tf.lookup(robot_frame, frames[k], stamp)
-
-    if odom is not None:
-        odom.sort(key=lambda o: o.stamp)
-        odom_frame = odom[0].frame_id or "odom"
-        robot_frame = args.robot_frame or odom[0].child_frame_id or "base_link"
-        fixed = args.fixed_frame or odom_frame
-        o_stamps = np.array([o.stamp for o in odom])
-        o_poses = np.array([[o.x, o.y, o.yaw] for o in odom])
-        if fixed != odom_frame and tf is None:
-            raise InputFormatError(
-                f"unknown frame {fixed!r}: the odometry is in {odom_frame!r} and the recording "
-                "has no tf to relate them"
-            )
-        for k, sensor_scans in enumerate(scans):
-            rows = []
-            for s in sensor_scans:
-                try:
-                    robot = interpolate_poses(o_stamps, o_poses, s.stamp, tolerance=0.1,
-                                              what=f"odometry {args.odom}")
-                except InputFormatError:
-                    rows.append((np.nan,) * 3)  # outside the odometry: no pose for this scan
-                    continue
-                pose = compose(robot, extrinsic_of(k, robot_frame, s.stamp))
-                if fixed != odom_frame:
-                    pose = compose(tf.lookup(fixed, odom_frame, s.stamp), pose)
-                rows.append(pose)
-            poses.append(np.asarray(rows, dtype=np.float64).reshape(-1, 3))
-        source = f"odometry {args.odom}"
-    elif tf is not None:
-        fixed = args.fixed_frame
-        if fixed is None:
-            # the root of the first sensor's tree: the most global frame it is connected to
-            first = frames[0] if specs[0].extrinsic is None else (args.robot_frame or "base_link")
-            fixed = tf.root(first)
-        robot_frame = args.robot_frame or "base_link"
-        for k, sensor_scans in enumerate(scans):
-            rows = []
-            for s in sensor_scans:
-                try:
-                    if specs[k].extrinsic is not None:
-                        pose = compose(tf.lookup(fixed, robot_frame, s.stamp), specs[k].extrinsic)
-                    else:
-                        pose = tf.lookup(fixed, frames[k], s.stamp)
-                except InputFormatError as err:
-                    if "outside" not in str(err):
-                        raise  # unknown or unconnected frame: a user mistake, not a gap
-                    pose = (np.nan,) * 3
-                rows.append(pose)
-            poses.append(np.asarray(rows, dtype=np.float64).reshape(-1, 3))
-        source = "tf"
-    else:
-        fixed = args.fixed_frame or (frames[0] if _is_grid(scans[0]) else "map")
-        for k, sensor_scans in enumerate(scans):
-            if specs[k].extrinsic is None and len(specs) > 1 and not _is_grid(sensor_scans):
-                raise InputFormatError(
-                    f"sensor {specs[k].topic} (frame {frames[k]!r}): the recording has no tf and "
-                    f"no odometry; give each sensor's pose on the robot as "
-                    f"--sensor {specs[k].topic}=x,y,yaw"
-                )
-            pose = specs[k].extrinsic or (0.0, 0.0, 0.0)
-            poses.append(np.tile(np.asarray(pose, dtype=np.float64), (len(sensor_scans), 1)))
-        source = "static robot at the fixed frame's origin"
-    return _Loaded(tuple(specs), scans, poses, fixed, source)
+    grid_inputs = _is_grid(scans[0])
+    source = pose_source(specs, frames, stream, odometry=odometry, tf=tf,
+                         grid_inputs=grid_inputs)
+    placement = place_scans(source, specs, frames, [[s.stamp for s in sensor] for sensor in scans],
+                            offsets=stream.offset_of(specs))
+    for line in placement.warnings(specs):
+        print(line, file=sys.stderr)
+    lag = [None] * len(specs)
+    if odometry is not None and not grid_inputs:
+        lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
+    return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
+                   placement.without_pose, lag)
 
 
-def _load_carmen(path: Path, args, specs) -> _Loaded:
+def _load_carmen(path: Path, stream, specs) -> _Loaded:
     from evgrid.io.carmen import read_carmen
-    from evgrid.pipeline import SensorSpec
+    from evgrid.streams import SensorSpec
 
     if len(specs) > 1 or (specs and specs[0].topic != "FLASER"):
         raise ParameterError(
@@ -359,8 +216,8 @@ def _load_carmen(path: Path, args, specs) -> _Loaded:
     log = read_carmen(path)
     spec = SensorSpec("FLASER", frame="laser")
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
-    return _Loaded((spec,), [list(log.scans)], [log.laser_poses], args.fixed_frame or "map",
-                   "CARMEN FLASER poses")
+    return _Loaded((spec,), [list(log.scans)], [log.laser_poses], stream.fixed_frame or "map",
+                   "CARMEN FLASER poses", [0], [None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -368,25 +225,23 @@ def _load_carmen(path: Path, args, specs) -> _Loaded:
 # ---------------------------------------------------------------------------------------------
 
 
-def _window_size(args, loaded: _Loaded) -> float:
-    if args.size is not None:
-        return float(args.size)
+def _window_size(size, max_range, loaded: _Loaded) -> float:
+    from evgrid.streams import window_size
+
+    if size is not None:
+        return float(size)
     if _is_grid(loaded.scans[0]):  # the maps define the window; this only sizes the canvas
         x_min, x_max, y_min, y_max = loaded.scans[0][0].geometry.extent
         return float(max(x_max - x_min, y_max - y_min))
     reach = max(max(s.range_max for s in sensor) for sensor in loaded.scans)
-    if args.max_range is not None:
-        reach = min(reach, float(args.max_range))
-    return float(min(2.0 * reach + 1.0, 30.0))
+    return window_size(reach, max_range)
 
 
-def _select_steps(args, loaded: _Loaded) -> np.ndarray:
-    from evgrid.pipeline import synchronise
+def _select_steps(args, stream, loaded: _Loaded) -> np.ndarray:
+    from evgrid.streams import synchronise
 
-    if args.sync_tolerance < 0 or not math.isfinite(args.sync_tolerance):
-        raise ParameterError(f"--sync-tolerance must be >= 0 seconds, got {args.sync_tolerance}")
     stamps = [np.array([s.stamp for s in sensor]) for sensor in loaded.scans]
-    pairs = synchronise(stamps, tolerance=args.sync_tolerance)
+    pairs = synchronise(stamps, tolerance=stream.sync_tolerance)
     clock = stamps[0]
     keep = np.ones(len(clock), dtype=bool)
     t0 = clock.min()
@@ -410,6 +265,91 @@ def _select_steps(args, loaded: _Loaded) -> np.ndarray:
     return pairs
 
 
+@dataclass
+class _Run:
+    """What a run reads and how it is configured, before any step."""
+
+    path: Path
+    loaded: _Loaded
+    params: object  # PipelineParams
+    pairs: np.ndarray  # (steps, sensors) scan index per sensor (-1: none)
+    offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
+    unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
+
+
+def _prepare(args: argparse.Namespace) -> _Run:
+    from evgrid.cli._options import option_values
+    from evgrid.pipeline import pipeline_params, run_options, stream_params
+    from evgrid.streams import parse_sensor
+
+    path = Path(args.input)
+    if not path.exists():
+        raise InputFormatError(f"input {str(path)!r} does not exist")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
+    values = option_values(args, run_options())
+    stream = stream_params(values)
+    specs = [parse_sensor(text) for text in args.sensor]
+    loaded = _load_carmen(path, stream, specs) if _is_carmen(path) else _load_bag(path, stream,
+                                                                                  specs)
+    pairs = _select_steps(args, stream, loaded)
+    params = pipeline_params(
+        values, loaded.specs, fixed_frame=loaded.fixed_frame,
+        size=_window_size(values["size"], values["max_range"], loaded),
+    )
+    return _Run(path, loaded, params, pairs, stream.offset_of(loaded.specs),
+                [0] * len(loaded.specs))
+
+
+@dataclass
+class _Step:
+    output: object  # StepOutput
+    clock_pose: np.ndarray  # the first sensor's pose (x, y, yaw)
+
+
+def _steps(run: _Run):
+    """Run the pipeline over the chosen steps, counting sensors without a scan in
+    ``run.unpaired``."""
+    from evgrid.cli._progress import progress
+    from evgrid.pipeline import Pipeline
+
+    loaded = run.loaded
+    pipeline = Pipeline(run.params)
+    grid_mode = _is_grid(loaded.scans[0])
+    for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
+        scans, poses = [], []
+        for k in range(len(loaded.specs)):
+            index = int(row[k])
+            pose = loaded.poses[k][index] if index >= 0 else None
+            if index < 0 or not np.isfinite(pose).all():
+                run.unpaired[k] += 1
+                scans.append(None)
+                poses.append(None)
+            else:
+                scans.append(loaded.scans[k][index])
+                poses.append(pose)
+        stamp = scans[0].stamp
+        if grid_mode:
+            output = pipeline.step_grids(stamp, scans)
+        else:
+            output = pipeline.step(stamp, scans, poses)
+        yield _Step(output, poses[0])
+
+
+def _canvas(run: _Run):
+    """The world canvas of the pictures and the map: the first sensor's path plus half a window
+    (OccupancyGrid sensors: the first map)."""
+    from evgrid.grid import GridGeometry
+
+    loaded, params = run.loaded, run.params
+    if _is_grid(loaded.scans[0]):
+        return loaded.scans[0][int(run.pairs[0, 0])].geometry
+    return GridGeometry.around(loaded.poses[0][run.pairs[:, 0], :2],
+                               margin=params.size / 2.0 + params.resolution,
+                               resolution=params.resolution, frame_id=loaded.fixed_frame)
+
+
 def _commit(tmp: Path, out: Path) -> list[Path]:
     out.mkdir(parents=False, exist_ok=True)
     placed = []
@@ -423,87 +363,52 @@ def _commit(tmp: Path, out: Path) -> list[Path]:
     return placed
 
 
-def run(args: argparse.Namespace) -> int:
+def _sensor_summary(run: _Run) -> list[dict]:
+    loaded = run.loaded
+    out = []
+    for k, s in enumerate(loaded.specs):
+        entry = {"topic": s.topic, "frame": s.frame, "extrinsic": s.extrinsic,
+                 "scans": len(loaded.scans[k]), "steps_without_scan": run.unpaired[k],
+                 "scans_without_pose": loaded.without_pose[k],
+                 "time_offset": run.offsets[k]}
+        if loaded.lag[k] is not None:
+            entry["measured_odometry_lag"] = loaded.lag[k]
+        out.append(entry)
+    return out
+
+
+def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> dict:
+    """Consume the steps and write every output of ``evgrid run`` into ``out`` (atomically: a
+    temporary folder beside it, moved in when complete). Returns run.json's content."""
     from evgrid import viz
-    from evgrid.cli._progress import progress
-    from evgrid.detector import DetectorParams
+    from evgrid.grid import paste
     from evgrid.io.bag_writer import GridBagWriter
     from evgrid.io.mapserver import write_map
-    from evgrid.pipeline import Pipeline, PipelineParams
     from evgrid.transforms import inverse, transform_points
 
-    path = Path(args.input)
-    if not path.exists():
-        raise InputFormatError(f"input {str(path)!r} does not exist")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
-    specs = [parse_sensor(text) for text in args.sensor]
-    loaded = _load_carmen(path, args, specs) if _is_carmen(path) else _load_bag(path, args, specs)
-    pairs = _select_steps(args, loaded)
-    n_sensors = len(loaded.specs)
-    params = PipelineParams(
-        sensors=loaded.specs, resolution=args.resolution, size=_window_size(args, loaded),
-        fixed_frame=loaded.fixed_frame,
-        detector=DetectorParams(alpha_sensors=(args.alpha_sensor,) * n_sensors,
-                                alpha_pred=args.alpha_pred, coverage=args.coverage),
-        sensor_grid=args.sensor_grid, memory_decay=args.memory_decay,
-        min_object_cells=args.min_object_cells, max_range=args.max_range,
-    )
-    pipeline = Pipeline(params)
-
-    # A world canvas for the pictures and the map: the first sensor's path plus half a window.
-    first_xy = loaded.poses[0][pairs[:, 0], :2]
-    half = params.size / 2.0 + params.resolution
-    from evgrid.grid import GridGeometry
-
-    grid_mode = _is_grid(loaded.scans[0])
-    if grid_mode:  # OccupancyGrid sensors: the first sensor's map is the canvas
-        canvas = loaded.scans[0][int(pairs[0, 0])].geometry
-    else:
-        lo = first_xy.min(axis=0) - half
-        hi = first_xy.max(axis=0) + half
-        canvas_shape = tuple(int(v) for v in np.ceil((hi - lo) / params.resolution)[::-1])
-        canvas = GridGeometry(params.resolution, canvas_shape, (float(lo[0]), float(lo[1])),
-                              loaded.fixed_frame)
+    loaded, params, pairs = run.loaded, run.params, run.pairs
+    canvas = _canvas(run)
     canvas_state = np.full(canvas.shape, -1, dtype=np.int8)
     flag_counts = np.zeros(canvas.shape, dtype=np.int32)
-
     out.resolve().parent.mkdir(parents=True, exist_ok=True)
     tmp = out.resolve().parent / f".{out.resolve().name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        gif_every = max(1, int(math.ceil(len(pairs) / max(1, args.gif_frames))))
+        gif_every = max(1, int(math.ceil(len(pairs) / max(1, gif_frames))))
         frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
         objects_xy: list[tuple[float, float]] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
-        unpaired = [0] * n_sensors
-        bag_path = tmp / _FORMAT_NAMES[args.format]
-        fmt = {"bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"}[args.format]
+        bag_path = tmp / _FORMAT_NAMES[fmt]
+        bag_format = {"bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"}[fmt]
         with open(tmp / "objects.csv", "w", newline="") as handle, \
-                GridBagWriter(bag_path, format=fmt) as bag:
+                GridBagWriter(bag_path, format=bag_format) as bag:
             writer = csv.writer(handle)
             writer.writerow(["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells"])
-            for row in progress(pairs, total=len(pairs), desc="evgrid run"):
-                scans, poses = [], []
-                for k in range(n_sensors):
-                    index = int(row[k])
-                    pose = loaded.poses[k][index] if index >= 0 else None
-                    if index < 0 or not np.isfinite(pose).all():
-                        unpaired[k] += 1
-                        scans.append(None)
-                        poses.append(None)
-                    else:
-                        scans.append(loaded.scans[k][index])
-                        poses.append(pose)
-                stamp = scans[0].stamp
-                if grid_mode:
-                    step = pipeline.step_grids(stamp, scans)
-                else:
-                    step = pipeline.step(stamp, scans, poses)
+            for item in steps:
+                step, stamp = item.output, item.output.stamp
                 geo = step.geometry
                 bag.write_step(stamp, geo, step.state, step.recently_occupied, step.recently_free)
-                to_sensor = inverse(poses[0])
+                to_sensor = inverse(item.clock_pose)
                 for obj in step.objects:
                     sx, sy = transform_points(to_sensor, [[obj.x, obj.y]])[0]
                     writer.writerow([f"{stamp:.9f}", step.step, obj.kind, f"{obj.x:.4f}",
@@ -511,16 +416,8 @@ def run(args: argparse.Namespace) -> int:
                     n_objects[obj.kind] += 1
                     if obj.kind == "recently_occupied":
                         objects_xy.append((obj.x, obj.y))
-                # paste the window into the world canvas (same lattice, whole-cell offset)
-                r0, c0 = canvas.world_to_cell(*geo.cell_to_world(0, 0))
-                r0, c0 = int(r0), int(c0)
-                rs = slice(max(r0, 0), min(r0 + geo.shape[0], canvas.shape[0]))
-                cs = slice(max(c0, 0), min(c0 + geo.shape[1], canvas.shape[1]))
-                ws = (slice(rs.start - r0, rs.stop - r0), slice(cs.start - c0, cs.stop - c0))
-                window_state = step.state[ws]
-                known = window_state >= 0
-                canvas_state[rs, cs][known] = window_state[known]
-                flag_counts[rs, cs] += step.recently_occupied[ws]
+                paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
+                paste(flag_counts, canvas, step.recently_occupied, geo, add=True)
                 stamps.append(stamp)
                 ro_counts.append(int(step.recently_occupied.sum()))
                 rf_counts.append(int(step.recently_free.sum()))
@@ -538,17 +435,13 @@ def run(args: argparse.Namespace) -> int:
             tmp / "summary.png", canvas_state=canvas_state, flag_counts=flag_counts,
             extent=canvas.extent, stamps=np.asarray(stamps), occupied_flags=ro,
             free_flags=np.asarray(rf_counts), objects_xy=np.asarray(objects_xy).reshape(-1, 2),
-            trajectory_xy=first_xy, frame_id=loaded.fixed_frame,
-            title=f"evgrid run {path.name}: {len(pairs)} steps, "
+            trajectory_xy=loaded.poses[0][pairs[:, 0], :2], frame_id=loaded.fixed_frame,
+            title=f"evgrid run {run.path.name}: {len(pairs)} steps, "
             f"{', '.join(s.topic for s in loaded.specs)}",
         )
         summary = {
-            "input": str(path),
-            "sensors": [
-                {"topic": s.topic, "frame": s.frame, "extrinsic": s.extrinsic,
-                 "scans": len(loaded.scans[k]), "steps_without_scan": unpaired[k]}
-                for k, s in enumerate(loaded.specs)
-            ],
+            "input": str(run.path),
+            "sensors": _sensor_summary(run),
             "fixed_frame": loaded.fixed_frame,
             "pose_source": loaded.pose_source,
             "steps": len(pairs),
@@ -561,7 +454,7 @@ def run(args: argparse.Namespace) -> int:
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
-            "outputs": [_FORMAT_NAMES[args.format], "objects.csv", "summary.png", "run.gif",
+            "outputs": [_FORMAT_NAMES[fmt], "objects.csv", "summary.png", "run.gif",
                         "map.yaml", "map.pgm", "run.json"],
         }
         (tmp / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -569,11 +462,20 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    return summary
+
+
+def run(args: argparse.Namespace) -> int:
+    prepared = _prepare(args)
+    out = Path(args.out)
+    summary = write_outputs(out, prepared, _steps(prepared), fmt=args.format,
+                            gif_frames=args.gif_frames)
+    objects = summary["objects"]
     print(
-        f"{len(pairs)} steps, {n_objects['recently_occupied']} recently occupied and "
-        f"{n_objects['recently_free']} recently free objects; "
-        f"{ro.mean():.1f} recently occupied cells per step (of {occ.mean():.0f} occupied); "
-        f"wrote {out}/",
+        f"{summary['steps']} steps, {objects['recently_occupied']} recently occupied and "
+        f"{objects['recently_free']} recently free objects; "
+        f"{summary['recently_occupied_per_step']:.1f} recently occupied cells per step (of "
+        f"{summary['occupied_per_step']:.0f} occupied); wrote {out}/",
         file=sys.stdout,
     )
     return 0

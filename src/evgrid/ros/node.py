@@ -27,18 +27,24 @@ counted (``dropped``), so the node always works on the newest data instead of qu
 A message that cannot be converted (malformed) is logged, counted and skipped; an error while
 processing a set is logged, counted (``failed``) and skipped. Neither stops the node.
 
-**Poses** follow ``evgrid run``: with ``odom_topic``, the robot's odometry pose (interpolated at
-each scan's stamp) times each sensor's extrinsic; else, when ``/tf`` has been received (only if
+**Poses** are ``evgrid run``'s (:func:`evgrid.streams.pose_source` over what has been received):
+with ``odom_topic``, the robot's odometry pose (interpolated at each scan's stamp plus its
+``time_offsets``) times each sensor's extrinsic; else, when ``/tf`` has been received (only if
 the ``tf2_msgs`` package is importable and ``use_tf`` is true), tf from the fixed frame to the
 sensor frame (or to ``robot_frame`` times the extrinsic); else a robot standing at the fixed
-frame's origin with each sensor at its extrinsic.
+frame's origin with each sensor at its extrinsic. A scan with no pose yet (odometry or tf not
+started, a gap beyond ``pose_tolerance``) is skipped and counted per sensor (``no_pose_scans``;
+a set whose clock scan has none: ``no_pose``), with one warning per sensor, as tf's message
+filter does; static links re-published on /tf hold from their first stamp.
 
 **Time.** A message stamped earlier than the previous one of its topic (a replay that loops or
 restarts) drops what was buffered from the old timeline, and the first set stamped earlier than
 the previous set resets the detector and the window (``resets``).
 
-Parameters (all read once at start-up; see ``examples/ros/evgrid.params.yaml``) mirror
-``evgrid run``'s options and :class:`evgrid.DetectorParams`.
+Parameters (all read once at start-up; see ``examples/ros/evgrid.params.yaml``) are generated
+from the fields of :class:`~evgrid.streams.StreamParams`, :class:`~evgrid.pipeline.PipelineParams`
+and :class:`evgrid.DetectorParams`, as ``evgrid run``'s options are
+(:mod:`evgrid.ros.parameters`), plus the node's own (:data:`~evgrid.ros.parameters.NODE_PARAMETERS`).
 """
 
 from __future__ import annotations
@@ -50,7 +56,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import rclpy
@@ -65,8 +71,9 @@ from rclpy.qos import (
 )
 from std_msgs.msg import String
 
-from evgrid.errors import EvgridError, InputFormatError, ParameterError
+from evgrid.errors import EvgridError, InputFormatError, ParameterError, PoseUnavailableError
 from evgrid.ros import convert
+from evgrid.ros.parameters import from_ros, parameter_table
 
 __all__ = ["EvgridNode", "NodeStats", "main"]
 
@@ -76,39 +83,8 @@ SENSOR_TYPES = {
     "OccupancyGrid": "nav_msgs/msg/OccupancyGrid",
 }
 
-# name: (default, description); the type follows the default
-PARAMETERS: dict[str, tuple[object, str]] = {
-    "sensors": (["/scan"], "sensor topics as TOPIC[@FRAME][=x,y,yaw] (evgrid run --sensor); "
-                "the first is the clock"),
-    "sensor_types": ([""], "message type per sensor: LaserScan, PointCloud2 or OccupancyGrid; "
-                     "one value applies to all; empty: LaserScan"),
-    "odom_topic": ("", "nav_msgs/Odometry topic giving the robot pose (empty: none)"),
-    "use_tf": (True, "read /tf and /tf_static when tf2_msgs is importable"),
-    "fixed_frame": ("", "frame of the grids and markers (empty: the odometry's frame, the tf "
-                    "root, or 'map')"),
-    "robot_frame": ("", "frame the extrinsics are relative to with tf (empty: base_link, or the "
-                    "odometry's child frame)"),
-    "resolution": (0.05, "metres per cell"),
-    "size": (0.0, "side of the square window that follows the robot, metres; 0: twice the "
-             "largest range_max of the first set plus 1 m, at most 30 m"),
-    "sensor_grid": ("memory", "'memory' (short-memory hit/miss map) or 'scan' (raw scan grid)"),
-    "memory_decay": (0.7, "forgetting factor of the hit/miss memory per scan"),
-    "alpha_sensor": (0.05, "discount rate of every sensor, eq. 5"),
-    "alpha_sensors": ([0.0], "per-sensor discount rates (overrides alpha_sensor when it has one "
-                      "value per sensor)"),
-    "alpha_pred": (0.2, "discount rate of the prediction, eq. 8"),
-    "temporal_conflict": ("paper", "step 3's test: 'paper' or 'liu'"),
-    "decision": ("categorical", "step 4: 'categorical' or 'graded'"),
-    "derived_thresholds": (False, "use derive_thresholds(alpha_pred) instead of the paper's"),
-    "min_object_cells": (2, "smallest cluster of dynamic cells reported as an object"),
-    "sync_tolerance": (0.05, "largest stamp difference paired with the clock sensor, seconds"),
-    "sync_timeout": (0.2, "longest wait for the other sensors' messages, seconds"),
-    "max_range": (0.0, "use beams only up to this range, metres; 0: each scan's range_max"),
-    "height_band": ([-0.5, 0.5], "z band kept from point clouds, metres (min, max)"),
-    "queue_size": (1, "complete sets waiting for the worker; older ones are dropped"),
-    "marker_lifetime": (0.5, "seconds a marker stays without a newer MarkerArray"),
-    "pose_tolerance": (0.1, "how far (s) a stamp may lie beyond the odometry or tf it needs"),
-}
+#: name: (default, description, field or None); generated from the parameter records
+PARAMETERS = parameter_table()
 
 
 @dataclass
@@ -121,7 +97,8 @@ class NodeStats:
     processed: int = 0
     dropped: int = 0
     failed: int = 0
-    no_pose: int = 0
+    no_pose: int = 0  # sets skipped: the clock sensor's scan had no pose
+    no_pose_scans: dict[str, int] = field(default_factory=dict)  # per sensor: scans without pose
     unpaired: int = 0
     resets: int = 0
     latencies: list[float] = field(default_factory=list)  # set complete -> published, seconds
@@ -170,12 +147,13 @@ class EvgridNode(Node):
 
     def __init__(self, *, node_name: str = "evgrid", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        for name, (default, description) in PARAMETERS.items():
+        for name, (default, description, _) in PARAMETERS.items():
             self.declare_parameter(
                 name, default, ParameterDescriptor(description=description, read_only=True)
             )
         self._read_parameters()
-        self.stats = NodeStats(received={s.topic: 0 for s in self.specs})
+        self.stats = NodeStats(received={s.topic: 0 for s in self.specs},
+                               no_pose_scans={s.topic: 0 for s in self.specs})
         self._lock = threading.Lock()
         self._ready = threading.Condition(self._lock)
         self._queue: deque = deque()
@@ -250,9 +228,8 @@ class EvgridNode(Node):
         return self.get_parameter(name).value
 
     def _read_parameters(self) -> None:
-        from evgrid.cli.run import parse_sensor
-        from evgrid.detector import DetectorParams
-        from evgrid.thresholds import derive_thresholds
+        from evgrid.pipeline import pipeline_params, stream_params
+        from evgrid.streams import parse_sensor
 
         texts = [t for t in self._param("sensors") if str(t).strip()]
         if not texts:
@@ -279,19 +256,7 @@ class EvgridNode(Node):
                 "(LaserScan, PointCloud2); use all of one kind"
             )
         self.sensor_msgtypes = tuple(SENSOR_TYPES[k] for k in kinds)
-        self.odom_topic = str(self._param("odom_topic"))
-        n = len(self.specs)
-        alphas = [float(a) for a in self._param("alpha_sensors")]
-        if len(alphas) != n:
-            alphas = [float(self._param("alpha_sensor"))] * n
-        alpha_pred = float(self._param("alpha_pred"))
-        thresholds = derive_thresholds(alpha_pred) if self._param("derived_thresholds") else None
-        self.detector_params = DetectorParams(
-            alpha_sensors=tuple(alphas), alpha_pred=alpha_pred, thresholds=thresholds,
-            temporal_conflict=str(self._param("temporal_conflict")),
-            decision=str(self._param("decision")),
-        )
-        for name in ("sync_tolerance", "sync_timeout", "pose_tolerance", "marker_lifetime"):
+        for name in ("sync_timeout", "marker_lifetime"):
             value = float(self._param(name))
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"parameter {name!r} must be >= 0 seconds, got {value!r}")
@@ -299,36 +264,23 @@ class EvgridNode(Node):
         self.queue_size = int(self._param("queue_size"))
         if self.queue_size < 1:
             raise ParameterError(f"parameter 'queue_size' must be >= 1, got {self.queue_size}")
-        band = [float(v) for v in self._param("height_band")]
-        if len(band) != 2 or not band[0] < band[1]:
-            raise ParameterError(f"parameter 'height_band' must be [min, max], got {band!r}")
-        self.height_band = (band[0], band[1])
-        max_range = float(self._param("max_range"))
-        self.max_range = max_range if max_range > 0 else None
-        self.size = float(self._param("size"))
-        self.resolution = float(self._param("resolution"))
-        if not (math.isfinite(self.resolution) and self.resolution > 0):
-            raise ParameterError(f"parameter 'resolution' must be > 0, got {self.resolution!r}")
-        self.fixed_frame_param = str(self._param("fixed_frame"))
-        self.robot_frame_param = str(self._param("robot_frame"))
-        self.sensor_grid = str(self._param("sensor_grid"))
-        self.memory_decay = float(self._param("memory_decay"))
-        self.min_object_cells = int(self._param("min_object_cells"))
-        # check the pipeline's own constraints now rather than at the first message
-        from evgrid.pipeline import PipelineParams
-
-        PipelineParams(sensors=self.specs, resolution=self.resolution,
-                       size=self.size if self.size > 0 else 2 * self.resolution + 1.0,
-                       detector=self.detector_params, sensor_grid=self.sensor_grid,
-                       memory_decay=self.memory_decay, min_object_cells=self.min_object_cells,
-                       max_range=self.max_range)
+        # the records check every other parameter, once, as for evgrid run
+        values = {option.name: from_ros(option, self._param(name))
+                  for name, (_, _, option) in PARAMETERS.items() if option is not None}
+        self.stream = stream_params(values)
+        self.offsets = self.stream.offset_of(self.specs)
+        self.odom_topic = self.stream.odom or ""
+        self.sync_tolerance = self.stream.sync_tolerance
+        self.pipeline_params = pipeline_params(values, self.specs,
+                                               fixed_frame=self.stream.fixed_frame or "map")
+        self.detector_params = self.pipeline_params.detector
 
     def _warm_up(self) -> None:
         """One throwaway step on synthetic input before subscribing, so that the compiled
         kernels are loaded (a few hundred ms the first time) before the first real message."""
         from evgrid.detector import DynamicGridDetector
         from evgrid.grid import GridGeometry
-        from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+        from evgrid.pipeline import Pipeline, SensorSpec
         from evgrid.sensors import Scan
 
         started = time.monotonic()
@@ -341,18 +293,17 @@ class EvgridNode(Node):
             for _ in range(2):
                 result = detector.step([grid] * n)
             state, flags = result.state, result.dynamic
-            geometry = GridGeometry(self.resolution, (8, 8), frame_id="warm_up")
+            geometry = GridGeometry(self.pipeline_params.resolution, (8, 8), frame_id="warm_up")
         else:
-            pipeline = Pipeline(PipelineParams(
-                sensors=tuple(SensorSpec(f"/warm_up_{k}") for k in range(n)),
-                resolution=self.resolution, size=40 * self.resolution,
-                detector=self.detector_params, sensor_grid=self.sensor_grid,
-                memory_decay=self.memory_decay, min_object_cells=self.min_object_cells,
+            resolution = self.pipeline_params.resolution
+            pipeline = Pipeline(replace(
+                self.pipeline_params, sensors=tuple(SensorSpec(f"/warm_up_{k}") for k in range(n)),
+                size=40 * resolution, fixed_frame="warm_up", max_range=None,
             ))
             for step in range(2):
-                scan = Scan(ranges=np.full(90, 0.5 + step * self.resolution * 3),
+                scan = Scan(ranges=np.full(90, 0.5 + step * resolution * 3),
                             angle_min=-math.pi / 4, angle_increment=math.pi / 180,
-                            range_min=0.01, range_max=15 * self.resolution, stamp=float(step))
+                            range_min=0.01, range_max=15 * resolution, stamp=float(step))
                 out = pipeline.step(float(step), [scan] * n, [(0.0, 0.0, 0.0)] * n)
             state, flags, geometry = out.state, out.recently_occupied, out.geometry
         convert.grid_messages(1.0, geometry, state, flags, flags)
@@ -370,14 +321,9 @@ class EvgridNode(Node):
         record = convert.to_record(msg, topic=self.specs[index].topic)
         kind = self.sensor_kinds[index]
         if kind == "PointCloud2":
-            from evgrid.sensors import points_to_scan
+            from evgrid.streams import cloud_to_scan
 
-            low, high = self.height_band
-            record = points_to_scan(  # the virtual scan of evgrid run
-                record.points, min_height=low, max_height=high, angle_min=-math.pi,
-                angle_max=math.pi - math.radians(0.5), angle_increment=math.radians(0.5),
-                range_min=0.05, range_max=10.0, stamp=record.stamp, frame_id=record.frame_id,
-            )
+            record = cloud_to_scan(record, self.stream.height_band)  # evgrid run's virtual scan
         if kind != "OccupancyGrid" and not np.isfinite(record.stamp):
             raise InputFormatError("the header stamp is not finite")
         return record
@@ -508,9 +454,8 @@ class EvgridNode(Node):
     def _enqueue(self, members: list) -> None:
         try:
             poses = self._poses(members)
-        except EvgridError as err:
-            self.stats.no_pose += 1
-            self._warn("pose", f"skipping the set at {members[0].stamp:.3f} s: {err}")
+        except EvgridError:
+            self.stats.no_pose += 1  # counted and logged per sensor by _poses
             return
         complete = max(m.arrival for m in members if m is not None)
         with self._ready:
@@ -527,87 +472,76 @@ class EvgridNode(Node):
             from evgrid.transforms import TfBuffer
 
             self._tf_buffer = TfBuffer([*self._tf_static.values(), *self._tf_records],
-                                       tolerance=self.pose_tolerance)
+                                       tolerance=self.stream.pose_tolerance)
             self._tf_dirty = False
-        return self._tf_buffer
+        return self._tf_buffer if (self._tf_static or self._tf_records) else None
+
+    def _pose_source(self, frames: list[str]):
+        """:func:`evgrid.streams.pose_source` over what has been received so far."""
+        from evgrid.streams import Odometry, pose_source
+
+        odometry = None
+        if self.odom_topic:
+            if not self._odom or self._odom_frames is None:
+                raise PoseUnavailableError(f"no odometry on {self.odom_topic} yet")
+            odom = np.asarray(self._odom, dtype=np.float64)
+            odometry = Odometry(self.odom_topic, odom[:, 0], odom[:, 1:],
+                                frame=self._odom_frames[0], child_frame=self._odom_frames[1])
+        try:
+            return pose_source(self.specs, frames, self.stream, odometry=odometry, tf=self._tf(),
+                               grid_inputs=self.grid_inputs)
+        except InputFormatError as err:  # a frame tf has not brought yet
+            raise PoseUnavailableError(str(err)) from err
 
     def fixed_frame(self, clock_frame: str = "") -> str:
         """The frame of the outputs (see the ``fixed_frame`` parameter); ``clock_frame`` is the
         clock sensor's frame, whose tf root is the default when poses come from tf."""
-        if self.fixed_frame_param:
-            return self.fixed_frame_param
-        if self.odom_topic and self._odom_frames is not None:
-            return self._odom_frames[0]
-        tf = self._tf() if (self._tf_static or self._tf_records) else None
-        if tf is not None:
-            spec = self.specs[0]
-            start = (clock_frame if spec.extrinsic is None
-                     else (self.robot_frame_param or "base_link"))
-            try:
-                return tf.root(start)
-            except InputFormatError:
-                pass
-        return "map"
+        frames = [clock_frame] + [s.frame or "" for s in self.specs[1:]]
+        try:
+            return self._pose_source(frames).fixed_frame
+        except EvgridError:
+            return self.stream.fixed_frame or "map"
 
     def _poses(self, members: list) -> list:
-        """Each member's sensor pose in the fixed frame (None for a missing member)."""
-        from evgrid.transforms import compose, interpolate_poses
-
+        """Each member's sensor pose in the fixed frame (None for a missing member, or one
+        without a pose yet); raises PoseUnavailableError when the clock sensor has none."""
         if self.grid_inputs:
             return [None] * len(members)
         frames = [
             spec.frame or (m.record.frame_id if m is not None else "")
             for spec, m in zip(self.specs, members)
         ]
-        fixed = self.fixed_frame(frames[0])
-        tf = self._tf() if (self._tf_static or self._tf_records) else None
+        try:
+            source = self._pose_source(frames)
+        except PoseUnavailableError as err:
+            self._no_pose(self.specs[0].topic, err)
+            raise
         poses = []
         for k, member in enumerate(members):
             if member is None:
                 poses.append(None)
                 continue
-            spec, stamp = self.specs[k], member.stamp
+            spec = self.specs[k]
             try:
-                if self.odom_topic:
-                    if not self._odom:
-                        raise InputFormatError(f"no odometry on {self.odom_topic} yet")
-                    odom = np.asarray(self._odom, dtype=np.float64)
-                    robot = interpolate_poses(odom[:, 0], odom[:, 1:], stamp,
-                                              tolerance=self.pose_tolerance,
-                                              what=f"odometry {self.odom_topic}")
-                    odom_frame, child = self._odom_frames
-                    robot_frame = self.robot_frame_param or child
-                    if spec.extrinsic is not None:
-                        extrinsic = np.asarray(spec.extrinsic)
-                    elif tf is not None:
-                        extrinsic = tf.lookup(robot_frame, frames[k], stamp)
-                    else:
-                        raise InputFormatError(
-                            f"sensor {spec.topic}: no tf to place frame {frames[k]!r} on the "
-                            f"robot; give its pose as {spec.topic}=x,y,yaw"
-                        )
-                    pose = compose(robot, extrinsic)
-                    if fixed != odom_frame:
-                        if tf is None:
-                            raise InputFormatError(
-                                f"fixed_frame {fixed!r} differs from the odometry's "
-                                f"{odom_frame!r} and there is no tf to relate them"
-                            )
-                        pose = compose(tf.lookup(fixed, odom_frame, stamp), pose)
-                elif tf is not None:
-                    if spec.extrinsic is not None:
-                        robot_frame = self.robot_frame_param or "base_link"
-                        pose = compose(tf.lookup(fixed, robot_frame, stamp), spec.extrinsic)
-                    else:
-                        pose = tf.lookup(fixed, frames[k], stamp)
-                else:
-                    pose = np.asarray(spec.extrinsic or (0.0, 0.0, 0.0), dtype=np.float64)
-            except InputFormatError:
+                pose = source.sensor_pose(spec, frames[k], member.stamp + self.offsets[k])
+            except InputFormatError as err:
+                self._no_pose(spec.topic, err)
                 if k == 0:
                     raise  # the clock sensor needs a pose, as in evgrid run
                 pose = None
             poses.append(None if pose is None else tuple(float(v) for v in pose))
         return poses
+
+    def _no_pose(self, topic: str, err: Exception) -> None:
+        """Count a scan without a pose; the first of each sensor is logged, as ROS's tf message
+        filter warns once about a transform it waits for."""
+        count = self.stats.no_pose_scans.get(topic, 0)
+        self.stats.no_pose_scans[topic] = count + 1
+        if count == 0:
+            self.get_logger().warning(
+                f"sensor {topic}: skipping scans without a pose (counted in evgrid/status "
+                f"no_pose_scans): {' '.join(str(err).split())}"
+            )
 
     # -- processing (worker thread) --------------------------------------------------------
     def _work(self) -> None:
@@ -649,21 +583,10 @@ class EvgridNode(Node):
         if self.grid_inputs:
             return self._process_grids(members)
         if self._pipeline is None:
-            from evgrid.pipeline import Pipeline, PipelineParams
+            from evgrid.pipeline import Pipeline
 
-            size = self.size
-            if size <= 0:  # evgrid run's default window
-                reach = max(m.record.range_max for m in members if m is not None)
-                if self.max_range is not None:
-                    reach = min(reach, self.max_range)
-                size = float(min(2.0 * reach + 1.0, 30.0))
-            self._pipeline = Pipeline(PipelineParams(
-                sensors=self.specs, resolution=self.resolution, size=size,
-                fixed_frame=self.fixed_frame(self.specs[0].frame or members[0].record.frame_id),
-                detector=self.detector_params,
-                sensor_grid=self.sensor_grid, memory_decay=self.memory_decay,
-                min_object_cells=self.min_object_cells, max_range=self.max_range,
-            ))
+            frame = self.fixed_frame(self.specs[0].frame or members[0].record.frame_id)
+            self._pipeline = Pipeline(replace(self.pipeline_params, fixed_frame=frame))
         scans = [m.record if m is not None and p is not None else None
                  for m, p in zip(members, poses)]
         return self._pipeline.step(stamp, scans, poses)
@@ -672,12 +595,9 @@ class EvgridNode(Node):
         """OccupancyGrid sensors: :meth:`evgrid.pipeline.Pipeline.step_grids` (the first
         sensor's grid is the window, the others are aligned onto it)."""
         if self._pipeline is None:
-            from evgrid.pipeline import Pipeline, PipelineParams
+            from evgrid.pipeline import Pipeline
 
-            self._pipeline = Pipeline(PipelineParams(
-                sensors=self.specs, detector=self.detector_params,
-                min_object_cells=self.min_object_cells,
-            ))
+            self._pipeline = Pipeline(self.pipeline_params)
         resets = self._pipeline.n_resets
         out = self._pipeline.step_grids(
             members[0].stamp, [m.record if m is not None else None for m in members]
@@ -737,7 +657,7 @@ def main(argv: list[str] | None = None) -> int:
     if "-h" in argv[:1] or "--help" in argv[:1]:
         print(__doc__)
         print("parameters:")
-        for name, (default, description) in PARAMETERS.items():
+        for name, (default, description, _) in PARAMETERS.items():
             print(f"  {name} (default {default!r}): {description}")
         return 0
     localhost, rest = _split_localhost(argv)

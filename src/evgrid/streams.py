@@ -1,0 +1,746 @@
+"""From a recording's streams to placed sensor inputs: the core ``evgrid run`` and ``evgrid-ros`` share.
+
+A front end reads messages (from a bag, or from callbacks); this module decides everything else
+about them, once for both:
+
+- **which sensors** (:func:`parse_sensor`: ``TOPIC[@FRAME][=x,y,yaw]``, a :class:`SensorSpec`);
+- **where each sensor is** at a scan's stamp, in the fixed frame: a :class:`PoseSource`.
+  :func:`pose_source` picks one the way ROS users expect:
+
+  1. with odometry: the robot's odometry pose (interpolated), times the sensor's extrinsic
+     (``=x,y,yaw``, else tf from the odometry's child frame to the sensor frame)
+     (:class:`OdometryPoses`);
+  2. else with tf: tf from the fixed frame to the sensor frame, or to the robot frame times the
+     explicit extrinsic (:class:`TfPoses`);
+  3. else a robot standing still at the fixed frame's origin, each sensor at its extrinsic
+     (:class:`StaticPoses`).
+
+  A new pose source (scan matching, ``evgrid.registration``) implements the same
+  :class:`PoseSource` protocol, usually by wrapping one of these as its prior;
+- **the fixed frame** (the odometry's frame, the root of the tf tree, or ``"map"``);
+- **which scans have no pose**: a stamp before the odometry or a tf link starts, or in a gap
+  beyond ``pose_tolerance``, raises :class:`~evgrid.errors.PoseUnavailableError`; the front ends
+  skip such a scan and count it per sensor (:func:`place_scans`), as ROS's tf message filter
+  drops a message whose transform never comes;
+- **time offsets** per sensor (``SENSOR=S``): a sensor's poses are looked up at its scans'
+  stamps plus ``S`` seconds, for odometry that lags the scans (:func:`estimate_pose_lag`
+  measures the lag);
+- **the window size** (:func:`window_size`) and **the virtual scans** that point clouds and
+  depth images become (:data:`CLOUD_SCAN`, :data:`DEPTH_SCAN`).
+
+Everything here is pure: records and arrays in, poses out; no files.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from evgrid._params import option
+from evgrid.errors import InputFormatError, ParameterError, PoseUnavailableError
+from evgrid.transforms import TfBuffer, compose, interpolate_poses, wrap_angle
+
+__all__ = [
+    "CLOUD_SCAN",
+    "DEPTH_SCAN",
+    "MAX_WINDOW",
+    "Odometry",
+    "OdometryPoses",
+    "Placement",
+    "PoseSource",
+    "SensorSpec",
+    "StaticPoses",
+    "StreamParams",
+    "TfPoses",
+    "cloud_to_scan",
+    "depth_to_scan",
+    "estimate_pose_lag",
+    "parse_sensor",
+    "place_scans",
+    "pose_source",
+    "synchronise",
+    "window_size",
+]
+
+_SENSOR_RE = re.compile(r"^(?P<topic>[^@=]+)(?:@(?P<frame>[^=]+))?(?:=(?P<extrinsic>.+))?$")
+
+#: The largest default window side, metres (a 30 m laser would otherwise ask for 61 m).
+MAX_WINDOW = 30.0
+
+#: The virtual scan a PointCloud2 becomes (``pointcloud_to_laserscan``'s settings, 0.5 degrees).
+CLOUD_SCAN = {
+    "angle_min": -math.pi, "angle_max": math.pi - math.radians(0.5),
+    "angle_increment": math.radians(0.5), "range_min": 0.05, "range_max": 10.0,
+}
+#: The virtual scan a depth image becomes (``depthimage_to_laserscan``'s range limits).
+DEPTH_SCAN = {"range_min": 0.3, "range_max": 8.0}
+
+
+# ---------------------------------------------------------------------------------------------
+# sensors and the front ends' own options
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One sensor of a pipeline.
+
+    Attributes
+    ----------
+    topic : str
+        Where its scans come from (a topic, or ``"FLASER"`` for CARMEN logs).
+    frame : str, optional
+        Its tf frame; ``None``: the scans' ``frame_id``.
+    extrinsic : (x, y, yaw), optional
+        Its pose in the robot frame, given explicitly instead of looked up in tf.
+    """
+
+    topic: str
+    frame: str | None = None
+    extrinsic: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.topic, str) or not self.topic:
+            raise ParameterError(f"sensor topic must be a non-empty str, got {self.topic!r}")
+        if self.extrinsic is not None:
+            try:
+                values = tuple(float(v) for v in self.extrinsic)
+            except (TypeError, ValueError):
+                values = ()
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise ParameterError(
+                    f"sensor {self.topic}: the extrinsic must be three numbers x,y,yaw (metres, "
+                    f"metres, radians), finite, got {self.extrinsic!r}"
+                )
+            object.__setattr__(self, "extrinsic", values)
+
+
+def parse_sensor(text: str) -> SensorSpec:
+    """``TOPIC[@FRAME][=x,y,yaw]`` as a :class:`SensorSpec` (which checks the extrinsic).
+
+    Examples
+    --------
+    >>> parse_sensor("/front_scan@laser=0.2,0,3.14")
+    SensorSpec(topic='/front_scan', frame='laser', extrinsic=(0.2, 0.0, 3.14))
+    """
+    match = _SENSOR_RE.match(str(text).strip())
+    if not match:
+        raise ParameterError(f"sensor {text!r}: expected TOPIC[@FRAME][=x,y,yaw]")
+    extrinsic = match["extrinsic"]
+    return SensorSpec(
+        topic=match["topic"], frame=match["frame"],
+        extrinsic=None if extrinsic is None else tuple(extrinsic.split(",")),  # type: ignore[arg-type]
+    )
+
+
+def _seconds(value, name: str) -> float:
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds >= 0):
+        raise ParameterError(f"{name} must be >= 0 seconds, got {value!r}")
+    return seconds
+
+
+@dataclass(frozen=True)
+class StreamParams:
+    """How a recording's streams become a pipeline's inputs: the options both front ends share
+    besides :class:`~evgrid.DetectorParams` and :class:`~evgrid.pipeline.PipelineParams`.
+
+    Attributes
+    ----------
+    odom : str, optional
+        nav_msgs/Odometry topic giving the robot pose.
+    fixed_frame : str, optional
+        Frame of the grid and the outputs; ``None``: the odometry's frame, the root of the tf
+        tree, or ``"map"``.
+    robot_frame : str, optional
+        Frame explicit extrinsics are relative to with tf; ``None``: the odometry's child frame,
+        or ``"base_link"``.
+    sync_tolerance : float
+        Largest stamp difference paired with the first sensor, seconds.
+    pose_tolerance : float
+        How far (s) a stamp may lie beyond the odometry or a tf link it needs.
+    time_offsets : tuple of str
+        ``SENSOR=S``: look the poses of SENSOR's scans up at their stamps plus ``S`` seconds.
+    height_band : (float, float)
+        z band (m) kept from point clouds and depth images.
+    derived_thresholds : bool
+        Use :func:`~evgrid.derive_thresholds` instead of the paper's printed thresholds.
+    """
+
+    odom: str | None = option(None, metavar="TOPIC", ros_name="odom_topic",
+                              help="nav_msgs/Odometry topic giving the robot pose")
+    fixed_frame: str | None = option(
+        None, metavar="F", help="frame of the grid and the outputs (default: the odometry's "
+        "frame, the root of the tf tree, or 'map')",
+    )
+    robot_frame: str | None = option(
+        None, metavar="F", help="frame that explicit extrinsics are relative to when poses come "
+        "from tf (default: the odometry's child frame, or base_link)",
+    )
+    sync_tolerance: float = option(0.05, metavar="S",
+                                   help="largest stamp difference paired with the first sensor, s")
+    pose_tolerance: float = option(
+        0.1, metavar="S", help="how far (s) a stamp may lie beyond the odometry or tf it needs; "
+        "scans farther out have no pose and are skipped",
+    )
+    time_offsets: tuple[str, ...] = option(
+        (), aliases=("--time-offset",), metavar="SENSOR=S",
+        help="look the poses of SENSOR's scans up at stamp + S seconds (odometry or tf lagging "
+        "the scans; run.json reports the measured lag); repeat for more sensors",
+    )
+    height_band: tuple[float, float] = option(
+        (-0.5, 0.5), metavar="MIN,MAX",
+        help="z band (m, in the cloud's or camera body frame) kept from point clouds and depth "
+        "images",
+    )
+    derived_thresholds: bool = option(
+        False, help="use derive_thresholds(alpha_pred) instead of the paper's printed thresholds"
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("odom", "fixed_frame", "robot_frame"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, str):
+                raise ParameterError(f"{name} must be a str, got {value!r}")
+            object.__setattr__(self, name, value or None)
+        for name in ("sync_tolerance", "pose_tolerance"):
+            object.__setattr__(self, name, _seconds(getattr(self, name), name))
+        try:
+            low, high = (float(v) for v in self.height_band)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"height_band must be MIN,MAX in metres, got {self.height_band!r}"
+            ) from None
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ParameterError(f"height_band needs finite MIN < MAX, got {self.height_band!r}")
+        object.__setattr__(self, "height_band", (low, high))
+        texts = tuple(str(t) for t in self.time_offsets if str(t).strip())
+        object.__setattr__(self, "time_offsets", texts)
+        self.offsets  # noqa: B018 - parse once, so that a bad one fails here
+
+    @property
+    def offsets(self) -> dict[str, float]:
+        """``{sensor topic: seconds}`` from :attr:`time_offsets`."""
+        out: dict[str, float] = {}
+        for text in self.time_offsets:
+            topic, sep, value = text.rpartition("=")
+            try:
+                seconds = float(value)
+            except ValueError:
+                seconds = math.nan
+            if not sep or not topic or not math.isfinite(seconds):
+                raise ParameterError(
+                    f"time offset {text!r}: expected SENSOR=S (a sensor topic and seconds)"
+                )
+            out[topic.strip()] = seconds
+        return out
+
+    def offset_of(self, specs: Sequence[SensorSpec]) -> tuple[float, ...]:
+        """Each sensor's time offset, seconds (0 where none is given).
+
+        Raises
+        ------
+        ParameterError
+            An offset names a topic that is not one of the sensors.
+        """
+        offsets = self.offsets
+        topics = [s.topic for s in specs]
+        unknown = sorted(set(offsets) - set(topics))
+        if unknown:
+            raise ParameterError(
+                f"time offset for {unknown[0]!r}, which is not a sensor; sensors: "
+                + ", ".join(topics)
+            )
+        return tuple(offsets.get(t, 0.0) for t in topics)
+
+
+def window_size(reach: float, max_range: float | None = None) -> float:
+    """The default side of the rolling window: ``min(2 * reach + 1, 30)`` metres.
+
+    Parameters
+    ----------
+    reach : float
+        The largest ``range_max`` of the sensors, metres.
+    max_range : float, optional
+        A cap on the beams' use (:attr:`evgrid.pipeline.PipelineParams.max_range`).
+
+    Examples
+    --------
+    >>> window_size(5.6), window_size(30.0), window_size(30.0, max_range=4.0)
+    (12.2, 30.0, 9.0)
+    """
+    reach = float(reach)
+    if max_range is not None:
+        reach = min(reach, float(max_range))
+    return float(min(2.0 * reach + 1.0, MAX_WINDOW))
+
+
+def cloud_to_scan(record, height_band: tuple[float, float]):
+    """A PointCloud2 record as the virtual scan of :data:`CLOUD_SCAN` (points in the band)."""
+    from evgrid.sensors import points_to_scan
+
+    low, high = height_band
+    return points_to_scan(record.points, min_height=low, max_height=high, stamp=record.stamp,
+                          frame_id=record.frame_id, **CLOUD_SCAN)
+
+
+def depth_to_scan(record, height_band: tuple[float, float], intrinsics):
+    """A depth Image record as the virtual scan of :data:`DEPTH_SCAN`, with its CameraInfo."""
+    from evgrid.sensors import depth_image_to_scan
+
+    low, high = height_band
+    return depth_image_to_scan(
+        record.depth, fx=intrinsics.fx, fy=intrinsics.fy, cx=intrinsics.cx, cy=intrinsics.cy,
+        min_height=low, max_height=high, stamp=record.stamp, frame_id=record.frame_id,
+        **DEPTH_SCAN,
+    )
+
+
+def synchronise(stamps: Sequence, *, tolerance: float) -> np.ndarray:
+    """Pair the messages of several streams by nearest stamp, the first stream being the clock.
+
+    Parameters
+    ----------
+    stamps : sequence of (N_k,) array_like of float
+        Each stream's stamps in seconds, in any order.
+    tolerance : float, keyword-only
+        Largest allowed ``|stamp_k - stamp_0|`` (seconds, >= 0).
+
+    Returns
+    -------
+    (N_0, K) ndarray of int64
+        Row ``i`` holds, for every stream ``k``, the index (into ``stamps[k]``) of the message
+        nearest to ``stamps[0][i]``, or -1 when none is within ``tolerance``. Column 0 is
+        ``0..N_0-1``. Ties go to the earlier message.
+
+    Examples
+    --------
+    >>> synchronise([[0.0, 0.1, 0.2], [0.04, 0.23]], tolerance=0.05).tolist()
+    [[0, 0], [1, -1], [2, 1]]
+    """
+    if not stamps:
+        raise ParameterError("synchronise needs at least one stream")
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise ParameterError(f"tolerance must be finite and >= 0 seconds, got {tolerance!r}")
+    clock = np.asarray(stamps[0], dtype=np.float64).reshape(-1)
+    out = np.full((clock.size, len(stamps)), -1, dtype=np.int64)
+    out[:, 0] = np.arange(clock.size)
+    for k, stream in enumerate(stamps[1:], start=1):
+        s = np.asarray(stream, dtype=np.float64).reshape(-1)
+        if s.size == 0:
+            continue
+        if not (np.isfinite(s).all() and np.isfinite(clock).all()):
+            raise InputFormatError(f"stream {k}: stamps must be finite")
+        order = np.argsort(s, kind="stable")
+        sorted_s = s[order]
+        right = np.clip(np.searchsorted(sorted_s, clock, side="left"), 0, s.size - 1)
+        left = np.clip(right - 1, 0, s.size - 1)
+        pick = np.where(np.abs(sorted_s[left] - clock) <= np.abs(sorted_s[right] - clock),
+                        left, right)
+        ok = np.abs(sorted_s[pick] - clock) <= tolerance
+        out[ok, k] = order[pick[ok]]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# pose sources
+# ---------------------------------------------------------------------------------------------
+
+
+class PoseSource(Protocol):
+    """Where each sensor is, in the fixed frame, at a stamp.
+
+    Attributes
+    ----------
+    fixed_frame : str
+        The frame of the poses (and of the grid).
+    description : str
+        What the poses come from, for ``run.json`` (``"odometry /odom"``, ``"tf"``, ...).
+    """
+
+    fixed_frame: str
+    description: str
+
+    def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
+        """The pose ``(x, y, yaw)`` of sensor ``spec`` (tf frame ``frame``) at ``stamp``.
+
+        Raises
+        ------
+        PoseUnavailableError
+            No pose at this stamp (yet): the scan is skipped and counted.
+        InputFormatError
+            A mistake no later message can mend (an unknown or unconnected frame).
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """An odometry stream: the robot's pose over time.
+
+    Attributes
+    ----------
+    topic : str
+    stamps : (N,) ndarray of float64
+        Seconds, increasing.
+    poses : (N, 3) ndarray of float64
+        ``(x, y, yaw)`` of ``child_frame`` in ``frame``.
+    frame, child_frame : str
+    """
+
+    topic: str
+    stamps: np.ndarray = field(repr=False)
+    poses: np.ndarray = field(repr=False)
+    frame: str = "odom"
+    child_frame: str = "base_link"
+
+    @classmethod
+    def from_records(cls, topic: str, records: Sequence) -> Odometry:
+        """From :class:`evgrid.io.OdometryRecord`-like records (``stamp, x, y, yaw,
+        frame_id, child_frame_id``), in any order."""
+        if not records:
+            raise InputFormatError(f"odometry {topic} has no messages")
+        records = sorted(records, key=lambda o: o.stamp)
+        return cls(
+            topic=topic, stamps=np.array([o.stamp for o in records], dtype=np.float64),
+            poses=np.array([[o.x, o.y, o.yaw] for o in records], dtype=np.float64),
+            frame=records[0].frame_id or "odom",
+            child_frame=records[0].child_frame_id or "base_link",
+        )
+
+
+def _extrinsic(spec: SensorSpec, frame: str, robot_frame: str, tf: TfBuffer | None,
+               stamp: float) -> np.ndarray:
+    if spec.extrinsic is not None:
+        return np.asarray(spec.extrinsic, dtype=np.float64)
+    if tf is None:
+        raise InputFormatError(
+            f"sensor {spec.topic}: no tf to place frame {frame!r} on the robot; give its pose "
+            f"as {spec.topic}=x,y,yaw"
+        )
+    return tf.lookup(robot_frame, frame, stamp)
+
+
+class OdometryPoses:
+    """Sensor poses from odometry (interpolated) times each sensor's extrinsic.
+
+    Parameters
+    ----------
+    odometry : Odometry
+    tf : TfBuffer, optional
+        For extrinsics not given explicitly, and to relate another fixed frame to the
+        odometry's.
+    fixed_frame, robot_frame : str, optional
+        Default: the odometry's frame and child frame.
+    tolerance : float
+        How far (s) a stamp may lie outside the odometry's span.
+    """
+
+    def __init__(self, odometry: Odometry, *, tf: TfBuffer | None = None,
+                 fixed_frame: str | None = None, robot_frame: str | None = None,
+                 tolerance: float = 0.1) -> None:
+        self.odometry = odometry
+        self.tf = tf
+        self.fixed_frame = fixed_frame or odometry.frame
+        self.robot_frame = robot_frame or odometry.child_frame
+        self.tolerance = float(tolerance)
+        self.description = f"odometry {odometry.topic}"
+        if self.fixed_frame != odometry.frame and tf is None:
+            raise InputFormatError(
+                f"unknown frame {self.fixed_frame!r}: the odometry is in {odometry.frame!r} "
+                "and there is no tf to relate them"
+            )
+
+    def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
+        odom = self.odometry
+        robot = interpolate_poses(odom.stamps, odom.poses, stamp, tolerance=self.tolerance,
+                                  what=f"odometry {odom.topic}")
+        pose = compose(robot, _extrinsic(spec, frame, self.robot_frame, self.tf, stamp))
+        if self.fixed_frame != odom.frame:
+            assert self.tf is not None
+            pose = compose(self.tf.lookup(self.fixed_frame, odom.frame, stamp), pose)
+        return pose
+
+
+class TfPoses:
+    """Sensor poses from tf: the fixed frame to the sensor frame, or to the robot frame times an
+    explicit extrinsic.
+
+    Parameters
+    ----------
+    tf : TfBuffer
+    fixed_frame : str
+    robot_frame : str, optional
+        Default ``"base_link"``.
+    """
+
+    description = "tf"
+
+    def __init__(self, tf: TfBuffer, *, fixed_frame: str, robot_frame: str | None = None) -> None:
+        self.tf = tf
+        self.fixed_frame = fixed_frame
+        self.robot_frame = robot_frame or "base_link"
+
+    def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
+        if spec.extrinsic is not None:
+            return compose(self.tf.lookup(self.fixed_frame, self.robot_frame, stamp),
+                           spec.extrinsic)
+        return self.tf.lookup(self.fixed_frame, frame, stamp)
+
+
+class StaticPoses:
+    """A robot standing at the fixed frame's origin: each sensor at its extrinsic (identity
+    without one)."""
+
+    description = "static robot at the fixed frame's origin"
+
+    def __init__(self, fixed_frame: str) -> None:
+        self.fixed_frame = fixed_frame
+
+    def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
+        return np.asarray(spec.extrinsic or (0.0, 0.0, 0.0), dtype=np.float64)
+
+
+def pose_source(
+    specs: Sequence[SensorSpec],
+    frames: Sequence[str],
+    params: StreamParams,
+    *,
+    odometry: Odometry | None = None,
+    tf: TfBuffer | None = None,
+    grid_inputs: bool = False,
+) -> PoseSource:
+    """The pose source a front end uses: odometry, else tf, else a static robot (module
+    docstring), with the fixed frame chosen.
+
+    Parameters
+    ----------
+    specs : sequence of SensorSpec
+    frames : sequence of str
+        Each sensor's tf frame (``spec.frame`` or its messages' ``frame_id``).
+    params : StreamParams
+        ``fixed_frame``, ``robot_frame`` and ``pose_tolerance``.
+    odometry : Odometry, optional, keyword-only
+    tf : TfBuffer, optional, keyword-only
+        ``None`` or empty: no tf.
+    grid_inputs : bool, keyword-only
+        OccupancyGrid sensors: without odometry and tf, the fixed frame defaults to the first
+        map's frame.
+
+    Raises
+    ------
+    InputFormatError
+        Several sensors that neither tf nor odometry can place and that have no extrinsic, or a
+        fixed frame the odometry cannot be related to.
+    """
+    if tf is not None and not tf.frames:
+        tf = None
+    if odometry is not None:
+        return OdometryPoses(odometry, tf=tf, fixed_frame=params.fixed_frame,
+                             robot_frame=params.robot_frame, tolerance=params.pose_tolerance)
+    if tf is not None:
+        fixed = params.fixed_frame
+        if fixed is None:
+            # the root of the first sensor's tree: the most global frame it is connected to
+            first = frames[0] if specs[0].extrinsic is None else (params.robot_frame or "base_link")
+            fixed = tf.root(first)
+        return TfPoses(tf, fixed_frame=fixed, robot_frame=params.robot_frame)
+    if not grid_inputs:
+        for spec, frame in zip(specs, frames):
+            if spec.extrinsic is None and len(specs) > 1:
+                raise InputFormatError(
+                    f"sensor {spec.topic} (frame {frame!r}): there is no tf and no odometry; "
+                    f"give each sensor's pose on the robot as --sensor {spec.topic}=x,y,yaw"
+                )
+    return StaticPoses(params.fixed_frame or (frames[0] if grid_inputs else "map"))
+
+
+@dataclass
+class Placement:
+    """Every scan's sensor pose, and which scans have none.
+
+    Attributes
+    ----------
+    poses : list of (N_k, 3) ndarray of float64
+        Per sensor, the pose of each of its scans in the fixed frame; NaN rows: no pose.
+    without_pose : list of int
+        Per sensor, how many scans have no pose (skipped).
+    first_gap : list of str or None
+        Per sensor, why its first scan without a pose has none.
+    """
+
+    poses: list[np.ndarray]
+    without_pose: list[int]
+    first_gap: list[str | None]
+
+    def warnings(self, specs: Sequence[SensorSpec]) -> list[str]:
+        """One line per sensor with skipped scans, as ROS's tf message filter warns."""
+        return [
+            f"warning: sensor {spec.topic}: {n} of {len(p)} scans have no pose and are skipped "
+            f"(first: {why})"
+            for spec, n, p, why in zip(specs, self.without_pose, self.poses, self.first_gap)
+            if n
+        ]
+
+
+def place_scans(
+    source: PoseSource,
+    specs: Sequence[SensorSpec],
+    frames: Sequence[str],
+    stamps: Sequence[Sequence[float]],
+    *,
+    offsets: Sequence[float] | None = None,
+) -> Placement:
+    """Every scan's pose from ``source``, looked up at its stamp plus its sensor's offset.
+
+    A scan whose pose is unavailable (:class:`~evgrid.errors.PoseUnavailableError`) gets a NaN
+    row and is counted; any other error (an unknown frame) is raised.
+
+    Parameters
+    ----------
+    source : PoseSource
+    specs : sequence of SensorSpec
+    frames : sequence of str
+        Each sensor's tf frame.
+    stamps : sequence of (N_k,) array_like of float
+        Each sensor's scan stamps, seconds.
+    offsets : sequence of float, optional, keyword-only
+        Per sensor, seconds added to its stamps before the lookup (default 0).
+
+    Returns
+    -------
+    Placement
+    """
+    offsets = tuple(offsets) if offsets is not None else (0.0,) * len(specs)
+    poses, missing, first = [], [], []
+    for spec, frame, sensor_stamps, offset in zip(specs, frames, stamps, offsets):
+        rows = np.full((len(sensor_stamps), 3), np.nan)
+        count, why = 0, None
+        for i, stamp in enumerate(sensor_stamps):
+            try:
+                rows[i] = source.sensor_pose(spec, frame, float(stamp) + offset)
+            except PoseUnavailableError as err:
+                count += 1
+                why = why or " ".join(str(err).split())
+        poses.append(rows)
+        missing.append(count)
+        first.append(why)
+    return Placement(poses, missing, first)
+
+
+# ---------------------------------------------------------------------------------------------
+# the lag between odometry and scans
+# ---------------------------------------------------------------------------------------------
+
+
+def _scan_rotation(previous: np.ndarray, current: np.ndarray, max_shift: int) -> float:
+    """The shift ``s`` (beams, sub-beam by a parabola) for which ``current[i]`` best matches
+    ``previous[i + s]``: a sensor that turns left by ``s`` beams sees each return ``s`` beams
+    lower. NaN when too few beams return in both."""
+    finite = np.isfinite(previous) & np.isfinite(current)
+    if finite.mean() < 0.3:
+        return math.nan
+    a = np.where(np.isfinite(previous), previous, np.nan)
+    b = np.where(np.isfinite(current), current, np.nan)
+    costs = np.full(2 * max_shift + 1, np.inf)
+    n = len(a)
+    for k, shift in enumerate(range(-max_shift, max_shift + 1)):
+        # current[i] sees what previous[i + shift] saw
+        lo, hi = max(0, -shift), min(n, n - shift)
+        diff = np.abs(b[lo:hi] - a[lo + shift:hi + shift])
+        diff = diff[np.isfinite(diff)]
+        if diff.size > 0.3 * n:
+            costs[k] = float(np.mean(np.minimum(diff, 0.5)))
+    best = int(np.argmin(costs))
+    if not np.isfinite(costs[best]):
+        return math.nan
+    offset = 0.0
+    if 0 < best < len(costs) - 1 and np.isfinite(costs[best - 1]) and np.isfinite(costs[best + 1]):
+        left, mid, right = costs[best - 1], costs[best], costs[best + 1]
+        curvature = left - 2 * mid + right
+        if curvature > 0:
+            offset = 0.5 * (left - right) / curvature
+    return best - max_shift + offset
+
+
+def estimate_pose_lag(
+    scans: Sequence,
+    odometry: Odometry,
+    *,
+    max_lag: float = 0.5,
+    step: float = 0.01,
+) -> dict[str, float] | None:
+    """How far odometry lags a laser: the time shift that best aligns their heading rates.
+
+    The laser's heading rate comes from the scans alone: the angular shift that best aligns
+    consecutive range profiles is the sensor's rotation between them (a rotation about the
+    sensor moves every return by the same angle; translation adds less at the scan rate). The
+    odometry's heading rate is the derivative of its unwrapped yaw. The lag is the shift ``s``
+    in ``[-max_lag, max_lag]`` that maximises the correlation of the scans' rate at ``t`` with
+    the odometry's rate at ``t + s``: a positive lag means the odometry stamps a motion ``s``
+    seconds after the scans see it, so poses are to be looked up at ``stamp + s``
+    (``--time-offset SENSOR=s``).
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+        One laser's scans in stamp order (same beam layout throughout).
+    odometry : Odometry
+    max_lag, step : float, keyword-only
+        The searched shifts, seconds.
+
+    Returns
+    -------
+    dict or None
+        ``{"lag": s, "correlation": r, "scans": n}`` (seconds, Pearson r at the best shift, scan
+        pairs used), or None when the robot hardly turns or too few scan pairs are usable.
+    """
+    if len(scans) < 10 or len(odometry.stamps) < 10:
+        return None
+    increment = float(scans[0].angle_increment)
+    n_beams = len(scans[0].ranges)
+    if increment <= 0 or any(len(s.ranges) != n_beams for s in scans):
+        return None
+    stamps = np.array([s.stamp for s in scans], dtype=np.float64)
+    yaw = np.unwrap(odometry.poses[:, 2])
+    odom_rate = np.gradient(yaw, odometry.stamps)
+    # the fastest odometry turn over one scan period bounds the search
+    period = float(np.median(np.diff(stamps)))
+    max_shift = int(min(n_beams // 4, math.ceil(np.abs(odom_rate).max() * period / increment) + 3))
+    rates, mids = [], []
+    for prev, cur in zip(scans[:-1], scans[1:]):
+        dt = cur.stamp - prev.stamp
+        if not 0 < dt < 3 * period:
+            continue
+        shift = _scan_rotation(np.asarray(prev.ranges, float), np.asarray(cur.ranges, float),
+                               max_shift)
+        if math.isfinite(shift):
+            rates.append(shift * increment / dt)
+            mids.append(0.5 * (prev.stamp + cur.stamp))
+    if len(rates) < 10:
+        return None
+    rates_arr, mids_arr = np.asarray(rates), np.asarray(mids)
+    best = None
+    for lag in np.arange(-max_lag, max_lag + step / 2, step):
+        query = mids_arr + lag
+        inside = (query >= odometry.stamps[0]) & (query <= odometry.stamps[-1])
+        if inside.sum() < 10:
+            continue
+        odom_at = np.interp(query[inside], odometry.stamps, odom_rate)
+        laser = rates_arr[inside]
+        if np.std(odom_at) < 1e-3 or np.std(laser) < 1e-6:
+            continue
+        r = float(np.corrcoef(laser, odom_at)[0, 1])
+        if best is None or r > best[1]:
+            best = (float(lag), r, int(inside.sum()))
+    if best is None or best[1] < 0.3:
+        return None
+    return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}
