@@ -336,3 +336,35 @@ def test_depth_image_sensor_end_to_end(tmp_path):
     for r in rows:  # on the optical axis, 2 m ahead (x forward in the body frame)
         assert 1.8 < float(r["x"]) < 2.3 and abs(float(r["y"])) < 0.4
         assert float(r["sensor_x"]) == pytest.approx(float(r["x"]))
+
+
+def test_a_recording_never_stops_for_want_of_a_transform(tmp_path, capsys):
+    """ROS 1 style: base_link -> laser re-published on /tf from 0.52 s after the first scan, and
+    a 0.6 s gap in the odometry. The scans without a pose are skipped and counted, with one
+    warning line; every other scan is processed."""
+    from rosbag_factory import TF, tf_msg
+
+    path = tmp_path / "ros1.bag"
+    ts = typestore_for(path)
+    messages, _ = moving_robot_messages(path, steps=40)
+    first_scan = min(m[2] for m in messages if m[0] == "/scan")
+    kept = [m for m in messages if m[0] != "/tf_static"
+            and not (m[0] == "/odom" and 1002.0 < m[2] < 1002.6)]
+    for k in range(40):
+        t = first_scan + 0.52 + 0.1 * k
+        kept.append(("/tf", TF, t, tf_msg(ts, [(t, "base_link", "laser", 0.2, 0.0, 0.0)])))
+    write_recording(path, sorted(kept, key=lambda m: m[2]))
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--resolution", "0.1",
+                 "--size", "8", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "scans have no pose and are skipped" in warnings[0]
+    summary = json.loads((out / "run.json").read_text())
+    stamps = first_scan + np.arange(40) / 10.0
+    # before the laser link (tolerance 0.1 s), or farther than 0.1 s from the odometry
+    # around its gap (last sample before it at 1002.0 s, first after it at 1002.6 s)
+    expected = int(np.sum((stamps < first_scan + 0.42) | ((stamps > 1002.1) & (stamps < 1002.5))))
+    assert expected == 9  # 5 before the link, 4 in the gap
+    assert summary["sensors"][0]["scans_without_pose"] == expected
+    assert summary["steps"] == 40 - expected

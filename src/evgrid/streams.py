@@ -441,7 +441,8 @@ class OdometryPoses:
     fixed_frame, robot_frame : str, optional
         Default: the odometry's frame and child frame.
     tolerance : float
-        How far (s) a stamp may lie outside the odometry's span.
+        How far (s) a stamp may lie from the nearest odometry sample (beyond the span's ends,
+        or inside a gap).
     """
 
     def __init__(self, odometry: Odometry, *, tf: TfBuffer | None = None,
@@ -462,7 +463,7 @@ class OdometryPoses:
     def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
         odom = self.odometry
         robot = interpolate_poses(odom.stamps, odom.poses, stamp, tolerance=self.tolerance,
-                                  what=f"odometry {odom.topic}")
+                                  max_gap=self.tolerance, what=f"odometry {odom.topic}")
         pose = compose(robot, _extrinsic(spec, frame, self.robot_frame, self.tf, stamp))
         if self.fixed_frame != odom.frame:
             assert self.tf is not None

@@ -139,7 +139,8 @@ def transform_points(pose, points) -> np.ndarray:
     )
 
 
-def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str = "pose"):
+def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str = "pose",
+                      max_gap: float | None = None):
     """Linear interpolation of ``(x, y, yaw)`` at query stamps, with yaw unwrapped first.
 
     Parameters
@@ -155,6 +156,9 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
         nearest end pose (held, not extrapolated). Beyond that the query is refused.
     what : str, keyword-only
         Name used in the error message (for example the odometry topic).
+    max_gap : float, optional, keyword-only
+        Also refuse a query inside the span whose nearest sample is farther than this (s): a
+        gap in the history (a stalled odometry) is not bridged by interpolation.
 
     Returns
     -------
@@ -198,6 +202,16 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
             f"{what}: stamp {bad:.6f} s is outside the poses' time span "
             f"[{stamps[0]:.6f}, {stamps[-1]:.6f}] s (tolerance {tolerance} s)"
         )
+    if max_gap is not None and stamps.size > 1:
+        right = np.clip(np.searchsorted(stamps, q), 1, stamps.size - 1)
+        nearest = np.minimum(np.abs(q - stamps[right - 1]), np.abs(stamps[right] - q))
+        gap = nearest > max_gap
+        if gap.any():
+            bad = float(q[gap][0])
+            raise PoseUnavailableError(
+                f"{what}: stamp {bad:.6f} s falls in a gap of the poses (nearest "
+                f"{float(nearest[gap][0]):.3f} s away, more than {max_gap} s)"
+            )
     yaw = np.unwrap(poses[:, 2])
     qc = np.clip(q, stamps[0], stamps[-1])
     out = np.stack(
@@ -254,7 +268,6 @@ class TfBuffer:
         ``/tf`` and ``/tf_static`` contents, in any order.
     tolerance : float, keyword-only
         Seconds a lookup may lie outside an edge's recorded span (the end pose is then held).
-
     Examples
     --------
     >>> tf = TfBuffer([Transform2D(0.0, "odom", "base", 0, 0, 0),

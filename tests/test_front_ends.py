@@ -1,0 +1,108 @@
+"""The two front ends expose the same options, from the parameter records' fields alone."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import subprocess
+import sys
+from typing import Literal
+
+import pytest
+from conftest import REPO
+
+from evgrid._params import check_choices, front_end_options, option
+from evgrid.cli import build_parser
+from evgrid.cli._options import add_options, option_values
+from evgrid.errors import ParameterError
+from evgrid.pipeline import FRONT_END_RECORDS, pipeline_params, run_options, stream_params
+from evgrid.ros.parameters import from_ros, parameter_table
+
+
+def _run_parser():
+    parser = build_parser()
+    return parser, parser.parse_args(["run", "input.bag"])
+
+
+def test_every_field_is_a_cli_option_and_a_node_parameter_with_the_same_default():
+    parser, args = _run_parser()
+    table = parameter_table()
+    options = run_options()
+    exposed = {f.name for cls in FRONT_END_RECORDS for f in dataclasses.fields(cls)
+               if f.metadata.get("front_end", True)}
+    assert {o.name for o in options} == exposed
+    cli_values = option_values(args, options)
+    for o in options:
+        cli, node = cli_values[o.name], from_ros(o, table[o.parameter][0])
+        if o.per_sensor:  # one value for every sensor: the default's (0.05, 0.05) for two
+            assert o.for_sensors(cli, 2) == o.for_sensors(node, 2) == o.default, o.name
+        else:
+            assert cli == node == o.default, o.name
+    # the values the issue names are there, with the records' defaults
+    assert args.temporal_conflict == "paper" and args.decision == "categorical"
+    assert table["coverage"][0] == "paper" and table["alpha_pred"][0] == 0.2
+    assert table["resolution"][0] == 0.05 and args.resolution == 0.05
+
+
+def test_documented_cli_spellings_still_work():
+    parser = build_parser()
+    args = parser.parse_args(["run", "x.bag", "--alpha-sensor", "0.1", "--alpha-pred", "0.3",
+                              "--sensor-grid", "scan", "--height-band=-1,2",
+                              "--time-offset", "/scan=0.15", "--coverage", "observed"])
+    values = option_values(args, run_options())
+    stream = stream_params(values)
+    from evgrid.streams import SensorSpec
+
+    params = pipeline_params(values, [SensorSpec("/scan"), SensorSpec("/b")], fixed_frame="odom")
+    assert params.detector.alpha_sensors == (0.1, 0.1) and params.detector.alpha_pred == 0.3
+    assert params.detector.coverage == "observed" and params.sensor_grid == "scan"
+    assert stream.height_band == (-1.0, 2.0) and stream.offsets == {"/scan": 0.15}
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "x.bag", "--decision", "fuzzy"])
+
+
+def test_checks_live_in_the_records():
+    values = {"sync_tolerance": -1.0}
+    with pytest.raises(ParameterError, match="sync_tolerance must be >= 0"):
+        stream_params(values)
+    with pytest.raises(ParameterError, match="time offset 'x': expected SENSOR=S"):
+        stream_params({"time_offsets": ("x",)})
+    from evgrid.streams import SensorSpec
+
+    with pytest.raises(ParameterError, match="decision must be one of"):
+        pipeline_params({"decision": "fuzzy"}, [SensorSpec("/a")], fixed_frame="map")
+    with pytest.raises(ParameterError, match="one value for every sensor or one per sensor"):
+        pipeline_params({"alpha_sensors": (0.1, 0.2, 0.3)}, [SensorSpec("/a"), SensorSpec("/b")],
+                        fixed_frame="map")
+
+
+def test_a_new_field_needs_no_front_end_code():
+    @dataclasses.dataclass(frozen=True)
+    class Extra:
+        threads: int = option(1, help="worker threads")
+        model: Literal["beam", "likelihood"] = option("beam", help="laser model")
+        limit: float | None = option(None, help="a cap")
+
+        def __post_init__(self):
+            check_choices(self)
+
+    options = front_end_options(Extra)
+    parser = argparse.ArgumentParser()
+    add_options(parser, options)
+    args = parser.parse_args(["--threads", "4", "--model", "likelihood"])
+    assert option_values(args, options) == {"threads": 4, "model": "likelihood", "limit": None}
+    from evgrid.ros.parameters import to_ros
+
+    assert [to_ros(o) for o in options] == [1, "beam", 0.0]
+    assert [from_ros(o, to_ros(o)) for o in options] == [1, "beam", None]
+
+
+def test_no_front_end_imports_another():
+    code = ("import sys, evgrid.cli, evgrid.cli.run, evgrid.cli.replay, evgrid.cli.demo, "
+            "evgrid.cli.thresholds; print(sorted(m for m in sys.modules "
+            "if m.startswith('evgrid.ros')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         timeout=60)
+    assert out.stdout.strip() == "[]"
+    node = (REPO / "src" / "evgrid" / "ros" / "node.py").read_text()
+    assert "evgrid.cli" not in node
