@@ -10,7 +10,7 @@ from reference_raycast import reference_scan_to_grid, segment_crosses_cells
 
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
-from evgrid.sensors import Scan, scan_to_grid, scan_to_points
+from evgrid.sensors import Scan, SilentBeams, scan_to_grid, scan_to_points
 
 U, F, O = -1, 0, 100  # unknown, free, occupied (nav_msgs/OccupancyGrid values)
 
@@ -219,6 +219,15 @@ def test_negative_angle_increment():
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), max_range=np.inf), ParameterError, "finite"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), no_return="clear"), ParameterError, "free"),
         (lambda s, g: scan_to_points(s, (0, 0, np.inf)), GeometryError, "finite"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), hit_margin=-1), ParameterError, "hit_margin"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), no_return_range=np.nan), ParameterError,
+         "no_return_range"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle=90), ParameterError, "(0, 90)"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle="x"), ParameterError, "number"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), silent=[True, False]), InputFormatError,
+         "one flag per beam"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), end_pose=(0, 0, np.nan)), GeometryError,
+         "finite"),
     ],
 )
 def test_bad_arguments_are_refused(call, error, message):
@@ -352,3 +361,216 @@ def test_marked_cells_lie_within_reach_of_the_sensor():
         reach = min(scan.range_max, options.get("max_range", np.inf))
         distance = np.hypot(x - pose[0], y - pose[1])
         assert (distance[grid != U] <= reach + geometry.resolution / math.sqrt(2) + 1e-9).all()
+
+
+# --- the real-laser options --------------------------------------------------------------------
+
+
+def test_time_increment_gives_the_last_beam_time():
+    scan = Scan(np.ones(5), 0.0, 0.1, 0.1, 4.0, stamp=10.0, time_increment=0.01)
+    assert scan.end_stamp == pytest.approx(10.04)
+    assert Scan(np.ones(5), 0.0, 0.1, 0.1, 4.0, stamp=10.0).end_stamp == 10.0
+    with pytest.raises(InputFormatError, match="time_increment must be finite"):
+        Scan(np.ones(5), 0.0, 0.1, 0.1, 4.0, time_increment=np.inf)
+
+
+def test_no_return_range_limits_what_a_beam_without_return_clears():
+    pose = (0.5, 1.5, 0.0)
+    grid = scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=2.2)  # clears to x = 2.7
+    np.testing.assert_array_equal(grid[1], [F, F, F, U, U, U])
+    assert (grid[[0, 2]] == U).all()
+    # returns are not limited by it, and 0 m is "ignore"
+    np.testing.assert_array_equal(scan_to_grid(one_beam(4.2), UNIT, pose, no_return_range=1.0)[1],
+                                  [F, F, F, F, O, U])
+    assert (scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=0.0) == U).all()
+
+
+def test_silent_beams_clear_nothing_but_keep_their_returns():
+    scan = Scan([np.inf, np.inf], angle_min=0.0, angle_increment=math.pi / 2, range_min=0.1,
+                range_max=20.0)
+    grid = scan_to_grid(scan, UNIT, (0.5, 0.5, 0.0), silent=[True, False])
+    assert (grid[0, 1:] == U).all() and (grid[:, 0] == F).all()  # only the beam along +y clears
+    hit = Scan([2.2, np.inf], 0.0, math.pi / 2, 0.1, 20.0)
+    grid = scan_to_grid(hit, UNIT, (0.5, 0.5, 0.0), silent=[True, True])
+    np.testing.assert_array_equal(grid[0], [F, F, O, U, U, U])
+
+
+def test_hit_margin_keeps_free_space_off_the_returns_of_the_scan():
+    # The return at x = 3.7, y = 1.5.
+    geometry = GridGeometry(1.0, (3, 6))
+    plain = scan_to_grid(Scan([3.2], 0.0, 0.1, 0.1, 5.0), geometry, (0.5, 1.5, 0.0))
+    np.testing.assert_array_equal(plain[1], [F, F, F, O, U, U])
+    grid = scan_to_grid(Scan([3.2], 0.0, 0.1, 0.1, 5.0), geometry, (0.5, 1.5, 0.0),
+                        hit_margin=1.25)
+    # centres x = 2.5 (1.2 m from x = 3.7) not free; x = 1.5 (2.2 m) free
+    np.testing.assert_array_equal(grid[1], [F, F, U, O, U, U])
+    two = Scan([3.2, 5.0], 0.0, 0.0 + 1e-12, 0.1, 6.0)
+    grid = scan_to_grid(two, geometry, (0.5, 1.5, 0.0), hit_margin=1.25)
+    # the second beam's free cells near the first's return stay unknown too
+    np.testing.assert_array_equal(grid[1], [F, F, U, O, U, O])
+
+
+def wall_scan(n=41, distance=1.0, fov=math.radians(160)):
+    """Beams from (0, 0) onto the wall y = distance, seen over a fan of angles around +y."""
+    angles = math.pi / 2 - fov / 2 + np.arange(n) * fov / (n - 1)
+    ranges = distance / np.sin(angles)
+    return Scan(ranges, angles[0], fov / (n - 1), 0.05, 50.0)
+
+
+def test_grazing_returns_free_less_of_their_beams():
+    geometry = GridGeometry(0.1, (30, 120), origin=(-6.0, -1.0))
+    scan = wall_scan()
+    plain = scan_to_grid(scan, geometry, (0.0, 0.0, 0.0))
+    grazing = scan_to_grid(scan, geometry, (0.0, 0.0, 0.0), grazing_angle=70, normal_gap=10.0)
+    assert ((grazing == F) <= (plain == F)).all() and ((grazing == O) == (plain == O)).all()
+    lost = (plain == F) & (grazing != F)
+    x, y = geometry.cell_centers()
+    # Beam k is 80° - 4k° from the wall's normal at most: the outer beams (beyond 70°) lose
+    # their last 0.1 / cos(theta) m, which lies within 0.1 m of the wall (y > 0.9 - 0.1 / 2).
+    assert lost.any() and (y[lost] > 0.8).all() and (np.abs(x[lost]) > 1.0).all()
+    # Beams near the normal (|x| < tan(70°)) keep all their free cells.
+    near = np.abs(x) < math.tan(math.radians(70)) - 0.2
+    assert not lost[near].any()
+    # Without neighbours near enough there is no normal, so nothing is grazing.
+    np.testing.assert_array_equal(
+        scan_to_grid(scan, geometry, (0.0, 0.0, 0.0), grazing_angle=70, normal_gap=0.01), plain)
+
+
+def test_a_beam_along_its_surface_frees_nothing():
+    # Three returns on the line y = x from a sensor on that line: the beam meets it at 90°.
+    scan = Scan([1.0, 2.0 * math.sqrt(2)], angle_min=math.pi / 4, angle_increment=1e-12,
+                range_min=0.05, range_max=10.0)
+    geometry = GridGeometry(0.5, (8, 8))
+    grid = scan_to_grid(scan, geometry, (0.1, 0.1, 0.0), grazing_angle=80, normal_gap=5.0)
+    assert (grid != F).all() and (grid == O).sum() == 2
+
+
+def test_deskewing_casts_each_beam_from_its_own_pose():
+    rng = np.random.default_rng(21)
+    geometry = GridGeometry(0.1, (60, 60), origin=(-3.0, -3.0))
+    ranges = rng.uniform(0.3, 3.5, size=30)
+    ranges[::7] = np.inf
+    scan = Scan(ranges, -2.0, 0.12, 0.1, 3.0, time_increment=0.001)
+    start, end = (0.2, -0.1, 0.3), (0.5, 0.2, 0.3 + 0.4)
+    grid = scan_to_grid(scan, geometry, start, end_pose=end)
+    union = np.full(geometry.shape, U, np.int8)
+    for i, r in enumerate(ranges):
+        f = i / (len(ranges) - 1)
+        pose = tuple(a + f * (b - a) for a, b in zip(start, end))
+        one = scan_to_grid(Scan([r], scan.angles[i], 0.1, 0.1, 3.0), geometry, pose)
+        union[(one == F) & (union == U)] = F
+        union[one == O] = O
+    np.testing.assert_array_equal(grid, union)
+    # the end pose the same as the start: no change; headings wrap the shortest way
+    np.testing.assert_array_equal(scan_to_grid(scan, geometry, start, end_pose=start),
+                                  scan_to_grid(scan, geometry, start))
+    wrapped = (end[0], end[1], end[2] - 2 * math.pi)
+    np.testing.assert_array_equal(scan_to_grid(scan, geometry, start, end_pose=wrapped), grid)
+
+
+def random_laser_options(rng, scan, pose, geometry):
+    options = {}
+    if rng.random() < 0.5:
+        options["end_pose"] = (pose[0] + float(rng.normal(0, 0.3)),
+                               pose[1] + float(rng.normal(0, 0.3)),
+                               pose[2] + float(rng.normal(0, 0.5)))
+    if rng.random() < 0.5:
+        options["no_return_range"] = float(rng.uniform(0.0, scan.range_max))
+    if rng.random() < 0.4:
+        options["silent"] = rng.random(scan.n_beams) < 0.3
+    if rng.random() < 0.6:
+        options["hit_margin"] = float(rng.uniform(0.0, 3.0 * geometry.resolution))
+    if rng.random() < 0.6:
+        options["grazing_angle"] = float(rng.uniform(5.0, 89.0))
+        options["normal_gap"] = float(rng.uniform(0.0, 10.0 * geometry.resolution))
+    return options
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_real_laser_options_match_the_reference_twin(seed):
+    rng = np.random.default_rng(100 + seed)
+    for case in range(60):
+        scan, geometry, pose, options = random_case(rng)
+        if case % 2:  # smooth ranges (a wall or a room), so that normals exist
+            rho = scan.range_max * float(rng.uniform(0.2, 0.9))
+            ranges = rho * (1 + 0.3 * np.sin(np.arange(scan.n_beams) * float(rng.uniform(0, 0.5))))
+            ranges[rng.random(scan.n_beams) < 0.15] = np.inf
+            scan = Scan(ranges, scan.angle_min, scan.angle_increment, scan.range_min,
+                        scan.range_max)
+        options.update(random_laser_options(rng, scan, pose, geometry))
+        np.testing.assert_array_equal(
+            scan_to_grid(scan, geometry, pose, **options),
+            reference_scan_to_grid(scan, geometry, pose, **options),
+            err_msg=f"case {case}: {options}",
+        )
+
+
+def test_real_laser_options_on_a_real_sized_scan_match_the_reference_twin():
+    rng = np.random.default_rng(8)
+    ranges = 2.0 + np.cumsum(rng.normal(0, 0.03, size=271))  # a wavy room, mostly smooth
+    ranges[rng.random(271) < 0.1] = np.inf
+    scan = Scan(ranges, -3 * math.pi / 4, 1.5 * math.pi / 270, 0.1, 8.0, time_increment=1e-4)
+    geometry = GridGeometry(0.05, (160, 160), origin=(-4.0, -4.0))
+    pose = (0.123, -0.456, 0.789)
+    options = dict(end_pose=(0.15, -0.44, 0.82), no_return_range=2.5, hit_margin=0.075,
+                   grazing_angle=75.0, normal_gap=0.3,
+                   silent=np.arange(271) % 50 < 5)
+    grid = scan_to_grid(scan, geometry, pose, **options)
+    np.testing.assert_array_equal(grid, reference_scan_to_grid(scan, geometry, pose, **options))
+    assert (grid == F).sum() > 2000 and (grid == O).sum() > 100
+    assert (grid == F).sum() < (scan_to_grid(scan, geometry, pose) == F).sum()
+
+
+def test_silent_beams_are_those_without_a_return_in_the_window():
+    finder = SilentBeams(window=3)
+    scan = lambda r: Scan(r, 0.0, 0.1, 0.1, 5.0)  # noqa: E731
+    masks = [finder.update(scan(r)).tolist() for r in
+             ([np.inf, 1.0, np.nan], [np.inf, np.inf, np.nan], [np.inf, np.inf, 2.0],
+              [np.inf, np.inf, np.inf], [1.0, np.inf, np.inf])]
+    assert masks == [[False, False, False], [False, False, False], [True, False, False],
+                     [True, True, False], [False, True, False]]
+    assert finder.update(scan([np.inf] * 4)).tolist() == [False] * 4  # a new beam count restarts
+    with pytest.raises(ParameterError, match="window"):
+        SilentBeams(window=0)
+
+
+# --- the laser model in the pipeline -----------------------------------------------------------
+
+
+def test_pipeline_refuses_bad_laser_options():
+    from evgrid.pipeline import PipelineParams, SensorSpec
+
+    spec = (SensorSpec("/scan"),)
+    for kwargs, message in [({"hit_margin": -0.1}, "hit_margin"),
+                            ({"grazing_angle": 95.0}, "grazing_angle"),
+                            ({"no_return_range": -1.0}, "no_return_range"),
+                            ({"silent_window": 0}, "silent_window"),
+                            ({"silent_window": 2.5}, "silent_window")]:
+        with pytest.raises(ParameterError, match=message):
+            PipelineParams(spec, **kwargs)
+
+
+def test_pipeline_passes_the_laser_model_to_each_scan():
+    from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+
+    scan = Scan(np.r_[np.full(10, 1.5), np.full(10, np.inf)], -1.0, 0.1, 0.1, 3.0,
+                time_increment=0.01)
+    pose, end = (0.0, 0.0, 0.0), (0.1, 0.0, 0.3)
+    options = dict(no_return_range=2.0, hit_margin=0.2, grazing_angle=70.0)
+    params = PipelineParams((SensorSpec("/scan"),), resolution=0.1, size=8.0, sensor_grid="scan",
+                            silent_window=2, **options)
+    pipe = Pipeline(params)
+    geometry = None
+    for step in range(3):
+        out = pipe.step(1.0 + step, [scan], [pose], scan_end_poses=[end])
+        geometry = out.geometry
+        silent = np.r_[np.zeros(10, bool), np.full(10, step >= 1)]
+        np.testing.assert_array_equal(
+            out.sensor_grids[0],
+            scan_to_grid(scan, geometry, pose, end_pose=end, silent=silent, **options))
+    still = Pipeline(PipelineParams((SensorSpec("/scan"),), resolution=0.1, size=8.0,
+                                    sensor_grid="scan", deskew=False))
+    out = still.step(1.0, [scan], [pose], scan_end_poses=[end])
+    np.testing.assert_array_equal(out.sensor_grids[0], scan_to_grid(scan, out.geometry, pose))
+    with pytest.raises(InputFormatError, match="end pose per sensor"):
+        pipe.step(5.0, [scan], [pose], scan_end_poses=[end, end])

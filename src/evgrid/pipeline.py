@@ -42,7 +42,8 @@ from evgrid.detector import DetectorParams, DynamicGridDetector
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.grid import GridGeometry, RollingWindow, align, shift_array
 from evgrid.objects import DynamicObject, find_objects
-from evgrid.sensors import Scan, scan_to_grid
+from evgrid._params import option
+from evgrid.sensors import Scan, SilentBeams, scan_to_grid
 
 __all__ = [
     "HitMissMemory",
@@ -118,6 +119,9 @@ class PipelineParams:
         Cap on the beams' use, metres (``None``: each scan's ``range_max``).
     no_return : {"free", "ignore"}
         What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
+    no_return_range, silent_window, hit_margin, grazing_angle, deskew
+        The laser model for real lasers (:func:`evgrid.sensors.scan_to_grid`,
+        :class:`evgrid.sensors.SilentBeams`); each field's help says what it does.
     """
 
     sensors: tuple[SensorSpec, ...]
@@ -132,6 +136,19 @@ class PipelineParams:
     min_object_cells: int = 2
     max_range: float | None = None
     no_return: Literal["free", "ignore"] = "free"
+    no_return_range: float | None = option(
+        None, help="metres a beam without a return clears (default: up to its range limit)")
+    silent_window: int | None = option(
+        None, help="beams with no return in any of the last N scans clear nothing (a silent "
+        "sector); default off")
+    hit_margin: float = option(
+        0.0, help="metres around each return of a scan where that scan marks nothing free")
+    grazing_angle: float | None = option(
+        None, help="degrees from the surface normal beyond which a return frees its beam only "
+        "up to max(hit_margin, resolution) / cos(angle) before it; default off")
+    deskew: bool = option(
+        True, help="cast each beam from the pose at its own time (LaserScan time_increment), "
+        "when the poses at scan end are given")
 
     def __post_init__(self) -> None:
         sensors = tuple(self.sensors)
@@ -171,6 +188,15 @@ class PipelineParams:
             )
         if self.no_return not in ("free", "ignore"):
             raise ParameterError(f"no_return must be 'free' or 'ignore', got {self.no_return!r}")
+        if self.silent_window is not None and (
+                int(self.silent_window) != self.silent_window or self.silent_window < 1):
+            raise ParameterError(
+                f"silent_window must be an integer >= 1 scans or None, got {self.silent_window!r}"
+            )
+        # the laser model's own checks, at construction rather than at the first scan
+        scan_to_grid(Scan([1.0], 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)), (0, 0, 0),
+                     no_return_range=self.no_return_range, hit_margin=self.hit_margin,
+                     grazing_angle=self.grazing_angle)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -294,6 +320,8 @@ class Pipeline:
         self.detector.reset()
         self._window: RollingWindow | None = None
         self._memories: list[HitMissMemory] | None = None
+        self._silent = ([SilentBeams(self.params.silent_window) for _ in self.params.sensors]
+                        if self.params.silent_window is not None else None)
         self._grid_geometry: GridGeometry | None = None
         self.n_steps = 0
         self.n_resets = 0  # times step_grids had to start over on a new grid geometry
@@ -310,6 +338,7 @@ class Pipeline:
         sensor_poses: Sequence,
         *,
         robot_xy: tuple[float, float] | None = None,
+        scan_end_poses: Sequence | None = None,
     ) -> StepOutput:
         """Process one synchronised set of scans.
 
@@ -324,6 +353,9 @@ class Pipeline:
             Each sensor's pose in the fixed frame at its scan's stamp.
         robot_xy : (x, y), optional, keyword-only
             Where the window centres; default the first available sensor pose.
+        scan_end_poses : sequence of (x, y, yaw) or None, optional, keyword-only
+            Each sensor's pose at its scan's last beam (``Scan.end_stamp``); with
+            ``params.deskew`` each beam is cast from the pose interpolated between the two.
 
         Returns
         -------
@@ -380,12 +412,18 @@ class Pipeline:
                     memory.shift(drow, dcol)
         geometry = self._window.geometry
         grids = []
+        ends = list(scan_end_poses) if scan_end_poses is not None and p.deskew else [None] * n
+        if len(ends) != n:
+            raise InputFormatError(f"step needs one scan end pose per sensor ({n}), got {len(ends)}")
         for i, (scan, pose) in enumerate(zip(scans, poses)):
             if scan is None:
                 grid = np.full(geometry.shape, -1, dtype=np.int8)
             else:
+                silent = self._silent[i].update(scan) if self._silent is not None else None
                 grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
-                                    no_return=p.no_return)
+                                    no_return=p.no_return, no_return_range=p.no_return_range,
+                                    silent=silent, hit_margin=p.hit_margin,
+                                    grazing_angle=p.grazing_angle, end_pose=ends[i])
             if self._memories is not None:
                 grid = self._memories[i].update(grid)
             grids.append(grid)

@@ -23,6 +23,7 @@ recording, an unsupported encoding) is an :class:`evgrid.errors.InputFormatError
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,6 +142,7 @@ def _scan(msg, fallback_ns: int):
         range_max=float(msg.range_max),
         stamp=_stamp(msg.header, fallback_ns),
         frame_id=msg.header.frame_id.lstrip("/"),
+        time_increment=float(msg.time_increment) if math.isfinite(msg.time_increment) else 0.0,
     )
 
 

@@ -1,7 +1,7 @@
 """Inverse sensor models: laser scans and depth to sensor grids, and grid values to masses."""
 
 from evgrid.sensors.depth import depth_image_to_points, depth_image_to_scan, points_to_scan
-from evgrid.sensors.laser import Scan, scan_to_grid, scan_to_points
+from evgrid.sensors.laser import Scan, SilentBeams, scan_to_grid, scan_to_points
 
 # --- occupancy values / labels -> masses (evgrid.sensors.occupancy) ---
 from evgrid.sensors.occupancy import (
@@ -15,6 +15,7 @@ from evgrid.sensors.occupancy import (
 
 __all__ = [
     "Scan",
+    "SilentBeams",
     "categorise_occupancy",
     "depth_image_to_points",
     "depth_image_to_scan",

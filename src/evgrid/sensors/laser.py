@@ -42,7 +42,7 @@ from evgrid._kernels.raycast import cast_scan
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
 
-__all__ = ["Scan", "scan_to_grid", "scan_to_points"]
+__all__ = ["Scan", "SilentBeams", "scan_to_grid", "scan_to_points"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,9 +63,12 @@ class Scan:
     range_min, range_max : float
         Valid range interval in metres: ``0 <= range_min < range_max < inf``.
     stamp : float, optional
-        Acquisition time in seconds (the header stamp).
+        Acquisition time in seconds (the header stamp): the time of beam 0.
     frame_id : str, optional
         The sensor's tf frame.
+    time_increment : float, optional
+        Seconds between beams (LaserScan's ``time_increment``; 0: all beams at ``stamp``).
+        Beam ``i`` is taken at ``stamp + i * time_increment``.
 
     Raises
     ------
@@ -84,6 +87,7 @@ class Scan:
     range_max: float
     stamp: float = 0.0
     frame_id: str = ""
+    time_increment: float = 0.0
 
     def __post_init__(self) -> None:
         try:
@@ -96,7 +100,8 @@ class Scan:
             )
         ranges.setflags(write=False)
         fields = {}
-        for name in ("angle_min", "angle_increment", "range_min", "range_max", "stamp"):
+        for name in ("angle_min", "angle_increment", "range_min", "range_max", "stamp",
+                     "time_increment"):
             value = getattr(self, name)
             try:
                 fields[name] = float(value)
@@ -128,6 +133,11 @@ class Scan:
     def angle_max(self) -> float:
         """Angle of the last beam, radians (``angle_min + (N - 1) * angle_increment``)."""
         return self.angle_min + (self.n_beams - 1) * self.angle_increment
+
+    @property
+    def end_stamp(self) -> float:
+        """Time of the last beam: ``stamp + (N - 1) * time_increment``, seconds."""
+        return self.stamp + (self.n_beams - 1) * self.time_increment
 
     @property
     def angles(self) -> np.ndarray:
@@ -180,6 +190,18 @@ def _check_scan(scan) -> Scan:
     return scan
 
 
+def _non_negative(name: str, value, *, allow_none: bool = False) -> float | None:
+    if value is None and allow_none:
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as err:
+        raise ParameterError(f"{name} must be a number, got {value!r}") from err
+    if not (math.isfinite(number) and number >= 0.0):
+        raise ParameterError(f"{name} must be finite and >= 0, got {value!r}")
+    return number
+
+
 def scan_to_grid(
     scan: Scan,
     geometry: GridGeometry,
@@ -187,6 +209,12 @@ def scan_to_grid(
     *,
     max_range: float | None = None,
     no_return: Literal["free", "ignore"] = "free",
+    no_return_range: float | None = None,
+    silent: np.ndarray | None = None,
+    hit_margin: float = 0.0,
+    grazing_angle: float | None = None,
+    normal_gap: float = 0.5,
+    end_pose: tuple[float, float, float] | None = None,
 ) -> np.ndarray:
     """Cast one laser scan into a sensor grid (inverse sensor model with exact ray traversal).
 
@@ -197,6 +225,23 @@ def scan_to_grid(
     docstring). Within one scan occupied wins over free. Beams are clipped to the grid: parts
     outside it are dropped and a return outside it marks nothing occupied. The sensor may lie
     outside the grid.
+
+    The options beyond ``no_return`` model real lasers on a moving robot; with their defaults
+    the grid is the plain model above. In the order they act:
+
+    - ``end_pose`` deskews: beam ``i`` of ``N`` is cast from the pose interpolated linearly
+      (position and shortest-way heading) between ``pose`` (beam 0) and ``end_pose`` (beam
+      ``N - 1``), as the laser moved while it swept;
+    - ``no_return_range`` and ``silent`` limit what beams without a return clear;
+    - ``grazing_angle``: a return whose beam meets the surface more than this angle from the
+      surface's normal frees its beam only up to where the beam comes within ``max(hit_margin,
+      one cell)`` of the surface, ``max(hit_margin, res) / cos(theta)`` before the return (the
+      whole beam once that exceeds its length). The surface's direction at a return is the
+      chord between its neighbouring returns (beams ``i - 1`` and ``i + 1``) that lie within
+      ``normal_gap`` of it, or the one such neighbour; a return with neither (a chair leg, a
+      wall's end) has no normal and is not grazing;
+    - ``hit_margin``: no cell whose centre lies within this distance of a return of the scan is
+      marked free (it stays unknown unless a return is in it).
 
     Parameters
     ----------
@@ -213,6 +258,20 @@ def scan_to_grid(
         What a beam with no return (``+inf``, or a value ``>= range_max`` or ``> max_range``) does:
         ``"free"`` (default, REP 117's meaning) clears the cells up to the limit; ``"ignore"``
         drops the beam, for sensors whose missing returns are unreliable (glass, black surfaces).
+    no_return_range : float, optional
+        With ``no_return="free"``: a beam with no return clears only this many metres (capped by
+        the limit above). Default: up to the limit. 0 is ``no_return="ignore"``.
+    silent : (N,) array_like of bool, optional
+        Beams that clear nothing when they have no return: sectors of the scanner that never
+        return (a mount, a window; :class:`SilentBeams` finds them). Their returns still count.
+    hit_margin : float, optional
+        Metres, >= 0 (default 0: off).
+    grazing_angle : float, optional
+        Degrees from the normal, in (0, 90) (default None: off).
+    normal_gap : float, optional
+        Metres, > 0: how near a neighbouring return must be to take part in a normal.
+    end_pose : tuple of float, optional
+        The sensor's ``(x, y, yaw)`` at ``scan.end_stamp`` (default: ``pose``, no deskewing).
 
     Returns
     -------
@@ -222,11 +281,13 @@ def scan_to_grid(
     Raises
     ------
     InputFormatError
-        If ``scan`` is not a :class:`Scan`.
+        If ``scan`` is not a :class:`Scan`, or ``silent`` does not have one flag per beam.
     GeometryError
-        If ``geometry`` is not a :class:`~evgrid.grid.GridGeometry` or ``pose`` is not finite.
+        If ``geometry`` is not a :class:`~evgrid.grid.GridGeometry` or ``pose`` (``end_pose``) is
+        not finite.
     ParameterError
-        If ``max_range`` is not finite and positive or ``no_return`` is not one of the choices.
+        If ``max_range`` is not finite and positive, ``no_return`` is not one of the choices, or
+        another option is out of its range.
 
     Notes
     -----
@@ -248,6 +309,8 @@ def scan_to_grid(
     ...             range_max=10.0)
     >>> scan_to_grid(scan, g, (0.5, 0.5, 0.0))
     array([[  0,   0,   0, 100,  -1]], dtype=int8)
+    >>> scan_to_grid(scan, g, (0.5, 0.5, 0.0), hit_margin=1.5)  # no free within 1.5 m of x = 3.5
+    array([[  0,   0,  -1, 100,  -1]], dtype=int8)
     """
     scan = _check_scan(scan)
     if not isinstance(geometry, GridGeometry):
@@ -256,6 +319,32 @@ def scan_to_grid(
     limit = _limit(scan, max_range)
     if no_return not in ("free", "ignore"):
         raise ParameterError(f"no_return must be 'free' or 'ignore', got {no_return!r}")
+    clear = _non_negative("no_return_range", no_return_range, allow_none=True)
+    margin = _non_negative("hit_margin", hit_margin)
+    if grazing_angle is None:
+        grazing_cos = 0.0
+    else:
+        angle = _non_negative("grazing_angle", grazing_angle)
+        if not 0.0 < angle < 90.0:
+            raise ParameterError(f"grazing_angle must be in (0, 90) degrees, got {grazing_angle!r}")
+        grazing_cos = math.cos(math.radians(angle))
+    gap = _non_negative("normal_gap", normal_gap)
+    if silent is None:
+        silent_beams = np.zeros(scan.n_beams, dtype=np.bool_)
+    else:
+        silent_beams = np.ascontiguousarray(silent, dtype=np.bool_)
+        if silent_beams.shape != (scan.n_beams,):
+            raise InputFormatError(
+                f"silent needs one flag per beam ({scan.n_beams}), got shape {silent_beams.shape}"
+            )
+    du = dv = dyaw = 0.0
+    if end_pose is not None and scan.n_beams > 1:
+        x1, y1, yaw1 = _check_pose(end_pose)
+        steps = scan.n_beams - 1
+        du, dv = (x1 - x) / steps, (y1 - y) / steps
+        dyaw = float(math.remainder(yaw1 - yaw, 2.0 * math.pi)) / steps
+    elif end_pose is not None:
+        _check_pose(end_pose)
     out = np.full(geometry.shape, -1, dtype=np.int8)
     cells_per_metre = 1.0 / geometry.resolution
     cast_scan(
@@ -271,8 +360,55 @@ def scan_to_grid(
         (y - geometry.origin[1]) * cells_per_metre,
         yaw,
         cells_per_metre,
+        math.inf if clear is None else clear,
+        silent_beams,
+        du * cells_per_metre,
+        dv * cells_per_metre,
+        dyaw,
+        margin * cells_per_metre,
+        grazing_cos,
+        gap * cells_per_metre,
     )
     return out
+
+
+class SilentBeams:
+    """Finds a scanner's silent sectors: beams with no return in any of the last ``window`` scans.
+
+    A real laser often has sectors that never return (the robot's own frame in view, a window,
+    the sky through a doorway); REP 117 reads their ``+inf`` as free space to ``range_max``, a
+    wedge of "free" that sweeps across walls as the robot turns. The mask from :meth:`update`
+    is ``scan_to_grid``'s ``silent``. The count restarts when the number of beams changes.
+
+    Parameters
+    ----------
+    window : int
+        Scans, >= 1.
+
+    Examples
+    --------
+    >>> finder = SilentBeams(window=2)
+    >>> scan = lambda r: Scan(r, angle_min=0.0, angle_increment=0.1, range_min=0.1, range_max=5.0)
+    >>> finder.update(scan([np.inf, 1.0])).tolist()
+    [False, False]
+    >>> finder.update(scan([np.inf, np.inf])).tolist()
+    [True, False]
+    """
+
+    def __init__(self, window: int) -> None:
+        if int(window) != window or window < 1:
+            raise ParameterError(f"window must be an integer >= 1 scans, got {window!r}")
+        self.window = int(window)
+        self._since = np.zeros(0, dtype=np.int64)
+
+    def update(self, scan: Scan) -> np.ndarray:
+        """Count this scan and return the ``(N,)`` bool mask of silent beams."""
+        scan = _check_scan(scan)
+        if self._since.shape != (scan.n_beams,):
+            self._since = np.zeros(scan.n_beams, dtype=np.int64)
+        self._since += 1
+        self._since[scan.returns()] = 0
+        return self._since >= self.window
 
 
 def scan_to_points(
