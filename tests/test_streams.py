@@ -79,16 +79,19 @@ def test_scans_without_a_pose_are_counted_not_fatal():
 
 
 def test_odometry_times_extrinsic_with_a_time_offset():
-    odom = Odometry("/odom", np.array([0.0, 1.0, 2.0]),
-                    np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]]))
+    t = np.arange(0.0, 2.001, 0.05)
+    odom = Odometry("/odom", t, np.stack([t, 0 * t, 0 * t], -1))  # x = t
     spec = parse_sensor("/scan=0.5,0,0")
     params = StreamParams(time_offsets=("/scan=0.25",))
     source = pose_source([spec], ["laser"], params, odometry=odom)
     assert isinstance(source, OdometryPoses) and source.fixed_frame == "odom"
     placed = place_scans(source, [spec], ["laser"], [[0.5, 1.0, 2.5]],
                          offsets=params.offset_of([spec]))
-    assert placed.poses[0][:2, 0].tolist() == [1.25, 1.75]  # odometry at 0.75 s, 1.25 s
+    assert placed.poses[0][:2, 0] == pytest.approx([1.25, 1.75])  # odometry at 0.75, 1.25 s
     assert placed.without_pose == [1]  # 2.75 s is beyond the odometry
+    gap = Odometry("/odom", np.array([0.0, 0.05, 1.0]), np.zeros((3, 3)))
+    with pytest.raises(PoseUnavailableError, match="falls in a gap"):
+        pose_source([spec], ["laser"], StreamParams(), odometry=gap).sensor_pose(spec, "l", 0.5)
     with pytest.raises(ParameterError, match="not a sensor"):
         StreamParams(time_offsets=("/other=0.1",)).offset_of([spec])
 
