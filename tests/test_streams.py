@@ -89,9 +89,17 @@ def test_odometry_times_extrinsic_with_a_time_offset():
                          offsets=params.offset_of([spec]))
     assert placed.poses[0][:2, 0] == pytest.approx([1.25, 1.75])  # odometry at 0.75, 1.25 s
     assert placed.without_pose == [1]  # 2.75 s is beyond the odometry
-    gap = Odometry("/odom", np.array([0.0, 0.05, 1.0]), np.zeros((3, 3)))
+    # 20 Hz odometry that stalls from 0.45 s to 1.0 s: not bridged beyond the tolerance
+    stalled = np.r_[np.arange(0.0, 0.46, 0.05), 1.0]
+    source = pose_source([spec], ["laser"], StreamParams(),
+                         odometry=Odometry("/odom", stalled, np.zeros((len(stalled), 3))))
     with pytest.raises(PoseUnavailableError, match="falls in a gap"):
-        pose_source([spec], ["laser"], StreamParams(), odometry=gap).sensor_pose(spec, "l", 0.5)
+        source.sensor_pose(spec, "laser", 0.7)
+    assert source.sensor_pose(spec, "laser", 0.52)[0] == 0.5  # within 0.1 s of the last sample
+    # sparse odometry (1 Hz) is its usual interval, not a gap
+    sparse = Odometry("/odom", np.array([0.0, 1.0, 2.0]), np.zeros((3, 3)))
+    assert pose_source([spec], ["laser"], StreamParams(), odometry=sparse).sensor_pose(
+        spec, "laser", 0.5)[0] == 0.5
     with pytest.raises(ParameterError, match="not a sensor"):
         StreamParams(time_offsets=("/other=0.1",)).offset_of([spec])
 

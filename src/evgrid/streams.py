@@ -441,8 +441,8 @@ class OdometryPoses:
     fixed_frame, robot_frame : str, optional
         Default: the odometry's frame and child frame.
     tolerance : float
-        How far (s) a stamp may lie from the nearest odometry sample (beyond the span's ends,
-        or inside a gap).
+        How far (s) a stamp may lie beyond the odometry's span, or inside a gap of it (an
+        interval longer than ``max(2 * tolerance, 3 * the median interval)``).
     """
 
     def __init__(self, odometry: Odometry, *, tf: TfBuffer | None = None,
@@ -453,6 +453,10 @@ class OdometryPoses:
         self.fixed_frame = fixed_frame or odometry.frame
         self.robot_frame = robot_frame or odometry.child_frame
         self.tolerance = float(tolerance)
+        # a stalled odometry: an interval well beyond its usual one and beyond the tolerance
+        steps = np.diff(odometry.stamps)
+        usual = float(np.median(steps)) if steps.size else 0.0
+        self.max_gap = max(2.0 * self.tolerance, 3.0 * usual)
         self.description = f"odometry {odometry.topic}"
         if self.fixed_frame != odometry.frame and tf is None:
             raise InputFormatError(
@@ -463,7 +467,7 @@ class OdometryPoses:
     def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
         odom = self.odometry
         robot = interpolate_poses(odom.stamps, odom.poses, stamp, tolerance=self.tolerance,
-                                  max_gap=self.tolerance, what=f"odometry {odom.topic}")
+                                  max_gap=self.max_gap, what=f"odometry {odom.topic}")
         pose = compose(robot, _extrinsic(spec, frame, self.robot_frame, self.tf, stamp))
         if self.fixed_frame != odom.frame:
             assert self.tf is not None

@@ -157,8 +157,9 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
     what : str, keyword-only
         Name used in the error message (for example the odometry topic).
     max_gap : float, optional, keyword-only
-        Also refuse a query inside the span whose nearest sample is farther than this (s): a
-        gap in the history (a stalled odometry) is not bridged by interpolation.
+        Consecutive samples farther apart than this (s) leave a gap (a stalled odometry) that
+        is not bridged: a query inside it farther than ``tolerance`` from both of its ends is
+        refused. ``None``: interpolate across any interval.
 
     Returns
     -------
@@ -204,13 +205,13 @@ def interpolate_poses(stamps, poses, query, *, tolerance: float = 0.0, what: str
         )
     if max_gap is not None and stamps.size > 1:
         right = np.clip(np.searchsorted(stamps, q), 1, stamps.size - 1)
-        nearest = np.minimum(np.abs(q - stamps[right - 1]), np.abs(stamps[right] - q))
-        gap = nearest > max_gap
+        before, after = stamps[right - 1], stamps[right]
+        gap = ((after - before > max_gap) & (q - before > tolerance) & (after - q > tolerance))
         if gap.any():
-            bad = float(q[gap][0])
+            k = int(np.argmax(gap))
             raise PoseUnavailableError(
-                f"{what}: stamp {bad:.6f} s falls in a gap of the poses (nearest "
-                f"{float(nearest[gap][0]):.3f} s away, more than {max_gap} s)"
+                f"{what}: stamp {float(q[k]):.6f} s falls in a gap of the poses "
+                f"[{float(before[k]):.6f}, {float(after[k]):.6f}] s (tolerance {tolerance} s)"
             )
     yaw = np.unwrap(poses[:, 2])
     qc = np.clip(q, stamps[0], stamps[-1])
