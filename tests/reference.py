@@ -166,3 +166,60 @@ def algorithm1_cell(
         "temporal_pair": (k_temp, dif_apost),
         "evolution": evol,
     }
+
+
+def align_points_reference(points, map_points, map_centres, map_normals, initial, *, prior,
+                           prior_information, max_correspondence, point_sigma, huber,
+                           max_iterations, map_usable):
+    """Twin of ``evgrid.registration.align_points``: one point at a time, brute-force neighbours.
+
+    Each iteration places every return with the current pose, finds its nearest map point by
+    trying them all, and adds its rows to the 3x3 normal equations: one row along the map line's
+    normal, or two rows (x and y) to the map point where it has no line, each weighted by Huber's
+    weight of the return's distance. The prior adds ``information @ (pose - prior)``.
+    Returns ``(pose, matches)``.
+    """
+    import math
+
+    pose = [float(v) for v in initial]
+    matches = 0
+    threshold = huber * point_sigma
+    for _ in range(max_iterations):
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        hessian = [[float(prior_information[i][k]) for k in range(3)] for i in range(3)]
+        error = [pose[0] - prior[0], pose[1] - prior[1],
+                 (pose[2] - prior[2] + math.pi) % (2 * math.pi) - math.pi]
+        gradient = [sum(prior_information[i][k] * error[k] for k in range(3)) for i in range(3)]
+        matches = 0
+        for px, py in points:
+            rx, ry = c * px - s * py, s * px + c * py
+            wx, wy = rx + pose[0], ry + pose[1]
+            best, best_d = -1, math.inf
+            for j, (mx, my) in enumerate(map_points):
+                d = math.hypot(wx - mx, wy - my)
+                if d < best_d:
+                    best, best_d = j, d
+            if best < 0 or best_d >= max_correspondence or not map_usable[best]:
+                continue
+            matches += 1
+            nx, ny = map_normals[best]
+            if nx != 0.0 or ny != 0.0:
+                cx, cy = map_centres[best]
+                rows = [((nx, ny), nx * (wx - cx) + ny * (wy - cy))]
+            else:
+                mx, my = map_points[best]
+                rows = [((1.0, 0.0), wx - mx), ((0.0, 1.0), wy - my)]
+            distance = abs(rows[0][1]) if len(rows) == 1 else best_d
+            weight = 1.0 if distance <= threshold else threshold / distance
+            for (ax, ay), r in rows:
+                jac = (ax, ay, -ax * ry + ay * rx)
+                for i in range(3):
+                    gradient[i] += weight * jac[i] * r / point_sigma**2
+                    for k in range(3):
+                        hessian[i][k] += weight * jac[i] * jac[k] / point_sigma**2
+        step = -np.linalg.solve(np.array(hessian), np.array(gradient))
+        pose = [pose[0] + step[0], pose[1] + step[1],
+                (pose[2] + step[2] + math.pi) % (2 * math.pi) - math.pi]
+        if math.hypot(step[0], step[1]) < 1e-4 and abs(step[2]) < 1e-5:
+            break
+    return np.array(pose), matches
