@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -267,69 +268,14 @@ MOVING_BAG = "leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag"
 EXTRINSIC = (0.850326, 0.235214, 0.734547)  # base_link -> left_laser (SOURCES.md §4)
 
 
-def _annotations(path):
-    """(scan header stamp, id, x, y) of each annotated person, in the laser frame at that scan."""
-    from rosbags.highlevel import AnyReader
+def _score_moving_module():
+    import importlib.util
 
-    scans, people = [], []
-    with AnyReader([path]) as reader:
-        wanted = [c for c in reader.connections
-                  if c.topic in ("/scan", "/ground_truth_people_tracks")]
-        for conn, bag_ns, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == "/scan":
-                scans.append((bag_ns, msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
-            else:
-                people.append((bag_ns, msg.id, msg.pose.position.x, msg.pose.position.y))
-    bag_times = np.array([b for b, _ in scans])
-    out = []
-    for bag_ns, pid, x, y in people:
-        k = int(np.searchsorted(bag_times, bag_ns, side="right")) - 1  # belongs to scan k
-        out.append((scans[k][1], pid, x, y))
-    return out
-
-
-def score_moving(detections, annotations, sensor_poses, *, radius=0.75, walking_speed=0.3,
-                 window=0.6):
-    """Issue 14's rules: recall of walking people; detections near standing people apart.
-
-    ``detections``: {stamp: [(sensor_x, sensor_y), ...]} on every step; ``annotations``: from
-    :func:`_annotations`; ``sensor_poses``: {stamp: (x, y, yaw)} in the odometry frame, to label
-    each annotation walking (>= 0.3 m/s over +-0.6 s of the same id) or standing.
-    """
-    from evgrid.transforms import transform_points
-
-    world = []
-    for stamp, pid, x, y in annotations:
-        wx, wy = transform_points(sensor_poses[stamp], [[x, y]])[0]
-        world.append((stamp, pid, x, y, wx, wy))
-    world = np.array(world)
-    walking = np.zeros(len(world), bool)
-    for i, (stamp, pid, *_rest) in enumerate(world):
-        near = (world[:, 1] == pid) & (np.abs(world[:, 0] - stamp) <= window) & (world[:, 0] != stamp)
-        if near.any():
-            j = np.nonzero(near)[0][np.argmax(np.abs(world[near, 0] - stamp))]
-            walking[i] = (math.hypot(world[j, 4] - world[i, 4], world[j, 5] - world[i, 5])
-                          / abs(world[j, 0] - stamp)) >= walking_speed
-    found = true = false = standing = 0
-    scans = sorted(set(world[:, 0]))
-    for stamp in scans:
-        here = world[:, 0] == stamp
-        people, moving = world[here][:, 2:4], walking[here]
-        dets = np.asarray(detections.get(stamp, []), dtype=float).reshape(-1, 2)
-        for p in people[moving]:
-            found += bool(len(dets)) and bool(np.min(np.hypot(*(dets - p).T)) <= radius)
-        for d in dets:
-            dist = np.hypot(*(people - d).T)
-            if np.any(dist[moving] <= radius):
-                true += 1
-            elif np.any(dist[~moving] <= radius):
-                standing += 1
-            else:
-                false += 1
-    return {"walking": int(walking.sum()), "recall": found / max(walking.sum(), 1),
-            "precision": true / max(true + false, 1), "false_per_scan": false / len(scans),
-            "near_standing": standing, "annotated_scans": len(scans)}
+    script = Path(__file__).resolve().parents[1] / "docs" / "score_moving.py"
+    spec = importlib.util.spec_from_file_location("score_moving", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="module")
@@ -351,7 +297,7 @@ def moving_run(request):
     pipe = Pipeline(PipelineParams((SensorSpec("/scan", extrinsic=EXTRINSIC),), size=23.0,
                                    fixed_frame="odom"))
     tracker = Tracker()
-    detections, sensor_poses, rows = {}, {}, []
+    detections, rows = {}, []
     for scan in scans:
         try:
             robot = interpolate_poses(stamps, poses, scan.stamp, tolerance=0.1)
@@ -362,20 +308,28 @@ def moving_run(request):
         tracks = tracker.update(out.stamp, out.geometry, out.state, out.recently_occupied,
                                 sensor_pose=pose)
         local = transform_points(inverse(pose), [[t.x, t.y] for t in tracks]).reshape(-1, 2)
-        detections[scan.stamp] = [tuple(p) for p in local]
-        sensor_poses[scan.stamp] = pose
+        detections[scan.stamp] = local
         rows += tracks
-    return detections, sensor_poses, rows, _annotations(path)
+    return detections, rows, _score_moving_module().read_annotations(path, extrinsic=EXTRINSIC)
 
 
 def test_moving_bag_walking_people_are_tracked(moving_run):
-    detections, sensor_poses, rows, annotations = moving_run
-    scores = score_moving(detections, annotations, sensor_poses)
-    assert scores["walking"] == 55 and scores["annotated_scans"] == 43  # issue 14
+    """Issue 14's rule (evgrid.scoring): walking people found within 0.75 m, per annotated scan."""
+    from evgrid.scoring import score_detections
+
+    detections, rows, annotations = moving_run
+    scans = annotations.scans()
+    by_scan = [annotations.stamps == s for s in scans]
+    scores = score_detections(
+        [detections.get(s, np.zeros((0, 2))) for s in scans],
+        [annotations.laser_xy[sel] for sel in by_scan],
+        [annotations.walking[sel] for sel in by_scan],
+    )
+    assert scores.walking == 55 and scores.scans == 43  # issue 14
     # measured: recall 0.71 (39 of 55), precision 0.44, 1.16 false detections per scan, of
     # which most lie outside the sector that the annotations cover (see the README)
-    assert scores["recall"] >= 0.6
-    assert scores["precision"] >= 0.35
-    assert scores["false_per_scan"] <= 1.5
+    assert scores.recall >= 0.6
+    assert scores.precision >= 0.35
+    assert scores.false_per_scan <= 1.5
     speeds = np.array([t.speed for t in rows])
     assert np.median(speeds) > 0.5  # confirmed tracks move
