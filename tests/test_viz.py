@@ -151,3 +151,233 @@ def test_truth_rgb_by_class():
         viz.CLASS_COLORS["human"],  # still the person
         viz.CLASS_RECENT["human"],  # the person has just entered
     ]
+
+
+# --------------------------------------------------------------------------------------------
+# One colour, one meaning; what a figure drew against its legend
+# --------------------------------------------------------------------------------------------
+
+
+def test_palette_module_is_pure():
+    code = "import sys, evgrid.viz.palette; print(sorted({'matplotlib', 'PIL'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_a_palette_refuses_one_colour_for_two_meanings():
+    with pytest.raises(ParameterError, match="more than once"):
+        viz.Palette(elements=(viz.FREE, viz.UNKNOWN))
+    with pytest.raises(ParameterError, match="more than once"):
+        viz.Palette(moving=viz.OCCUPIED)
+    # unnamed obstacle classes each get their own pair, the first the paper's
+    palette = viz.Palette.for_frame(Frame(("free", "car", "bike", "cart")))
+    assert palette.elements[1] == viz.OCCUPIED and palette.recent[1] == viz.RECENTLY_OCCUPIED
+    assert len(set(palette.elements + palette.recent)) == 8
+
+
+def test_a_laser_in_a_class_frame_is_drawn_as_an_obstacle_of_unknown_class():
+    palette = viz.class_palette(sim.CLASS_FRAME)
+    rgb = viz.occupancy_rgb(np.array([[-1, 0, 100]], np.int8), palette)
+    assert [tuple(c) for c in rgb[0]] == [viz.UNKNOWN, viz.FREE, viz.OBSTACLE]
+    assert viz.OBSTACLE not in palette.elements  # not "other"'s purple
+    legend = {c: n for n, c in palette.legend(sensor_grids=True)}
+    assert legend[viz.OBSTACLE].startswith("obstacle") and legend[viz.OCCUPIED] == "other"
+    # the binary frame keeps purple for a sensor's occupied, and names the truth's light violet
+    binary = viz.Palette()
+    assert tuple(viz.occupancy_rgb(np.array([[100]], np.int8), binary)[0, 0]) == viz.OCCUPIED
+    assert ("moving object (truth)", viz.MOVING) in binary.legend(truth=True)
+    assert viz.MOVING not in dict(binary.legend()).values()
+
+
+def test_colours_in_and_legend_gaps():
+    image = np.zeros((2, 2, 3), np.uint8)
+    image[0, 0] = viz.MOVING
+    assert viz.colours_in(image) == {viz.FREE, viz.MOVING}
+    assert viz.legend_gaps(viz.colours_in(image), viz.Palette().legend()) == [viz.MOVING]
+    assert viz.legend_gaps(viz.colours_in(image), viz.Palette().legend(truth=True)) == []
+
+
+def _paper_truth_panel():
+    sc = sim.scenario("paper")
+    keep = {}
+
+    def on_step(record):
+        keep["truth"] = viz.truth_rgb(record.sim.truth)
+
+    from evgrid.evaluation import evaluate
+
+    evaluate(sc, steps=sc.key_steps["t"] + 1, on_step=on_step)
+    return sc, keep["truth"]
+
+
+def test_a_figure_records_a_colour_its_legend_misses(tmp_path):
+    sc, truth = _paper_truth_panel()
+    assert viz.MOVING in viz.colours_in(truth)
+    view = viz.view_of(sc)
+    record = viz.save_panels(tmp_path / "a.png", [[truth]], [["truth"]], view,
+                             legend=viz.Palette().legend(), label_panels=(0,))
+    assert record.gaps() == [viz.MOVING]  # the old legend: light violet unexplained
+    record = viz.save_panels(tmp_path / "b.png", [[truth]], [["truth"]], view,
+                             legend=viz.Palette().legend(truth=True), label_panels=(0,))
+    assert record.gaps() == []
+    labels = [n for n, _ in record.legend]
+    assert "robot (sensors)" in labels and "scored cells (both sensors see)" in labels
+    assert record.size == Image.open(tmp_path / "b.png").size
+    # outside the window a colour does not count: an all-cyan grid with a free window
+    window = np.zeros_like(truth)
+    window[:] = viz.RECENTLY_OCCUPIED
+    r, c = sc.key_cells["1"]
+    window[r - 2:r + 3, c - 2:c + 3] = viz.FREE
+    x, y = (float(v) for v in sc.geometry.cell_to_world(r, c))
+    small = viz.View(extent=view.extent, window=(x - 0.1, x + 0.1, y - 0.1, y + 0.1))
+    record = viz.save_panels(tmp_path / "c.png", [[window]], [["w"]], small)
+    assert record.used == (viz.FREE,)
+
+
+def test_a_colour_mapped_image_needs_a_colour_bar():
+    plt = viz.figures._pyplot()
+    fig, ax = plt.subplots()
+    try:
+        ax.imshow(np.arange(4.0).reshape(2, 2), cmap="viridis")
+        assert viz.record_of(fig).unexplained
+        fig.colorbar(ax.get_images()[0], ax=ax, label="counts")
+        record = viz.record_of(fig)
+        assert record.unexplained == () and record.colourbars == ("counts",)
+    finally:
+        plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------------
+# evgrid run's pictures, with synthetic tracks
+# --------------------------------------------------------------------------------------------
+
+
+def _run_step(k: int, pose=(1.0, 2.0, 0.5)) -> viz.RunStep:
+    state = np.zeros((60, 80), np.int8)
+    state[:, :5] = -1
+    state[30, 40] = 1
+    ro = np.zeros(state.shape, bool)
+    ro[30, 40] = True
+    rf = np.zeros(state.shape, bool)
+    rf[30, 41] = True
+    state[30, 41] = 0
+    return viz.RunStep(k, 100.0 + 0.1 * k, state, ro, rf, (0.0, 4.0, 0.0, 3.0), np.array(pose))
+
+
+def test_track_records_in_any_of_the_documented_forms():
+    from types import SimpleNamespace
+
+    table = viz.figures._track_table
+    structured = np.array([(3, 1.0, 2.0, 0.5, 0.0)],
+                          dtype=[("id", int), ("x", float), ("y", float), ("vx", float),
+                                 ("vy", float)])
+    forms = [
+        structured,
+        np.array([[3, 1.0, 2.0, 0.5, 0.0]]),
+        [{"id": 3, "x": 1.0, "y": 2.0, "vx": 0.5, "vy": 0.0}],
+        [SimpleNamespace(id=3, x=1.0, y=2.0, vx=0.5, vy=0.0)],
+    ]
+    for form in forms:
+        ids, xy, v = table(form)
+        assert ids.tolist() == [3] and xy.tolist() == [[1.0, 2.0]] and v.tolist() == [[0.5, 0.0]]
+    assert table([])[0].shape == (0,)
+    with pytest.raises(ParameterError, match="needs id"):
+        table([{"id": 1, "x": 0.0}])
+    with pytest.raises(ParameterError, match=r"\(K, 5\)"):
+        table(np.zeros((2, 4)))
+    with pytest.raises(ParameterError, match="finite"):
+        table(np.array([[1, np.nan, 0, 0, 0]]))
+
+
+def test_run_frame_has_title_legend_scale_pose_and_tracks():
+    renderer = viz.RunRenderer(recording="rec.bag", frame_id="odom", n_steps=10, first_stamp=100.0,
+                               tracks=True)
+    try:
+        bare = renderer.render(_run_step(4))
+        tracks = np.array([[7, 2.5, 1.5, 0.6, 0.3]])
+        pixels = renderer.render(_run_step(4), tracks)
+        record = renderer.record
+        texts = [t.get_text() for t in renderer.ax.texts]
+        title = renderer.title.get_text()
+        to_pixel = renderer.ax.transData.transform
+        height = pixels.shape[0]
+    finally:
+        renderer.close()
+    assert pixels.shape == (viz.RUN_FRAME_SIZE[1], viz.RUN_FRAME_SIZE[0], 3) == bare.shape
+    assert title == "rec.bag: step 4/9, t = 0.4 s"
+    assert record.gaps() == [] and record.unexplained == ()
+    assert {viz.TRACK, viz.ROBOT, viz.RECENTLY_OCCUPIED, viz.RECENTLY_FREE} <= set(record.used)
+    labels = [n for n, _ in record.legend]
+    assert "first sensor: pose, heading" in labels and any("track" in n for n in labels)
+    assert "7" in texts  # the track's id
+    # the track's ring and the middle of its velocity arrow are white; without tracks they are not
+    for x, y in ((2.5, 1.5), (2.5 + 0.3, 1.5 + 0.15)):
+        px, py = to_pixel((x, y))
+        r, c = int(height - py + 0.5), int(px + 0.5)
+        near = pixels[r - 6:r + 7, c - 6:c + 7].reshape(-1, 3)
+        assert (near == viz.TRACK).all(axis=1).any(), (x, y)
+        assert not (bare[r - 6:r + 7, c - 6:c + 7].reshape(-1, 3) == viz.TRACK).all(axis=1).any()
+
+
+def test_save_run_gif_with_tracks(tmp_path):
+    steps = [_run_step(k) for k in range(3)]
+    tracks = [np.array([[1, 2.0, 1.0, 0.5, 0.0]]), np.zeros((0, 5)),
+              [{"id": 1, "x": 2.1, "y": 1.0, "vx": 0.5, "vy": 0.1}]]
+    record = viz.save_run_gif(tmp_path / "run.gif", steps, recording="r", frame_id="map",
+                              tracks=tracks)
+    assert record.gaps() == [] and viz.TRACK in record.used
+    with Image.open(tmp_path / "run.gif") as gif:
+        assert gif.n_frames == 3 and gif.size == viz.RUN_FRAME_SIZE
+        gif.seek(1)
+        frame = np.asarray(gif.convert("RGB"))
+    # the fixed GIF palette keeps every legend colour exact
+    present = viz.colours_in(frame)
+    assert {viz.UNKNOWN, viz.FREE, viz.OCCUPIED, viz.RECENTLY_FREE, viz.RECENTLY_OCCUPIED,
+            viz.ROBOT} <= present
+    with pytest.raises(ParameterError, match="one entry per step"):
+        viz.save_run_gif(tmp_path / "x.gif", steps, recording="r", frame_id="map",
+                         tracks=tracks[:2])
+
+
+def _summary(tmp_path, name, trajectory, tracks=None):
+    canvas = np.full((40, 60), -1, np.int8)
+    canvas[5:35, 10:50] = 0
+    canvas[20, 10:50] = 1
+    counts = np.zeros(canvas.shape, np.int32)
+    counts[10:14, 20:24] = np.arange(16).reshape(4, 4)
+    n = len(trajectory)
+    return viz.save_run_summary(
+        tmp_path / name, canvas_state=canvas, flag_counts=counts, extent=(0.0, 3.0, 0.0, 2.0),
+        stamps=np.arange(n) * 0.1, occupied_flags=np.full(n, 5), free_flags=np.full(n, 5),
+        objects_xy=np.array([[1.0, 1.0], [1.2, 1.1]]), objects_stamp=np.array([0.0, 0.3]),
+        trajectory=trajectory, title="t", frame_id="map", tracks=tracks,
+    )
+
+
+def test_summary_shows_a_still_sensor_as_a_marker_and_a_moving_one_as_a_path(tmp_path):
+    still = _summary(tmp_path, "still.png", np.tile([0.5, 1.0, 0.0], (5, 1)))
+    moving = _summary(tmp_path, "moving.png", np.column_stack(
+        [np.linspace(0.5, 2.5, 5), np.full(5, 1.0), np.zeros(5)]))
+    for record, name in ((still, "still.png"), (moving, "moving.png")):
+        assert record.size == viz.SUMMARY_SIZE == Image.open(tmp_path / name).size
+        assert record.gaps() == [] and record.unexplained == ()
+        assert set(record.colourbars) == {"steps flagged recently occupied", "object seen at [s]"}
+    assert "first sensor (still), heading" in [n for n, _ in still.legend]
+    assert {"first sensor's path", "start", "end"} <= {n for n, _ in moving.legend}
+    # both time lines drawn, each in its own plot, each in the legend
+    cyan, orange = (tuple(int(v * 0.8) for v in c) for c in (viz.RECENTLY_OCCUPIED,
+                                                              viz.RECENTLY_FREE))
+    assert {cyan, orange} <= set(still.used)
+    assert ("recently occupied cells", cyan) in still.legend
+    assert ("recently free cells", orange) in still.legend
+
+
+def test_summary_draws_tracks_with_ids(tmp_path):
+    trajectory = np.tile([0.5, 1.0, 0.0], (3, 1))
+    tracks = [np.array([[4, 1.0, 1.0, 0.5, 0.0]]), np.array([[4, 1.05, 1.0, 0.5, 0.0]]),
+              np.array([[4, 1.1, 1.0, 0.5, 0.0], [9, 2.0, 0.5, 0.0, 0.0]])]
+    record = _summary(tmp_path, "tracks.png", trajectory, tracks)
+    assert record.gaps() == [] and viz.TRACK in record.used
+    assert any("track" in n for n, _ in record.legend)
+    with pytest.raises(ParameterError, match="one entry per step"):
+        _summary(tmp_path, "bad.png", trajectory, tracks[:1])

@@ -1,6 +1,6 @@
 """``evgrid demo``: the paper's experiment (or another scenario) simulated, scored and drawn.
 
-Writes, under ``--out`` (default ``evgrid-out/demo``):
+Writes, under ``--out`` (default ``evgrid-out/demo-SCENARIO``, e.g. ``evgrid-out/demo-paper``):
 
 * ``frames/frame_NNN.png``: laser grid, camera grid, the paper's result and the ground truth;
 * ``run.gif``: the frames as an animation;
@@ -34,7 +34,7 @@ import numpy as np
 
 from evgrid.cli._progress import progress
 
-DEFAULT_OUT = Path("evgrid-out") / "demo"
+DEFAULT_OUT_PARENT = Path("evgrid-out")
 DEFAULT_SCENARIO = "paper"
 
 
@@ -59,7 +59,11 @@ def register(subparsers) -> None:
         help=f"scene to simulate (default: {DEFAULT_SCENARIO})",
     )
     p.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (default: {DEFAULT_OUT_PARENT}/demo-SCENARIO, e.g. "
+        f"{default_out(DEFAULT_SCENARIO)})",
     )
     p.add_argument(
         "--steps", type=int, default=None, help="number of steps (default: the scenario's, 40)"
@@ -78,6 +82,11 @@ def register(subparsers) -> None:
         "or as the current scan only",
     )
     p.set_defaults(func=run)
+
+
+def default_out(scenario: str) -> Path:
+    """The default output folder of a scenario: ``evgrid-out/demo-<scenario>``."""
+    return DEFAULT_OUT_PARENT / f"demo-{scenario}"
 
 
 def _format(value: float | None) -> str:
@@ -125,12 +134,6 @@ def class_table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def _move_into_place(tmp: Path, out: Path) -> None:
     """Replace ``out`` by ``tmp``: the old folder is moved aside first, removed last."""
     old = None
@@ -151,6 +154,7 @@ def run_demo(
     from evgrid import viz
     from evgrid.errors import ParameterError
     from evgrid.evaluation import evaluate
+    from evgrid.io.files import current_umask
     from evgrid.sim import scenario
 
     if steps is not None and steps < 1:
@@ -161,12 +165,12 @@ def run_demo(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, 0o777 & ~current_umask())
         (tmp / "frames").mkdir()
         view = viz.view_of(sc)
         classes = sc.frame is not None
         palette = viz.class_palette(sc.frame) if classes else viz.Palette()
-        legend = palette.legend()
+        legend = palette.legend(truth=True, sensor_grids=classes)
         if classes:
             titles = [
                 [
@@ -198,7 +202,7 @@ def run_demo(
             if classes:
                 coarse = record.detections["conflict_pair_coarse"]
                 panels = [
-                    viz.occupancy_rgb(g) if lab is None else viz.labels_rgb(lab, palette)
+                    viz.occupancy_rgb(g, palette) if lab is None else viz.labels_rgb(lab, palette)
                     for g, lab in zip(record.sim.grids, record.sim.labels)
                 ]
                 panels += [
@@ -220,16 +224,17 @@ def run_demo(
             )
             pixels = renderer.render(panels, title=title)
             viz.save_image(tmp / "frames" / f"frame_{k:03d}.png", pixels)
-            gif_frames.append(pixels[::2, ::2])
+            gif_frames.append(pixels)
 
         def bar(iterable, total):
             return progress(iterable, total=total, desc=f"demo {sc.name}", stream=stream)
 
         try:
             ev = evaluate(sc, steps=steps, seed=seed, mode=mode, on_step=on_step, progress=bar)
+            legend_colours = renderer.legend_colours()
         finally:
             renderer.close()
-        viz.save_gif(tmp / "run.gif", gif_frames, fps=1.0 / sc.dt)
+        viz.save_gif(tmp / "run.gif", gif_frames, fps=1.0 / sc.dt, colours=legend_colours)
         viz.plot_conflict_pairs(
             tmp / "conflict_pairs.png",
             ev.cell_traces,
@@ -252,6 +257,8 @@ def run_demo(
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out is None:
+        args.out = default_out(args.scenario)
     metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode)
     print(
         f"scenario {metrics['scenario']} ({metrics['mode']} mode), {metrics['steps']} steps, "

@@ -75,7 +75,8 @@ def register(subparsers) -> None:
     p.add_argument("--size", type=float, default=None, metavar="METRES",
                    help="side of the square window that follows the robot (default: twice the "
                    "largest range_max plus 1 m, at most 30 m)")
-    p.add_argument("--out", default="evgrid-run", metavar="DIR", help="output folder")
+    p.add_argument("--out", default="evgrid-run", metavar="DIR",
+                   help="output folder (default: evgrid-run)")
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
@@ -476,6 +477,7 @@ def run(args: argparse.Namespace) -> int:
         gif_every = max(1, int(math.ceil(len(pairs) / max(1, args.gif_frames))))
         frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
         objects_xy: list[tuple[float, float]] = []
+        objects_stamp: list[float] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
         unpaired = [0] * n_sensors
         bag_path = tmp / _FORMAT_NAMES[args.format]
@@ -511,6 +513,7 @@ def run(args: argparse.Namespace) -> int:
                     n_objects[obj.kind] += 1
                     if obj.kind == "recently_occupied":
                         objects_xy.append((obj.x, obj.y))
+                        objects_stamp.append(stamp)
                 # paste the window into the world canvas (same lattice, whole-cell offset)
                 r0, c0 = canvas.world_to_cell(*geo.cell_to_world(0, 0))
                 r0, c0 = int(r0), int(c0)
@@ -526,10 +529,12 @@ def run(args: argparse.Namespace) -> int:
                 rf_counts.append(int(step.recently_free.sum()))
                 occupied_counts.append(int((step.state == 1).sum()))
                 if step.step % gif_every == 0:
-                    scale = max(1, int(round(320 / max(geo.shape))))
-                    frames.append(viz.run_frame(step.state, step.recently_occupied,
-                                                step.recently_free, scale=scale))
-        viz.save_gif(tmp / "run.gif", frames, fps=10)
+                    frames.append(viz.RunStep(step.step, stamp, step.state,
+                                              step.recently_occupied, step.recently_free,
+                                              geo.extent, poses[0]))
+        viz.save_run_gif(tmp / "run.gif", frames, recording=path.name,
+                         frame_id=loaded.fixed_frame, n_steps=len(pairs), first_stamp=stamps[0],
+                         fps=10)
         map_values = np.where(canvas_state == 1, 100, np.where(canvas_state == 0, 0, -1))
         write_map(tmp / "map.yaml", map_values, canvas)
         ro = np.asarray(ro_counts)
@@ -538,7 +543,8 @@ def run(args: argparse.Namespace) -> int:
             tmp / "summary.png", canvas_state=canvas_state, flag_counts=flag_counts,
             extent=canvas.extent, stamps=np.asarray(stamps), occupied_flags=ro,
             free_flags=np.asarray(rf_counts), objects_xy=np.asarray(objects_xy).reshape(-1, 2),
-            trajectory_xy=first_xy, frame_id=loaded.fixed_frame,
+            objects_stamp=np.asarray(objects_stamp),
+            trajectory=loaded.poses[0][pairs[:, 0]], frame_id=loaded.fixed_frame,
             title=f"evgrid run {path.name}: {len(pairs)} steps, "
             f"{', '.join(s.topic for s in loaded.specs)}",
         )

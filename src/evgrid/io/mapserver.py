@@ -16,14 +16,13 @@ values 1..99 are written as occupied when above ``occupied_thresh * 100``, free 
 from __future__ import annotations
 
 import math
-import os
-import uuid
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from evgrid.errors import InputFormatError, ParameterError
+from evgrid.io.files import atomic_write
 
 __all__ = ["read_map", "write_map"]
 
@@ -204,8 +203,8 @@ def write_map(
         f"free_thresh: {_fmt(free_thresh)}\n"
         f"mode: trinary\n"
     )
-    _atomic_write(yaml_path.parent / image_name, pgm + pixels.tobytes())
-    _atomic_write(yaml_path, yaml_text.encode())
+    atomic_write(yaml_path.parent / image_name, pgm + pixels.tobytes())
+    atomic_write(yaml_path, yaml_text.encode())
     return yaml_path
 
 
@@ -214,14 +213,3 @@ def _fmt(value: float) -> str:
     if not math.isfinite(value):
         raise ParameterError(f"map metadata must be finite, got {value}")
     return repr(value)
-
-
-def _atomic_write(path: Path, payload: bytes) -> None:
-    tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
-    try:
-        with open(tmp, "xb") as handle:
-            handle.write(payload)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

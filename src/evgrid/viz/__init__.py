@@ -1,0 +1,88 @@
+"""Pictures: colour mapping (:mod:`evgrid.viz.palette`) and figures (:mod:`evgrid.viz.figures`).
+
+:mod:`~evgrid.viz.palette` is pure NumPy: grids, labels and ground truth as RGB arrays, in the
+paper's colours, and the legend of each palette. :mod:`~evgrid.viz.figures` is evgrid's only
+matplotlib importer (lazily, with the Agg backend): panels, GIFs, conflict-pair plots and the
+pictures of ``evgrid run``, each reporting what it drew (:class:`~evgrid.viz.figures.FigureRecord`)
+so that a test can compare a figure's colours with its legend.
+"""
+
+from evgrid.viz.figures import (
+    RUN_FRAME_SIZE,
+    SUMMARY_SIZE,
+    FigureRecord,
+    FrameRenderer,
+    RunRenderer,
+    RunStep,
+    View,
+    plot_conflict_pairs,
+    record_of,
+    run_frame,
+    save_gif,
+    save_image,
+    save_panels,
+    save_png,
+    save_run_gif,
+    save_run_summary,
+    view_of,
+)
+from evgrid.viz.palette import (
+    CLASS_COLORS,
+    CLASS_RECENT,
+    FREE,
+    MOVING,
+    OBSTACLE,
+    OCCUPIED,
+    RECENTLY_FREE,
+    RECENTLY_OCCUPIED,
+    ROBOT,
+    TRACK,
+    UNKNOWN,
+    Palette,
+    class_palette,
+    colours_in,
+    labels_rgb,
+    legend_gaps,
+    occupancy_rgb,
+    state_rgb,
+    truth_rgb,
+)
+
+__all__ = [
+    "CLASS_COLORS",
+    "CLASS_RECENT",
+    "FREE",
+    "MOVING",
+    "OBSTACLE",
+    "OCCUPIED",
+    "RECENTLY_FREE",
+    "RECENTLY_OCCUPIED",
+    "ROBOT",
+    "RUN_FRAME_SIZE",
+    "SUMMARY_SIZE",
+    "TRACK",
+    "UNKNOWN",
+    "FigureRecord",
+    "FrameRenderer",
+    "Palette",
+    "RunRenderer",
+    "RunStep",
+    "View",
+    "class_palette",
+    "colours_in",
+    "labels_rgb",
+    "legend_gaps",
+    "occupancy_rgb",
+    "plot_conflict_pairs",
+    "record_of",
+    "run_frame",
+    "save_gif",
+    "save_image",
+    "save_panels",
+    "save_png",
+    "save_run_gif",
+    "save_run_summary",
+    "state_rgb",
+    "truth_rgb",
+    "view_of",
+]
