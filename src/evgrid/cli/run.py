@@ -62,7 +62,8 @@ def register(subparsers) -> None:
         "messages' frame_id; =x,y,yaw is its pose in the robot frame (m, m, rad). Repeat for "
         "more sensors; the first one is the clock. CARMEN logs: FLASER (default)",
     )
-    p.add_argument("--out", default="evgrid-run", metavar="DIR", help="output folder")
+    p.add_argument("--out", default="evgrid-run", metavar="DIR",
+                   help="output folder (default: evgrid-run)")
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
@@ -397,6 +398,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
         gif_every = max(1, int(math.ceil(len(pairs) / max(1, gif_frames))))
         frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
         objects_xy: list[tuple[float, float]] = []
+        objects_stamp: list[float] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
         bag_path = tmp / _FORMAT_NAMES[fmt]
         bag_format = {"bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"}[fmt]
@@ -416,6 +418,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
                     n_objects[obj.kind] += 1
                     if obj.kind == "recently_occupied":
                         objects_xy.append((obj.x, obj.y))
+                        objects_stamp.append(stamp)
                 paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
                 paste(flag_counts, canvas, step.recently_occupied, geo, add=True)
                 stamps.append(stamp)
@@ -423,10 +426,12 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
                 rf_counts.append(int(step.recently_free.sum()))
                 occupied_counts.append(int((step.state == 1).sum()))
                 if step.step % gif_every == 0:
-                    scale = max(1, int(round(320 / max(geo.shape))))
-                    frames.append(viz.run_frame(step.state, step.recently_occupied,
-                                                step.recently_free, scale=scale))
-        viz.save_gif(tmp / "run.gif", frames, fps=10)
+                    frames.append(viz.RunStep(step.step, stamp, step.state,
+                                              step.recently_occupied, step.recently_free,
+                                              geo.extent, item.clock_pose))
+        viz.save_run_gif(tmp / "run.gif", frames, recording=run.path.name,
+                         frame_id=loaded.fixed_frame, n_steps=len(pairs), first_stamp=stamps[0],
+                         fps=10)
         map_values = np.where(canvas_state == 1, 100, np.where(canvas_state == 0, 0, -1))
         write_map(tmp / "map.yaml", map_values, canvas)
         ro = np.asarray(ro_counts)
@@ -435,7 +440,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
             tmp / "summary.png", canvas_state=canvas_state, flag_counts=flag_counts,
             extent=canvas.extent, stamps=np.asarray(stamps), occupied_flags=ro,
             free_flags=np.asarray(rf_counts), objects_xy=np.asarray(objects_xy).reshape(-1, 2),
-            trajectory_xy=loaded.poses[0][pairs[:, 0], :2], frame_id=loaded.fixed_frame,
+            objects_stamp=np.asarray(objects_stamp),
+            trajectory=loaded.poses[0][pairs[:, 0]], frame_id=loaded.fixed_frame,
             title=f"evgrid run {run.path.name}: {len(pairs)} steps, "
             f"{', '.join(s.topic for s in loaded.specs)}",
         )
