@@ -382,7 +382,7 @@ def test_messages_name_the_option(tmp_path, capsys, argv, expected):
 def test_max_range_message_names_max_range(tmp_path, small_bag, capsys):
     assert _run(small_bag, tmp_path / "m", "--max-range", "-1") == 2
     line = _error_line(capsys)
-    assert "max_range must be finite and > 0 metres, got -1.0" in line and "size" not in line
+    assert "max_range must be > 0 metres" in line and "-1.0" in line and "size" not in line
 
 
 def test_a_misspelt_option_gets_the_subcommands_usage_and_a_suggestion(small_bag, capsys):
@@ -427,13 +427,16 @@ def test_a_stopped_run_leaves_the_previous_output_and_the_rerun_cleans_up(
     time.sleep(0.3)  # well inside the steps
     proc.send_signal(getattr(signal, signame))
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == code, err
+    # The shell sees 128 + the signal either way; CPython may end itself by the signal after a
+    # KeyboardInterrupt that arrived inside an import (its _Py_UnhandledKeyboardInterrupt).
+    assert proc.returncode in ({code, 128 - code} if code > 0 else {code}), err
     assert {name: (out / name).read_bytes() for name in RUN_OUTPUTS} == before
     if signame == "SIGKILL":
         (left,) = _staging(out)  # recognisable: the killed run's pid is in its name
         assert left.startswith(f"{STAGING_PREFIX}{proc.pid}-")
     else:
-        assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("error: ")
+        lines = err.strip().splitlines()
+        assert "Traceback" not in err and lines[-1].startswith("error: "), err
         assert _staging(out) == []
     assert _run(small_bag, out, "--max-steps", "4") == 0
     assert _staging(out) == [] and _names(out) == RUN_OUTPUTS

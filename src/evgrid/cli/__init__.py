@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from evgrid.errors import EvgridError
 
 # Subcommand modules, in the order ``evgrid --help`` lists them.
-_COMMANDS = ("demo", "run", "thresholds", "replay")
+_COMMANDS = ("demo", "run", "batch", "thresholds", "replay")
 
 #: OS errors a user can cause or fix (anything else from the OS is reported as a bug).
 _ANTICIPATED_ERRNO = {
@@ -90,13 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"evgrid {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:
-        try:
-            module = importlib.import_module(f"evgrid.cli.{name}")
-        except ModuleNotFoundError as err:
-            if err.name == f"evgrid.cli.{name}":
-                continue  # subcommand not part of this build
-            raise
-        module.register(subparsers)
+        importlib.import_module(f"evgrid.cli.{name}").register(subparsers)
     return parser
 
 

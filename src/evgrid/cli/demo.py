@@ -1,6 +1,6 @@
 """``evgrid demo``: the paper's experiment (or another scenario) simulated, scored and drawn.
 
-Writes, under ``--out`` (default ``evgrid-out/demo``):
+Writes, under ``--out`` (default ``evgrid-out/demo-SCENARIO``, e.g. ``evgrid-out/demo-paper``):
 
 * ``frames/frame_NNN.png``: laser grid, camera grid, the paper's result and the ground truth;
 * ``run.gif``: the frames as an animation;
@@ -33,7 +33,7 @@ import numpy as np
 
 from evgrid.cli._progress import progress
 
-DEFAULT_OUT = Path("evgrid-out") / "demo"
+DEFAULT_OUT_PARENT = Path("evgrid-out")
 DEFAULT_SCENARIO = "paper"
 #: What ``evgrid demo`` writes into ``--out`` (and nothing else, besides the manifest).
 OUTPUTS = ("frames", "run.gif", "conflict_pairs.png", "metrics.json")
@@ -60,7 +60,11 @@ def register(subparsers) -> None:
         help=f"scene to simulate (default: {DEFAULT_SCENARIO})",
     )
     p.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (default: {DEFAULT_OUT_PARENT}/demo-SCENARIO, e.g. "
+        f"{default_out(DEFAULT_SCENARIO)})",
     )
     p.add_argument(
         "--force", action="store_true",
@@ -84,6 +88,11 @@ def register(subparsers) -> None:
         "or as the current scan only",
     )
     p.set_defaults(func=run)
+
+
+def default_out(scenario: str) -> Path:
+    """The default output folder of a scenario: ``evgrid-out/demo-<scenario>``."""
+    return DEFAULT_OUT_PARENT / f"demo-{scenario}"
 
 
 def _format(value: float | None) -> str:
@@ -157,7 +166,7 @@ def run_demo(
         view = viz.view_of(sc)
         classes = sc.frame is not None
         palette = viz.class_palette(sc.frame) if classes else viz.Palette()
-        legend = palette.legend()
+        legend = palette.legend(truth=True, sensor_grids=classes)
         if classes:
             titles = [
                 [
@@ -189,7 +198,7 @@ def run_demo(
             if classes:
                 coarse = record.detections["conflict_pair_coarse"]
                 panels = [
-                    viz.occupancy_rgb(g) if lab is None else viz.labels_rgb(lab, palette)
+                    viz.occupancy_rgb(g, palette) if lab is None else viz.labels_rgb(lab, palette)
                     for g, lab in zip(record.sim.grids, record.sim.labels)
                 ]
                 panels += [
@@ -211,16 +220,17 @@ def run_demo(
             )
             pixels = renderer.render(panels, title=title)
             viz.save_image(tmp / "frames" / f"frame_{k:03d}.png", pixels)
-            gif_frames.append(pixels[::2, ::2])
+            gif_frames.append(pixels)
 
         def bar(iterable, total):
             return progress(iterable, total=total, desc=f"demo {sc.name}", stream=stream)
 
         try:
             ev = evaluate(sc, steps=steps, seed=seed, mode=mode, on_step=on_step, progress=bar)
+            legend_colours = renderer.legend_colours()
         finally:
             renderer.close()
-        viz.save_gif(tmp / "run.gif", gif_frames, fps=1.0 / sc.dt)
+        viz.save_gif(tmp / "run.gif", gif_frames, fps=1.0 / sc.dt, colours=legend_colours)
         viz.plot_conflict_pairs(
             tmp / "conflict_pairs.png",
             ev.cell_traces,
@@ -237,6 +247,8 @@ def run_demo(
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out is None:
+        args.out = default_out(args.scenario)
     metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode,
                        force=args.force)
     print(
