@@ -9,8 +9,8 @@ import sys
 from typing import Literal
 
 import pytest
-from conftest import REPO
 
+from conftest import REPO
 from evgrid._params import check_choices, front_end_options, option
 from evgrid.cli import build_parser
 from evgrid.cli._options import add_options, option_values
@@ -25,7 +25,7 @@ def _run_parser():
 
 
 def test_every_field_is_a_cli_option_and_a_node_parameter_with_the_same_default():
-    parser, args = _run_parser()
+    _, args = _run_parser()
     table = parameter_table()
     options = run_options()
     exposed = {f.name for cls in FRONT_END_RECORDS for f in dataclasses.fields(cls)

@@ -645,3 +645,37 @@ def test_example_files_match_the_node():
     assert topics == {"/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free",
                       "/evgrid/objects"}
     assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == params["fixed_frame"]
+
+
+def test_node_measures_the_odometry_lag(ros):
+    """The laser turns back and forth; the odometry stamps each pose 0.15 s late (as on the
+    shared moving recording). The node reports the lag evgrid run measures."""
+    from nav_msgs.msg import Odometry
+    from rosbag_factory import corridor_ranges
+
+    from evgrid.ros.convert import seconds_to_time
+
+    node = _node(ros, sensors=["/t_scan"], odom_topic="/t_odom", use_tf=False)
+    node._enqueue = lambda members: None  # poses and processing are not what this test checks
+    try:
+        angles = -0.5 + 0.01 * np.arange(100)
+        for k in range(500):
+            t = k * 0.02
+            odom = Odometry()
+            odom.header.stamp = seconds_to_time(t + 0.15)
+            odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+            yaw = 0.6 * math.sin(1.3 * t)
+            odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = (math.sin(yaw / 2),
+                                                                          math.cos(yaw / 2))
+            node._on_odom(odom)
+        for k in range(110):
+            t = k / 12.0
+            ranges = corridor_ranges((0.0, 0.2, 0.6 * math.sin(1.3 * t)), angles, half_width=1.0,
+                                     max_range=4.0)
+            node._on_sensor(0, _scan_msg(t, ranges=np.minimum(ranges, 3.9)))
+        found = node.estimate_lag()
+        assert found is not None and found["lag"] == pytest.approx(0.15, abs=0.03)
+        assert node.stats.as_dict()["odometry_lag"] == found
+    finally:
+        node.close()
+        node.destroy_node()

@@ -593,9 +593,10 @@ def pipeline_params(
         Overrides ``values["size"]`` when that is None (the window the front end measured).
     """
     detector = _values_for(DetectorParams, values)
-    for option in front_end_options(DetectorParams):
-        if option.per_sensor:
-            detector[option.name] = option.for_sensors(detector.get(option.name), len(sensors))
+    for per_sensor in front_end_options(DetectorParams):
+        if per_sensor.per_sensor:
+            detector[per_sensor.name] = per_sensor.for_sensors(detector.get(per_sensor.name),
+                                                               len(sensors))
     if values.get("derived_thresholds"):
         detector["thresholds"] = derive_thresholds(
             detector.get("alpha_pred", DetectorParams.alpha_pred)

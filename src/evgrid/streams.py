@@ -43,7 +43,7 @@ import numpy as np
 
 from evgrid._params import option
 from evgrid.errors import InputFormatError, ParameterError, PoseUnavailableError
-from evgrid.transforms import TfBuffer, compose, interpolate_poses, wrap_angle
+from evgrid.transforms import TfBuffer, compose, interpolate_poses
 
 __all__ = [
     "CLOUD_SCAN",

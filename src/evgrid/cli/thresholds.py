@@ -6,7 +6,7 @@ import argparse
 import json
 
 from evgrid.errors import ParameterError
-from evgrid.thresholds import derive_thresholds, paper_thresholds
+from evgrid.thresholds import PAPER_ALPHA_PRED, derive_thresholds, paper_thresholds
 
 
 def register(subparsers) -> None:
@@ -18,8 +18,9 @@ def register(subparsers) -> None:
             "binary frame) or the values derived from the paper's conditions (--derived)."
         ),
     )
-    parser.add_argument("--alpha-pred", type=float, default=0.2,
-                        help="prediction discount rate, in (0, 0.5) (default 0.2, the paper's)")
+    parser.add_argument("--alpha-pred", type=float, default=PAPER_ALPHA_PRED,
+                        help="prediction discount rate, in (0, 0.5) (default "
+                        f"{PAPER_ALPHA_PRED:g}, the paper's)")
     parser.add_argument("--elements", type=int, default=2, metavar="N",
                         help="number of frame elements (default 2: free, occupied); N > 2 needs --derived")
     parser.add_argument("--derived", action="store_true",

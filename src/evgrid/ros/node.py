@@ -101,6 +101,7 @@ class NodeStats:
     no_pose_scans: dict[str, int] = field(default_factory=dict)  # per sensor: scans without pose
     unpaired: int = 0
     resets: int = 0
+    odometry_lag: dict | None = None  # evgrid.streams.estimate_pose_lag over recent scans
     latencies: list[float] = field(default_factory=list)  # set complete -> published, seconds
 
     def as_dict(self) -> dict:
@@ -169,6 +170,7 @@ class EvgridNode(Node):
         self._tf_buffer = None
         self._tf_dirty = False
         self._warned: dict[str, float] = {}
+        self._lag_scans: deque = deque(maxlen=300)  # the clock laser's recent scans
         self._newest: dict[int, float] = {}
 
         latched = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -215,6 +217,8 @@ class EvgridNode(Node):
             )
         self.create_timer(0.02, self._on_timer)
         self.create_timer(1.0, self._publish_status)
+        if self.odom_topic and self.sensor_kinds[0] == "LaserScan":
+            self.create_timer(10.0, self.estimate_lag)
         self._worker = threading.Thread(target=self._work, name="evgrid-worker", daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -346,6 +350,8 @@ class EvgridNode(Node):
         self._newest[index] = item.stamp
         if index == 0:
             self._clock_pending.append(item)
+            if self.odom_topic and self.sensor_kinds[0] == "LaserScan":
+                self._lag_scans.append(record)
         else:
             self._others[index - 1].append(item)
         self._assemble()
@@ -359,6 +365,9 @@ class EvgridNode(Node):
             keep = [i for i in buffer if i.stamp <= stamp]
             buffer.clear()
             buffer.extend(keep)
+        keep_scans = [r for r in self._lag_scans if r.stamp <= stamp]
+        self._lag_scans.clear()
+        self._lag_scans.extend(keep_scans)
         keep_odom = [o for o in self._odom if o[0] <= stamp + 1.0]
         self._odom.clear()
         self._odom.extend(keep_odom)
@@ -542,6 +551,22 @@ class EvgridNode(Node):
                 f"sensor {topic}: skipping scans without a pose (counted in evgrid/status "
                 f"no_pose_scans): {' '.join(str(err).split())}"
             )
+
+    def estimate_lag(self) -> dict | None:
+        """Measure how far the odometry lags the clock laser over the recent scans
+        (:func:`evgrid.streams.estimate_pose_lag`, as ``evgrid run`` reports it); the result is
+        in ``evgrid/status`` as ``odometry_lag`` (None while the robot has hardly turned)."""
+        from evgrid.streams import Odometry, estimate_pose_lag
+
+        if len(self._lag_scans) < 20 or len(self._odom) < 20:
+            return None
+        odom = np.asarray(sorted(self._odom), dtype=np.float64)
+        found = estimate_pose_lag(sorted(self._lag_scans, key=lambda r: r.stamp),
+                                  Odometry(self.odom_topic, odom[:, 0], odom[:, 1:]))
+        if found is not None:
+            with self._lock:
+                self.stats.odometry_lag = found
+        return found
 
     # -- processing (worker thread) --------------------------------------------------------
     def _work(self) -> None:

@@ -74,6 +74,7 @@ def parameter_table() -> dict[str, tuple[object, str, FrontEndOption | None]]:
     for option in run_options():
         description = option.help
         if option.default is None:
-            description += " (0 or empty: not set)"
+            description += " (empty: not set)" if isinstance(to_ros(option), str) else (
+                " (0: not set)")
         table[option.parameter] = (to_ros(option), description, option)
     return table
