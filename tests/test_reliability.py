@@ -441,3 +441,263 @@ def test_a_stopped_run_leaves_the_previous_output_and_the_rerun_cleans_up(
     assert _run(small_bag, out, "--max-steps", "4") == 0
     assert _staging(out) == [] and _names(out) == RUN_OUTPUTS
     assert json.loads((out / "run.json").read_text())["steps"] == 4
+
+
+# ---- defect 6: the public algebra checks its input ---------------------------------------------
+
+import evgrid  # noqa: E402
+from evgrid.errors import EvgridError, GeometryError, InputFormatError, MassError  # noqa: E402
+
+_PAIRWISE = ("combine_conjunctive", "combine_dempster", "difbetp", "conflict_pair")
+_GOOD = [0.0, 0.95, 0.0, 0.05]
+
+
+@pytest.mark.parametrize("name", _PAIRWISE)
+@pytest.mark.parametrize("bad, error, words", [
+    ([0, 0.5, 0.51, 0], MassError, "sum to 1"),      # main: Dempster's masses summed to 1.02
+    ([np.nan, 0.5, 0.5, 0], MassError, "finite"),    # main: NaN out
+    ([np.inf, 0, 0, 0], MassError, "finite"),
+    ([0, 1.2, -0.2, 0], MassError, ">= 0"),          # main: a negative conflict
+    ("ab", MassError, "array of numbers"),            # main: NumPy's "could not convert"
+    ([["x", 1, 0, 0]], MassError, "array of numbers"),
+    ([0, 1, 0], MassError, "2**n"),
+    ([0, 1, 0, 0, 0, 0, 0, 0], MassError, "same last axis"),
+    (np.tile([0, 1.0, 0, 0], (3, 1)), GeometryError, "broadcast"),
+])
+def test_pairwise_algebra_refuses_bad_masses(name, bad, error, words):
+    function = getattr(evgrid, name)
+    other = np.tile(_GOOD, (2, 1)) if error is GeometryError else _GOOD
+    for args in ((bad, other), (other, bad)):
+        with pytest.raises(error, match=words.replace("*", r"\*")):
+            function(*args)
+
+
+@pytest.mark.parametrize("bad, words", [([0, 0.5, 0.51, 0], "sum to 1"), ([np.nan, 1, 0, 0],
+                                        "finite"), ([0, 1.2, -0.2, 0], ">= 0"), ("x", "numbers")])
+def test_unary_algebra_refuses_bad_masses(bad, words):
+    with pytest.raises(MassError, match=words):
+        evgrid.pignistic(bad)
+    with pytest.raises(MassError, match=words):
+        evgrid.discount(bad, 0.1)
+
+
+def test_check_false_skips_only_the_validation(rng):
+    from conftest import random_masses
+
+    a, b = random_masses(rng, (64,), 3, empty=True), random_masses(rng, (64,), 3)
+    for name in _PAIRWISE:
+        checked, unchecked = getattr(evgrid, name)(a, b), getattr(evgrid, name)(a, b, check=False)
+        for x, y in zip(np.atleast_1d(checked) if name != "combine_dempster" else checked,
+                        np.atleast_1d(unchecked) if name != "combine_dempster" else unchecked):
+            np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(evgrid.pignistic(a), evgrid.pignistic(a, check=False))
+    np.testing.assert_array_equal(evgrid.discount(a, 0.3), evgrid.discount(a, 0.3, check=False))
+    # a check-free call on bad masses computes garbage without complaint: that is its contract
+    m, _ = evgrid.combine_dempster([0, 0.5, 0.51, 0], [0, 1, 0, 0], check=False)
+    assert m.sum() != pytest.approx(1.0)
+    with pytest.raises(MassError):
+        evgrid.combine_conjunctive([0, 1, 0, 0], [0, 1, 0, 0, 0, 0, 0, 0], check=False)
+
+
+def test_the_detectors_inner_calls_skip_the_check(monkeypatch):
+    """Algorithm 1 validates its inputs once; the algebra inside it runs with check=False."""
+    from evgrid import algorithm, belief
+
+    calls = []
+    real = belief.validate_masses
+    monkeypatch.setattr(belief, "validate_masses", lambda *a, **k: calls.append(1) or real(*a, **k))
+    det = evgrid.DynamicGridDetector(evgrid.DetectorParams(alpha_sensors=(0.05, 0.05),
+                                                           decision="graded"))
+    masses = np.zeros((8, 8, 4))
+    masses[..., 3] = 1.0
+    det.step([masses, masses])
+    det.step([masses, masses])
+    assert calls == []
+    res = algorithm.algorithm1([masses, masses], masses, alpha_pred=0.2,
+                               thresholds=evgrid.paper_thresholds(0.2))
+    assert calls == [] and res["state"].shape == (8, 8)
+
+
+def test_nan_and_inf_masses_into_the_detector_are_mass_errors():
+    det = evgrid.DynamicGridDetector(evgrid.DetectorParams(alpha_sensors=(0.05,)))
+    for value in (np.nan, np.inf):
+        masses = np.zeros((4, 4, 4))
+        masses[..., 3] = 1.0
+        masses[1, 1, 1] = value
+        with pytest.raises(MassError, match="finite"):
+            det.step([masses])
+
+
+# ---- bad recordings: truncated, flipped bytes, empty, wrong topics and types --------------------
+
+
+def _snan_bag(path):
+    from rosbag_factory import LASER_SCAN, scan_msg, typestore_for
+
+    ranges = np.full(50, 1.0, np.float32)
+    ranges.view(np.uint32)[5] = 0x7FA00000  # a signalling NaN, as a flipped bit can make
+    ts = typestore_for(path)
+    return write_recording(path, [("/scan", LASER_SCAN, 5.0 + 0.1 * k, scan_msg(
+        ts, 5.0 + 0.1 * k, "laser", ranges, angle_min=-0.25, angle_increment=0.01))
+        for k in range(3)])
+
+
+def test_a_flipped_byte_nan_leaks_no_runtime_warning(tmp_path):
+    import warnings
+
+    from evgrid.io import Recording
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # main: "RuntimeWarning: invalid value encountered in cast"
+        with Recording(_snan_bag(tmp_path / "snan.bag")) as rec:
+            (scan, *_) = rec.read("/scan")
+    assert np.isnan(scan.ranges[5]) and np.isfinite(np.delete(scan.ranges, 5)).all()
+
+
+@pytest.mark.parametrize("content", [b"", b"#ROSBAG V2.0\n", b"\x00" * 64])
+def test_empty_and_headless_bags_are_input_errors(tmp_path, capsys, content):
+    bag = tmp_path / "empty.bag"
+    bag.write_bytes(content)
+    assert main(["run", str(bag), "--sensor", "/scan", "--out", str(tmp_path / "o")]) == 2
+    _error_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bag_without_messages_is_an_input_error(tmp_path, capsys):
+    bag = write_recording(tmp_path / "none.bag", [])
+    assert main(["run", str(bag), "--sensor", "/scan", "--out", str(tmp_path / "o")]) == 2
+    assert "/scan" in _error_line(capsys)
+
+
+def test_truncated_bags_are_input_errors(tmp_path, small_bag, capsys):
+    data = small_bag.read_bytes()
+    for keep in (0.1, 0.5, 0.9):
+        cut = tmp_path / f"cut{keep}.bag"
+        cut.write_bytes(data[: int(len(data) * keep)])
+        assert main(["run", str(cut), "--sensor", "/scan", "--odom", "/odom", "--out",
+                     str(tmp_path / "o")]) == 2
+        _error_line(capsys)
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--sensor", "/odom"], "nav_msgs/msg/Odometry"),
+    (["--sensor", "/tf"], "tf2_msgs/msg/TFMessage"),
+    (["--sensor", "/nowhere"], "'/nowhere' is not in small.bag"),
+    (["--sensor", "/scan", "--odom", "/scan"], "not nav_msgs/Odometry"),
+])
+def test_wrong_topics_and_types_are_one_line(tmp_path, small_bag, capsys, extra, words):
+    assert main(["run", str(small_bag), *extra, "--out", str(tmp_path / "o")]) == 2
+    assert words in _error_line(capsys)
+
+
+def test_inf_ranges_are_no_returns_and_nan_ranges_no_measurement(tmp_path, capsys):
+    from rosbag_factory import LASER_SCAN, scan_msg, typestore_for
+
+    for value, ok in ((np.inf, True), (np.nan, False)):
+        path = tmp_path / f"r{value}.bag"
+        ts = typestore_for(path)
+        write_recording(path, [("/scan", LASER_SCAN, 5.0 + 0.1 * k, scan_msg(
+            ts, 5.0 + 0.1 * k, "laser", np.full(50, value), angle_min=-0.25,
+            angle_increment=0.01)) for k in range(3)])
+        rc = main(["run", str(path), "--sensor", "/scan", "--out", str(tmp_path / f"o{value}")])
+        assert rc == (0 if ok else 2)
+        if not ok:
+            assert "NaN" in _error_line(capsys)
+
+
+# ---- a fuzz of the readers on mutated bytes of the shared recordings ----------------------------
+
+from conftest import SHARED_DATA  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FUZZ = settings(max_examples=12, deadline=None, derandomize=True,
+                 suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                        HealthCheck.too_slow])
+
+
+def _mutations(size):
+    return st.lists(st.tuples(st.integers(0, size - 1), st.integers(0, 7)), min_size=1,
+                    max_size=6)
+
+
+def _mutated(data: bytes, flips) -> bytes:
+    out = bytearray(data)
+    for position, bit in flips:
+        out[position] ^= 1 << bit
+    return bytes(out)
+
+
+def _read_all(path):
+    from evgrid.io import Recording
+
+    with Recording(path) as rec:
+        for topic, info in rec.topics.items():
+            if info.msgtype in evgrid.io.bag.SUPPORTED_TYPES:
+                rec.read(topic)
+        rec.transforms()
+
+
+def _outcome(read, path):
+    """A result or an EvgridError; anything else (or a warning) fails the fuzz."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            read(path)
+        except EvgridError:
+            pass
+
+
+_BAG = SHARED_DATA / "leg_tracker_benchmarks" / "general_tracking_moving_1_first36s.bag"
+_LOG = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not _BAG.exists(), reason="../shared/data is absent")
+@_FUZZ
+@given(flips=_mutations(_BAG.stat().st_size if _BAG.exists() else 1))
+def test_fuzz_ros1_reader_on_mutated_bytes(tmp_path_factory, flips):
+    path = tmp_path_factory.mktemp("fuzz") / "mutated.bag"
+    path.write_bytes(_mutated(_BAG.read_bytes(), flips))
+    _outcome(_read_all, path)
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not _LOG.exists(), reason="../shared/data is absent")
+@_FUZZ
+@given(flips=_mutations(_LOG.stat().st_size if _LOG.exists() else 1))
+def test_fuzz_carmen_reader_on_mutated_bytes(tmp_path_factory, flips):
+    from evgrid.io import read_carmen
+
+    path = tmp_path_factory.mktemp("fuzz") / "mutated.log.gz"
+    path.write_bytes(_mutated(_LOG.read_bytes(), flips))
+    _outcome(lambda p: read_carmen(p, limit=400), path)  # main: zlib.error escaped
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not _LOG.exists(), reason="../shared/data is absent")
+def test_a_damaged_gzip_stream_is_an_input_error(tmp_path):
+    from evgrid.io import read_carmen
+
+    path = tmp_path / "damaged.log.gz"
+    path.write_bytes(_mutated(_LOG.read_bytes(), [(1430, 4)]))  # main: zlib.error escaped
+    with pytest.raises(InputFormatError, match="invalid distance too far back"):
+        read_carmen(path, limit=400)
+
+
+@pytest.fixture(scope="module")
+def mcap_output(tmp_path_factory, small_bag):
+    out = tmp_path_factory.mktemp("mcap") / "o"
+    assert _run(small_bag, out, "--format", "mcap") == 0
+    return (out / "evgrid.mcap").read_bytes()
+
+
+@_FUZZ
+@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 7)), min_size=1,
+                      max_size=6))
+def test_fuzz_mcap_reader_on_mutated_bytes(tmp_path_factory, mcap_output, flips):
+    path = tmp_path_factory.mktemp("fuzz") / "mutated.mcap"
+    path.write_bytes(_mutated(mcap_output, [(p % len(mcap_output), b) for p, b in flips]))
+    _outcome(_read_all, path)

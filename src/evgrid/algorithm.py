@@ -146,10 +146,13 @@ def _temporal_step(
     perception: np.ndarray, prior: np.ndarray, alpha_pred: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Step 2: prediction (eq. 8), temporal fusion (eq. 9) and the temporal pair (eq. 10)."""
-    prediction = discount(prior, alpha_pred)
-    conj_temp = combine_conjunctive(perception, prediction)
+    # check=False: the masses are valid by construction (the detector checked its inputs)
+    prediction = discount(prior, alpha_pred, check=False)
+    conj_temp = combine_conjunctive(perception, prediction, check=False)
     apost = normalise(conj_temp)
-    temporal_pair = np.stack((conj_temp[..., 0], difbetp(perception, prediction)), axis=-1)
+    temporal_pair = np.stack(
+        (conj_temp[..., 0], difbetp(perception, prediction, check=False)), axis=-1
+    )
     return prediction, apost, temporal_pair
 
 
@@ -200,14 +203,14 @@ def _perception(
     """
     conj = sensor_masses[0]
     for m in sensor_masses[1:]:
-        conj = combine_conjunctive(conj, m)
+        conj = combine_conjunctive(conj, m, check=False)
     perception = normalise(conj)
     dif = np.zeros(sensor_masses[0].shape[:-1])
     if coverage == "observed":
         observes = [m[..., -1] < 1.0 - tolerance for m in sensor_masses]
     for i in range(len(sensor_masses)):
         for j in range(i + 1, len(sensor_masses)):
-            pair = difbetp(sensor_masses[i], sensor_masses[j])
+            pair = difbetp(sensor_masses[i], sensor_masses[j], check=False)
             if coverage == "observed":
                 pair = np.where(observes[i] & observes[j], pair, 0.0)
             dif = np.maximum(dif, pair)

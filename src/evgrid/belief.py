@@ -8,6 +8,13 @@ index ``2**n - 1`` is Omega. For the binary frame: 0 = empty, 1 = {free}, 2 = {o
 General frames combine through commonality functions (the fast Moebius transform, O(n 2**n) per
 cell); the binary frame has closed forms.
 
+Every public function checks its input by default (``check=True``): numbers, a last axis of
+``2**n``, finite non-negative masses summing to 1 (:func:`validate_masses`), leading axes that
+broadcast; a bad input raises :class:`~evgrid.errors.MassError` or
+:class:`~evgrid.errors.GeometryError` in one line. Inner loops whose masses are valid by
+construction (Algorithm 1 after the detector's own input check) pass ``check=False`` to skip the
+validation; ``python benchmarks/run.py`` measures what it costs.
+
 References
 ----------
 .. [1] A. Hadj Henni, A. Soriano, R. Lopez, N. Ramdani, "Improved dynamic object detection within
@@ -24,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from evgrid.errors import MassError, ParameterError
+from evgrid.errors import GeometryError, MassError, ParameterError
 
 __all__ = [
     "BINARY",
@@ -164,7 +171,7 @@ def validate_masses(m, *, frame: Frame | None = None, atol: float = 1e-6) -> np.
     MassError
         Wrong last axis, non-finite or negative masses, or masses that do not sum to 1.
     """
-    arr = np.asarray(m, dtype=np.float64)
+    arr = _as_float(m, "masses")
     if arr.ndim == 0:
         raise MassError("masses must be an array with a last axis of length 2**n, got a scalar")
     n = frame_size(arr.shape[-1])
@@ -251,19 +258,52 @@ def _conjunctive_binary(m1: np.ndarray, m2: np.ndarray) -> np.ndarray:
     return out
 
 
-def _as_pair(m1, m2) -> tuple[np.ndarray, np.ndarray, int]:
-    a = np.asarray(m1, dtype=np.float64)
-    b = np.asarray(m2, dtype=np.float64)
+def _as_float(m, name: str) -> np.ndarray:
+    """``m`` as a float64 array, or a one-line MassError for what is not numbers."""
+    try:
+        return np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise MassError(
+            f"{name} must be an array of numbers, got {type(m).__name__} ({err})"
+        ) from None
+
+
+def _as_masses(m, check: bool) -> tuple[np.ndarray, int]:
+    if check:
+        arr = validate_masses(m)
+    else:
+        arr = np.asarray(m, dtype=np.float64)
+    return arr, frame_size(arr.shape[-1] if arr.ndim else 0)
+
+
+def _as_pair(m1, m2, check: bool = True) -> tuple[np.ndarray, np.ndarray, int]:
+    if check:
+        a, b = _as_float(m1, "m1"), _as_float(m2, "m2")
+    else:
+        a, b = np.asarray(m1, dtype=np.float64), np.asarray(m2, dtype=np.float64)
     if a.ndim == 0 or b.ndim == 0 or a.shape[-1] != b.shape[-1]:
         raise MassError(
             "both mass arrays need the same last axis 2**n; got shapes "
             f"{np.shape(m1)} and {np.shape(m2)}"
         )
     n = frame_size(a.shape[-1])
+    if check:
+        try:
+            np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+        except ValueError:
+            raise GeometryError(
+                f"mass arrays of shapes {a.shape} and {b.shape} cover different cells: their "
+                "leading axes must be equal or broadcast"
+            ) from None
+        for arr, name in ((a, "m1"), (b, "m2")):
+            try:
+                validate_masses(arr)
+            except MassError as err:
+                raise MassError(f"{name}: {err}") from None
     return a, b, n
 
 
-def combine_conjunctive(m1, m2) -> np.ndarray:
+def combine_conjunctive(m1, m2, *, check: bool = True) -> np.ndarray:
     """Unnormalised conjunctive combination ``m_{1 cap 2}``; the conflict stays at index 0.
 
     ``m_{1 cap 2}(A) = sum over B cap C = A of m1(B) m2(C)``, the numerator of eq. (1), computed
@@ -273,10 +313,20 @@ def combine_conjunctive(m1, m2) -> np.ndarray:
     ----------
     m1, m2 : (..., 2**n) array_like
         Mass arrays; leading axes broadcast.
+    check : bool, keyword-only
+        Validate both inputs (default); ``False`` for inner loops on valid masses.
 
     Returns
     -------
     (..., 2**n) ndarray of float64
+
+    Raises
+    ------
+    MassError
+        Not numbers, different last axes, or masses that are not finite, non-negative and
+        summing to 1.
+    GeometryError
+        Leading axes that do not broadcast.
 
     References
     ----------
@@ -287,7 +337,7 @@ def combine_conjunctive(m1, m2) -> np.ndarray:
     >>> combine_conjunctive([0, 0.95, 0, 0.05], [0, 0, 0.8, 0.2]).round(4).tolist()
     [0.76, 0.19, 0.04, 0.01]
     """
-    a, b, n = _as_pair(m1, m2)
+    a, b, n = _as_pair(m1, m2, check)
     if n == 2:
         return _conjunctive_binary(a, b)
     q = _commonality(a, n) * _commonality(b, n)
@@ -309,12 +359,14 @@ def _normalise(conj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, conflict
 
 
-def combine_dempster(m1, m2) -> tuple[np.ndarray, np.ndarray]:
+def combine_dempster(m1, m2, *, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Dempster's rule, eq. (1): the normalised conjunctive combination and its conflict.
 
     Parameters
     ----------
     m1, m2 : (..., 2**n) array_like
+    check : bool, keyword-only
+        Validate both inputs (default; see :func:`combine_conjunctive`).
 
     Returns
     -------
@@ -339,10 +391,10 @@ def combine_dempster(m1, m2) -> tuple[np.ndarray, np.ndarray]:
     >>> m.tolist(), float(k)
     ([0.0, 0.0, 0.0, 1.0], 1.0)
     """
-    return _normalise(combine_conjunctive(m1, m2))
+    return _normalise(combine_conjunctive(m1, m2, check=check))
 
 
-def discount(m, alpha) -> np.ndarray:
+def discount(m, alpha, *, check: bool = True) -> np.ndarray:
     """Shafer's discounting, eq. (2): ``(1 - alpha) m(A)`` for ``A != Omega``; the rest on Omega.
 
     Parameters
@@ -350,6 +402,8 @@ def discount(m, alpha) -> np.ndarray:
     m : (..., 2**n) array_like
     alpha : float or array_like broadcastable to ``m.shape[:-1]``
         Discount rate in [0, 1]; 0 keeps ``m``, 1 gives the vacuous mass.
+    check : bool, keyword-only
+        Validate ``m`` (default); ``alpha`` is always checked.
 
     Returns
     -------
@@ -364,9 +418,8 @@ def discount(m, alpha) -> np.ndarray:
     >>> discount([0, 1, 0, 0], 0.2).tolist()
     [0.0, 0.8, 0.0, 0.2]
     """
-    arr = np.asarray(m, dtype=np.float64)
-    frame_size(arr.shape[-1] if arr.ndim else 0)
-    a = np.asarray(alpha, dtype=np.float64)
+    arr, _ = _as_masses(m, check)
+    a = _as_float(alpha, "alpha")
     if not np.all(np.isfinite(a)) or np.any(a < 0.0) or np.any(a > 1.0):
         raise ParameterError(f"discount rate alpha must be in [0, 1], got {alpha!r}")
     out = arr * (1.0 - a)[..., None]
@@ -386,7 +439,7 @@ def _pignistic_matrix(n: int) -> np.ndarray:
     return w
 
 
-def pignistic(m) -> np.ndarray:
+def pignistic(m, *, check: bool = True) -> np.ndarray:
     """Pignistic probabilities of the singletons, eq. (3).
 
     ``BetP(x) = 1 / (1 - m(empty)) * sum over A containing x of m(A) / |A|``.
@@ -394,6 +447,8 @@ def pignistic(m) -> np.ndarray:
     Parameters
     ----------
     m : (..., 2**n) array_like
+    check : bool, keyword-only
+        Validate ``m`` (default).
 
     Returns
     -------
@@ -410,8 +465,7 @@ def pignistic(m) -> np.ndarray:
     >>> pignistic([0, 0.95, 0, 0.05]).tolist()
     [0.975, 0.025]
     """
-    arr = np.asarray(m, dtype=np.float64)
-    n = frame_size(arr.shape[-1] if arr.ndim else 0)
+    arr, n = _as_masses(m, check)
     if n == 2:
         half = 0.5 * arr[..., 3]
         bet = np.stack((arr[..., 1] + half, arr[..., 2] + half), axis=-1)
@@ -425,7 +479,7 @@ def pignistic(m) -> np.ndarray:
     return out
 
 
-def difbetp(m1, m2) -> np.ndarray:
+def difbetp(m1, m2, *, check: bool = True) -> np.ndarray:
     """Distance between betting commitments (READING.md convention 6).
 
     ``DifBetP = max over subsets A of |BetP1(A) - BetP2(A)|``, which equals half the L1 distance
@@ -435,6 +489,8 @@ def difbetp(m1, m2) -> np.ndarray:
     Parameters
     ----------
     m1, m2 : (..., 2**n) array_like
+    check : bool, keyword-only
+        Validate both inputs (default).
 
     Returns
     -------
@@ -449,16 +505,18 @@ def difbetp(m1, m2) -> np.ndarray:
     >>> float(difbetp([0, 0, 0.95, 0.05], [0, 0.8, 0, 0.2]))  # Table I case II: 0.975 - 0.1
     0.875
     """
-    a, b, _ = _as_pair(m1, m2)
-    return 0.5 * np.abs(pignistic(a) - pignistic(b)).sum(axis=-1)
+    a, b, _ = _as_pair(m1, m2, check)
+    return 0.5 * np.abs(pignistic(a, check=False) - pignistic(b, check=False)).sum(axis=-1)
 
 
-def conflict_pair(m1, m2) -> np.ndarray:
+def conflict_pair(m1, m2, *, check: bool = True) -> np.ndarray:
     """The conflict pair ``<m_{1 cap 2}(empty), DifBetP>`` of eq. (4).
 
     Parameters
     ----------
     m1, m2 : (..., 2**n) array_like
+    check : bool, keyword-only
+        Validate both inputs (default).
 
     Returns
     -------
@@ -469,5 +527,6 @@ def conflict_pair(m1, m2) -> np.ndarray:
     ----------
     Hadj Henni et al. 2019, eq. (4); Liu 2006.
     """
-    a, b, _ = _as_pair(m1, m2)
-    return np.stack((combine_conjunctive(a, b)[..., 0], difbetp(a, b)), axis=-1)
+    a, b, _ = _as_pair(m1, m2, check)
+    return np.stack((combine_conjunctive(a, b, check=False)[..., 0],
+                     difbetp(a, b, check=False)), axis=-1)

@@ -291,15 +291,18 @@ def convert_message(msg, msgtype: str, *, topic: str = "", receive_ns: int = 0):
     InputFormatError
         An unsupported message type or a malformed message.
     """
-    if msgtype in TF_TYPES:
-        return _tf(msg, receive_ns, static=topic.rstrip("/").endswith("tf_static"))
-    try:
-        converter = _CONVERTERS[msgtype]
-    except KeyError:
-        raise InputFormatError(
-            f"topic {topic!r} has type {msgtype!r}; supported: {', '.join(SUPPORTED_TYPES)}"
-        ) from None
-    return converter(msg, receive_ns)
+    # A damaged message can hold signalling NaNs or out-of-range values: casting them is no
+    # error (they become NaN / inf, which the sensor models treat by REP 117), and no warning.
+    with np.errstate(invalid="ignore", over="ignore"):
+        if msgtype in TF_TYPES:
+            return _tf(msg, receive_ns, static=topic.rstrip("/").endswith("tf_static"))
+        try:
+            converter = _CONVERTERS[msgtype]
+        except KeyError:
+            raise InputFormatError(
+                f"topic {topic!r} has type {msgtype!r}; supported: {', '.join(SUPPORTED_TYPES)}"
+            ) from None
+        return converter(msg, receive_ns)
 
 
 class Recording:

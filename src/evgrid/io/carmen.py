@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -142,7 +143,7 @@ def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit:
                     raise InputFormatError(
                         f"{path.name} line {number}: malformed {kind} line ({err})"
                     ) from None
-    except (OSError, EOFError) as err:  # a truncated gzip stream
+    except (OSError, EOFError, zlib.error) as err:  # a truncated or damaged gzip stream
         raise InputFormatError(f"cannot read CARMEN log {str(path)!r}: {err}") from None
     if not scans:
         raise InputFormatError(f"{path.name} has no FLASER line; evgrid reads CARMEN front lasers")
