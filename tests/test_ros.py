@@ -274,11 +274,11 @@ def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
     processed = []
     real_process = node.process
 
-    def slow_process(members, poses):
+    def slow_process(members, poses, end_poses=None):
         started.set()
         gate.wait(10.0)
         processed.append(members[0].stamp)
-        return real_process(members, poses)
+        return real_process(members, poses, end_poses)
 
     node.process = slow_process
     try:

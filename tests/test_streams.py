@@ -134,3 +134,15 @@ def test_odometry_lag_is_measured_from_heading_rates():
                      angle_increment=s.angle_increment, range_min=0.05, range_max=10.0,
                      stamp=s.stamp) for s in scans]
     assert estimate_pose_lag(straight, still) is None
+
+
+def test_end_poses_for_deskewing():
+    t = np.arange(0.0, 2.001, 0.05)
+    odom = Odometry("/odom", t, np.stack([t, 0 * t, 0 * t], -1))  # x = t
+    spec = parse_sensor("/scan=0.5,0,0")
+    source = pose_source([spec], ["laser"], StreamParams(), odometry=odom)
+    placed = place_scans(source, [spec], ["laser"], [[0.5, 1.0, 1.95]],
+                         end_stamps=[[0.6, 1.0, 2.5]])
+    ends = placed.end_poses[0]
+    assert ends[0, 0] == pytest.approx(1.1) and ends[1, 0] == placed.poses[0][1, 0]
+    assert np.isnan(ends[2]).all() and placed.without_pose == [0]  # the end alone is missing

@@ -580,11 +580,15 @@ class Placement:
         Per sensor, how many scans have no pose (skipped).
     first_gap : list of str or None
         Per sensor, why its first scan without a pose has none.
+    end_poses : list of (N_k, 3) ndarray of float64, optional
+        Per sensor, the pose at each scan's last beam (for deskewing); NaN rows: none there
+        (the scan is then cast from its first pose alone).
     """
 
     poses: list[np.ndarray]
     without_pose: list[int]
     first_gap: list[str | None]
+    end_poses: list[np.ndarray] | None = None
 
     def warnings(self, specs: Sequence[SensorSpec]) -> list[str]:
         """One line per sensor with skipped scans, as ROS's tf message filter warns."""
@@ -603,6 +607,7 @@ def place_scans(
     stamps: Sequence[Sequence[float]],
     *,
     offsets: Sequence[float] | None = None,
+    end_stamps: Sequence[Sequence[float]] | None = None,
 ) -> Placement:
     """Every scan's pose from ``source``, looked up at its stamp plus its sensor's offset.
 
@@ -619,14 +624,17 @@ def place_scans(
         Each sensor's scan stamps, seconds.
     offsets : sequence of float, optional, keyword-only
         Per sensor, seconds added to its stamps before the lookup (default 0).
+    end_stamps : sequence of (N_k,) array_like of float, optional, keyword-only
+        Each scan's last-beam stamp (:attr:`evgrid.sensors.Scan.end_stamp`): the poses there
+        are looked up too (:attr:`Placement.end_poses`), for deskewing.
 
     Returns
     -------
     Placement
     """
     offsets = tuple(offsets) if offsets is not None else (0.0,) * len(specs)
-    poses, missing, first = [], [], []
-    for spec, frame, sensor_stamps, offset in zip(specs, frames, stamps, offsets):
+    poses, missing, first, ends = [], [], [], []
+    for k, (spec, frame, sensor_stamps, offset) in enumerate(zip(specs, frames, stamps, offsets)):
         rows = np.full((len(sensor_stamps), 3), np.nan)
         count, why = 0, None
         for i, stamp in enumerate(sensor_stamps):
@@ -638,7 +646,20 @@ def place_scans(
         poses.append(rows)
         missing.append(count)
         first.append(why)
-    return Placement(poses, missing, first)
+        if end_stamps is not None:
+            end_rows = np.full((len(sensor_stamps), 3), np.nan)
+            for i, (stamp, end) in enumerate(zip(sensor_stamps, end_stamps[k])):
+                if not np.isfinite(rows[i]).all():
+                    continue
+                if end == stamp:  # no time_increment: nothing to deskew
+                    end_rows[i] = rows[i]
+                    continue
+                try:
+                    end_rows[i] = source.sensor_pose(spec, frame, float(end) + offset)
+                except PoseUnavailableError:
+                    pass  # cast from the first pose alone
+            ends.append(end_rows)
+    return Placement(poses, missing, first, ends if end_stamps is not None else None)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -98,6 +98,7 @@ class _Loaded:
     pose_source: str
     without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
+    end_poses: list | None = None  # per sensor: (N_k, 3) poses at the last beam (NaN: none)
 
 
 def _read_sensor(rec, spec, band) -> list:
@@ -193,15 +194,18 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     grid_inputs = _is_grid(scans[0])
     source = pose_source(specs, frames, stream, odometry=odometry, tf=tf,
                          grid_inputs=grid_inputs)
-    placement = place_scans(source, specs, frames, [[s.stamp for s in sensor] for sensor in scans],
-                            offsets=stream.offset_of(specs))
+    placement = place_scans(
+        source, specs, frames, [[s.stamp for s in sensor] for sensor in scans],
+        offsets=stream.offset_of(specs),
+        end_stamps=None if grid_inputs else [[s.end_stamp for s in sensor] for sensor in scans],
+    )
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
     lag = [None] * len(specs)
     if odometry is not None and not grid_inputs:
         lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
     return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
-                   placement.without_pose, lag)
+                   placement.without_pose, lag, placement.end_poses)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -319,7 +323,7 @@ def _steps(run: _Run):
     pipeline = Pipeline(run.params)
     grid_mode = _is_grid(loaded.scans[0])
     for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
-        scans, poses = [], []
+        scans, poses, ends = [], [], []
         for k in range(len(loaded.specs)):
             index = int(row[k])
             pose = loaded.poses[k][index] if index >= 0 else None
@@ -327,14 +331,17 @@ def _steps(run: _Run):
                 run.unpaired[k] += 1
                 scans.append(None)
                 poses.append(None)
+                ends.append(None)
             else:
                 scans.append(loaded.scans[k][index])
                 poses.append(pose)
+                end = None if loaded.end_poses is None else loaded.end_poses[k][index]
+                ends.append(end if end is not None and np.isfinite(end).all() else None)
         stamp = scans[0].stamp
         if grid_mode:
             output = pipeline.step_grids(stamp, scans)
         else:
-            output = pipeline.step(stamp, scans, poses)
+            output = pipeline.step(stamp, scans, poses, scan_end_poses=ends)
         yield _Step(output, poses[0])
 
 

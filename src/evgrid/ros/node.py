@@ -472,7 +472,7 @@ class EvgridNode(Node):
             while len(self._queue) >= self.queue_size:
                 self._queue.popleft()
                 self.stats.dropped += 1
-            self._queue.append((members, poses, complete))
+            self._queue.append((members, poses, self._end_poses(members, poses), complete))
             self._ready.notify()
 
     # -- poses -----------------------------------------------------------------------------
@@ -541,6 +541,33 @@ class EvgridNode(Node):
             poses.append(None if pose is None else tuple(float(v) for v in pose))
         return poses
 
+    def _end_poses(self, members: list, poses: list) -> list | None:
+        """Each scan's pose at its last beam (``Scan.end_stamp``), as ``evgrid run`` deskews;
+        None where there is none yet (that scan is cast from its first pose)."""
+        if self.grid_inputs:
+            return None
+        frames = [spec.frame or (m.record.frame_id if m is not None else "")
+                  for spec, m in zip(self.specs, members)]
+        try:
+            source = self._pose_source(frames)
+        except EvgridError:
+            return None
+        ends: list = []
+        for k, (member, pose) in enumerate(zip(members, poses)):
+            if member is None or pose is None:
+                ends.append(None)
+                continue
+            end = member.record.end_stamp
+            if end == member.stamp:
+                ends.append(pose)
+                continue
+            try:
+                ends.append(tuple(float(v) for v in source.sensor_pose(
+                    self.specs[k], frames[k], end + self.offsets[k])))
+            except EvgridError:
+                ends.append(None)
+        return ends
+
     def _no_pose(self, topic: str, err: Exception) -> None:
         """Count a scan without a pose; the first of each sensor is logged, as ROS's tf message
         filter warns once about a transform it waits for."""
@@ -576,9 +603,9 @@ class EvgridNode(Node):
                     self._ready.wait(0.5)
                 if self._stopping:
                     return
-                members, poses, complete = self._queue.popleft()
+                members, poses, end_poses, complete = self._queue.popleft()
             try:
-                out = self.process(members, poses)
+                out = self.process(members, poses, end_poses)
                 self._publish(out, members[0].header_stamp)
                 published = time.monotonic()
                 with self._lock:
@@ -594,9 +621,9 @@ class EvgridNode(Node):
                 continue
             self._publish_status()
 
-    def process(self, members: list, poses: list):
-        """Run one synchronised set through the pipeline; returns its
-        :class:`evgrid.pipeline.StepOutput`."""
+    def process(self, members: list, poses: list, end_poses: list | None = None):
+        """Run one synchronised set through the pipeline (``end_poses``: each scan's pose at
+        its last beam, for deskewing); returns its :class:`evgrid.pipeline.StepOutput`."""
         stamp = members[0].stamp
         if self._last_stamp is not None and stamp < self._last_stamp:
             self.get_logger().info(
@@ -614,7 +641,7 @@ class EvgridNode(Node):
             self._pipeline = Pipeline(replace(self.pipeline_params, fixed_frame=frame))
         scans = [m.record if m is not None and p is not None else None
                  for m, p in zip(members, poses)]
-        return self._pipeline.step(stamp, scans, poses)
+        return self._pipeline.step(stamp, scans, poses, scan_end_poses=end_poses)
 
     def _process_grids(self, members: list):
         """OccupancyGrid sensors: :meth:`evgrid.pipeline.Pipeline.step_grids` (the first
