@@ -15,20 +15,21 @@ sensor in run.json and reported in one warning line. The detector, pipeline and 
 are generated from the fields of :class:`~evgrid.DetectorParams`,
 :class:`~evgrid.pipeline.PipelineParams` and :class:`~evgrid.streams.StreamParams`.
 
-Outputs go to a temporary folder beside DIR and are moved into DIR only when everything is
-written, so an error leaves no half-written output behind.
+DIR follows evgrid's output contract (:mod:`evgrid.io.outputs`): only the outputs listed above
+and a manifest are written into it; a folder holding other files is refused (``--force`` writes
+beside them, never over them); the outputs are staged and appear all at once when everything is
+written, so an error or a stop leaves DIR as it was. The memory a run needs is estimated before
+anything is allocated (:mod:`evgrid.memory`) and a run that cannot fit is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
-import os
-import shutil
 import sys
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,6 +65,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", default="evgrid-run", metavar="DIR",
                    help="output folder (default: evgrid-run)")
+    p.add_argument("--force", action="store_true",
+                   help="write into a folder that holds other files too (they are left alone; "
+                   "evgrid replaces only its own earlier outputs)")
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
@@ -239,6 +243,8 @@ def _window_size(size, max_range, loaded: _Loaded) -> float:
         x_min, x_max, y_min, y_max = loaded.scans[0][0].geometry.extent
         return float(max(x_max - x_min, y_max - y_min))
     reach = max(max(s.range_max for s in sensor) for sensor in loaded.scans)
+    if max_range is not None and not max_range > 0:
+        max_range = None  # PipelineParams names the bad --max-range
     return window_size(reach, max_range)
 
 
@@ -290,9 +296,6 @@ def _prepare(args: argparse.Namespace) -> _Run:
     path = Path(args.input)
     if not path.exists():
         raise InputFormatError(f"input {str(path)!r} does not exist")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
     values = option_values(args, run_options())
     stream = stream_params(values)
     specs = [parse_sensor(text) for text in args.sensor]
@@ -358,17 +361,37 @@ def _canvas(run: _Run):
                                resolution=params.resolution, frame_id=loaded.fixed_frame)
 
 
-def _commit(tmp: Path, out: Path) -> list[Path]:
-    out.mkdir(parents=False, exist_ok=True)
-    placed = []
-    for entry in sorted(tmp.iterdir()):
-        target = out / entry.name
-        if target.is_dir() and not target.is_symlink():
-            shutil.rmtree(target)
-        os.replace(entry, target)
-        placed.append(target)
-    tmp.rmdir()
-    return placed
+def run_outputs(fmt: str) -> tuple[str, ...]:
+    """The names ``evgrid run`` writes into ``--out`` for ``--format fmt``."""
+    return (_FORMAT_NAMES[fmt], "objects.csv", "summary.png", "run.gif", "map.yaml", "map.pgm",
+            "run.json")
+
+
+def output_folder(out, fmt: str, *, force: bool = False):
+    """The :class:`~evgrid.io.outputs.OutputFolder` of one run into ``out``."""
+    from evgrid.io.outputs import OutputFolder
+
+    return OutputFolder(out, run_outputs(fmt), force=force, command="evgrid run")
+
+
+def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
+    """Refuse, before allocating, a run that would not fit in the memory available."""
+    from evgrid.io.system import available_memory
+    from evgrid.memory import check_memory, estimate_run_memory
+
+    params = run.params
+    estimate = estimate_run_memory(
+        params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
+        decision=params.detector.decision, gif_frames=gif_frames, gif_frame_shape=params.shape,
+    )
+    size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
+    check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
+        "window": f"use a smaller --size (now {size}) or a coarser --resolution (now {resolution})",
+        "canvas": f"use a coarser --resolution (now {resolution}) or a smaller --size (now "
+                  f"{size}); the canvas spans the robot's path plus one window, so a shorter "
+                  "--duration or --max-steps lowers it too",
+        "pictures": "use fewer --gif-frames, a smaller --size or a coarser --resolution",
+    })
 
 
 def _sensor_summary(run: _Run) -> list[dict]:
@@ -385,9 +408,11 @@ def _sensor_summary(run: _Run) -> list[dict]:
     return out
 
 
-def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> dict:
-    """Consume the steps and write every output of ``evgrid run`` into ``out`` (atomically: a
-    temporary folder beside it, moved in when complete). Returns run.json's content."""
+def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
+                  force: bool = False) -> dict:
+    """Consume the steps and write every output of ``evgrid run`` into ``out``, under the output
+    contract (:func:`output_folder`: staged, then moved in at once when complete). Returns
+    run.json's content."""
     from evgrid import viz
     from evgrid.grid import paste
     from evgrid.io.bag_writer import GridBagWriter
@@ -395,13 +420,14 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
     from evgrid.transforms import inverse, transform_points
 
     loaded, params, pairs = run.loaded, run.params, run.pairs
+    folder = output_folder(out, fmt, force=force)
+    folder.check()
     canvas = _canvas(run)
+    _check_memory(run, canvas.shape, gif_frames=min(len(pairs), max(1, gif_frames)))
     canvas_state = np.full(canvas.shape, -1, dtype=np.int8)
     flag_counts = np.zeros(canvas.shape, dtype=np.int32)
-    out.resolve().parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.resolve().parent / f".{out.resolve().name}.tmp-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with folder:
+        tmp = folder.staging
         gif_every = max(1, int(math.ceil(len(pairs) / max(1, gif_frames))))
         frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
         objects_xy: list[tuple[float, float]] = []
@@ -467,22 +493,20 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
-            "outputs": [_FORMAT_NAMES[fmt], "objects.csv", "summary.png", "run.gif",
-                        "map.yaml", "map.pgm", "run.json"],
+            "outputs": list(folder.outputs),
         }
         (tmp / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
-        _commit(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return summary
 
 
 def run(args: argparse.Namespace) -> int:
-    prepared = _prepare(args)
     out = Path(args.out)
-    summary = write_outputs(out, prepared, _steps(prepared), fmt=args.format,
-                            gif_frames=args.gif_frames)
+    force = bool(getattr(args, "force", False))  # evgrid batch passes no --force per recording
+    output_folder(out, args.format, force=force).check()  # before reading the recording
+    prepared = _prepare(args)
+    with contextlib.closing(_steps(prepared)) as steps:  # a stop closes the progress bar first
+        summary = write_outputs(out, prepared, steps, fmt=args.format,
+                                gif_frames=args.gif_frames, force=force)
     objects = summary["objects"]
     print(
         f"{summary['steps']} steps, {objects['recently_occupied']} recently occupied and "
