@@ -136,20 +136,33 @@ def test_run_pictures_on_the_stationary_recording(tmp_path, records):
     assert summary.shape[:2] == viz.SUMMARY_SIZE[::-1]
 
 
-def test_demo_gif_is_as_legible_as_its_frames(tmp_path):
+@pytest.mark.parametrize("scenario", ["paper", "classes"])
+def test_demo_frames_and_gif(tmp_path, monkeypatch, scenario):
     from evgrid.cli.demo import run_demo
 
+    drawn = []
+    render = viz.FrameRenderer.render
+
+    def recorded(self, *args, **kwargs):
+        pixels = render(self, *args, **kwargs)
+        drawn.append(self.record)
+        return pixels
+
+    monkeypatch.setattr(viz.FrameRenderer, "render", recorded)
     out = tmp_path / "demo"
-    run_demo("paper", out, steps=3, seed=0, mode="map", stream=io.StringIO())
+    run_demo(scenario, out, steps=3, seed=0, mode="map", stream=io.StringIO())
+    assert len(drawn) == 3
+    for record in drawn:
+        _assert_legend_complete(record, f"{scenario} frame")
     with Image.open(out / "frames" / "frame_000.png") as png:
         size = png.size
         first = np.asarray(png.convert("RGB"))
+    _assert_looks_drawn(out / "frames" / "frame_000.png", size)
     with Image.open(out / "run.gif") as gif:
-        assert gif.size == size and gif.n_frames == 3
+        assert gif.size == size and gif.n_frames == 3  # full size, no longer halved
         frame = np.asarray(gif.convert("RGB"))
     assert size[0] >= 1280
-    palette = viz.Palette()
-    for _, colour in palette.legend(truth=True):
+    for _, colour in drawn[0].legend:
         if (first == colour).all(axis=-1).any():  # what the frame shows, the GIF shows exactly
             assert (frame == colour).all(axis=-1).any(), colour
 
@@ -168,3 +181,5 @@ def test_every_default_output_folder_is_in_help_and_readme():
     assert "`evgrid-out/demo-<scenario>`" in README and "evgrid-out/demo-paper/" in README
     assert "(default: evgrid-run)" in help_of("run")
     assert "`evgrid-run/`" in README
+    assert "(default evgrid-out/batch)" in help_of("batch")
+    assert "`evgrid-out/batch/`" in README

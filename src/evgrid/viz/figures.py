@@ -320,12 +320,18 @@ def _fixed_palette(colours: Sequence[RGB]) -> Any:
     """A GIF palette holding ``colours`` exactly, plus greys and tints for text and edges."""
     from PIL import Image
 
-    table = list(dict.fromkeys(tuple(int(v) for v in c) for c in colours))
-    table += [(v, v, v) for v in (*range(0, 255, 9), 255)]
-    for c in list(table[: len(colours)]):  # halfway to white and to black: antialiased edges
-        table.append(tuple((v + 255) // 2 for v in c))
-        table.append(tuple(v // 2 for v in c))
-    table = list(dict.fromkeys(table))[:256]
+    exact = list(dict.fromkeys(tuple(int(v) for v in c) for c in (*colours, (255, 255, 255))))
+    extra = [(v, v, v) for v in range(0, 256, 9)]
+    for c in exact:  # halfway to white and to black: antialiased edges
+        extra.append(tuple((v + 255) // 2 for v in c))
+        extra.append(tuple(v // 2 for v in c))
+    # Pillow maps pixels through a coarse colour cache: an extra entry close to an exact colour
+    # could take that colour's pixels, so none may come within 12 of one.
+    table = list(exact)
+    for c in extra:
+        if all(max(abs(a - b) for a, b in zip(c, e)) > 12 for e in table):
+            table.append(c)
+    table = table[:256]
     flat = [v for c in table for v in c] + [0] * (3 * (256 - len(table)))
     image = Image.new("P", (1, 1))
     image.putpalette(flat)
