@@ -448,7 +448,7 @@ def test_float32_option_converts_float64_inputs(rng):
     assert res.posterior.dtype == np.float32
     with pytest.raises(MassError, match="sensor 0"):
         det.step([np.full_like(m, 0.5), m])
-    with pytest.raises(evgrid.ParameterError, match="dtype must be 'float64' or 'float32'"):
+    with pytest.raises(evgrid.ParameterError, match="dtype must be one of 'float64', 'float32'"):
         DetectorParams(dtype="float16")
 
 

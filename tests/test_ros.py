@@ -274,11 +274,11 @@ def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
     processed = []
     real_process = node.process
 
-    def slow_process(members, poses):
+    def slow_process(members, poses, end_poses=None):
         started.set()
         gate.wait(10.0)
         processed.append(members[0].stamp)
-        return real_process(members, poses)
+        return real_process(members, poses, end_poses)
 
     node.process = slow_process
     try:
@@ -627,14 +627,15 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
 
 def test_example_files_match_the_node():
     yaml = pytest.importorskip("yaml")  # PyYAML comes with the ros extra
-    from evgrid.cli.run import parse_sensor
+    from evgrid.ros.parameters import parameter_table
+    from evgrid.streams import parse_sensor
 
     params = yaml.safe_load(PARAMS_FILE.read_text())["evgrid"]["ros__parameters"]
     names = set(params)
-    # the parameter names are the node's (PARAMETERS in evgrid/ros/node.py, read as text so
-    # that this test needs no rclpy)
-    source = (REPO / "src" / "evgrid" / "ros" / "node.py").read_text()
-    assert all(f'    "{name}": (' in source for name in names), names
+    # the parameter names are the node's (its table needs no rclpy)
+    table = parameter_table()
+    assert names <= set(table), names - set(table)
+    assert all(type(params[n]) is type(table[n][0]) for n in names), names
     specs = [parse_sensor(s) for s in params["sensors"]]
     assert [s.extrinsic for s in specs] == [parse_sensor(FRONT).extrinsic,
                                             parse_sensor(REAR).extrinsic]
@@ -644,3 +645,37 @@ def test_example_files_match_the_node():
     assert topics == {"/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free",
                       "/evgrid/objects"}
     assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == params["fixed_frame"]
+
+
+def test_node_measures_the_odometry_lag(ros):
+    """The laser turns back and forth; the odometry stamps each pose 0.15 s late (as on the
+    shared moving recording). The node reports the lag evgrid run measures."""
+    from nav_msgs.msg import Odometry
+    from rosbag_factory import corridor_ranges
+
+    from evgrid.ros.convert import seconds_to_time
+
+    node = _node(ros, sensors=["/t_scan"], odom_topic="/t_odom", use_tf=False)
+    node._enqueue = lambda members: None  # poses and processing are not what this test checks
+    try:
+        angles = -0.5 + 0.01 * np.arange(100)
+        for k in range(500):
+            t = k * 0.02
+            odom = Odometry()
+            odom.header.stamp = seconds_to_time(t + 0.15)
+            odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+            yaw = 0.6 * math.sin(1.3 * t)
+            odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = (math.sin(yaw / 2),
+                                                                          math.cos(yaw / 2))
+            node._on_odom(odom)
+        for k in range(110):
+            t = k / 12.0
+            ranges = corridor_ranges((0.0, 0.2, 0.6 * math.sin(1.3 * t)), angles, half_width=1.0,
+                                     max_range=4.0)
+            node._on_sensor(0, _scan_msg(t, ranges=np.minimum(ranges, 3.9)))
+        found = node.estimate_lag()
+        assert found is not None and found["lag"] == pytest.approx(0.15, abs=0.03)
+        assert node.stats.as_dict()["odometry_lag"] == found
+    finally:
+        node.close()
+        node.destroy_node()
