@@ -13,6 +13,7 @@ from reference import align_points_reference
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.registration import (
     LocalMap,
+    PoseCorrector,
     ScanMatcher,
     ScanMatchParams,
     align_points,
@@ -39,7 +40,7 @@ def corridor(length=60.0, period=3.0):
 
 
 def cast(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0, noise=0.0,
-         rng=None):
+         rng=None, ranges_only=False):
     """Ray-cast a laser at ``pose`` against wall segments: returns (sensor frame), no-returns
     dropped, as :func:`evgrid.sensors.scan_to_points` gives them."""
     pose = np.asarray(pose, dtype=np.float64)
@@ -55,8 +56,19 @@ def cast(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0, noise=
     if noise:
         r = r + rng.normal(0.0, noise, r.shape)
     keep = r < range_max
+    if ranges_only:
+        return np.where(keep, r, np.inf)
     local = angles[keep] - pose[2]
     return np.column_stack((r[keep] * np.cos(local), r[keep] * np.sin(local)))
+
+
+def cast_scan(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0):
+    """The same laser as an :class:`evgrid.sensors.Scan` (+inf: no return)."""
+    from evgrid.sensors import Scan
+
+    ranges = cast(segments, pose, beams=beams, fov=fov, range_max=range_max, ranges_only=True)
+    return Scan(ranges, angle_min=-fov / 2, angle_increment=fov / (beams - 1), range_min=0.05,
+                range_max=range_max)
 
 
 def room_map(voxel=0.02):
@@ -296,6 +308,56 @@ def test_matcher_max_range_drops_far_returns():
     matcher = ScanMatcher(ScanMatchParams(max_range=3.0))
     matcher.match(scan, (2.0, 0.0, 0.0))
     assert np.hypot(*(matcher.map.points - [2.0, 0.0]).T).max() <= 3.0 + 0.05
+
+
+# --- the pose stage of the front ends ------------------------------------------------------
+
+def test_pose_corrector_moves_every_sensor_rigidly_and_reports_the_drift():
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=40)
+    rear = (-0.5, 0.0, 3.0)  # a second sensor, 0.5 m behind the first, turned nearly around
+    corrector = PoseCorrector()
+    refined, given = [], []
+    for t, o in zip(truth, odom):
+        poses = [o, compose(o, rear)]
+        out = corrector.correct([cast_scan(walls, t), None], [poses[0], None])
+        assert out[1] is None
+        refined.append(out[0])
+        given.append(o)
+    # A fresh corrector on the same scans gives the same first-sensor poses, and the second
+    # sensor keeps its place on the robot.
+    again = PoseCorrector()
+    for k, (t, o) in enumerate(zip(truth, odom)):
+        out = again.correct([cast_scan(walls, t), cast_scan(walls, compose(t, rear))],
+                            [o, compose(o, rear)])
+        assert np.array_equal(out[0], refined[k])
+        assert np.allclose(compose(inverse(out[0]), out[1]), rear)
+    summary = corrector.summary()
+    expected = drift_summary(np.array(refined), np.array(given))
+    assert summary["mode"] == "refined odometry" and summary["scans"] == 40
+    assert summary["matched"] == 39  # the first scan starts the map
+    for key in ("final_translation_m", "final_rotation_rad", "max_translation_m",
+                "max_rotation_rad", "path_length_m", "translation_per_metre"):
+        assert summary[key] == pytest.approx(expected[key], abs=1e-12), key
+    # the odometry ran 3 % long and turned 0.1 degree too many per scan; the drift says so
+    assert summary["final_rotation_rad"] == pytest.approx(math.radians(0.1) * 39, rel=0.1)
+
+
+def test_pose_corrector_alone_is_laser_odometry_from_the_static_places():
+    walls = corridor(length=20.0)
+    truth, _ = _walk(n=30)
+    place = (0.3, 0.1, 0.2)  # the sensor on a robot that stands at the origin, as far as it knows
+    corrector = PoseCorrector(laser_odometry=True)
+    out = np.array([corrector.correct([cast_scan(walls, compose(t, place))], [place])[0]
+                    for t in truth])
+    assert out[0].tolist() == pytest.approx(list(place))
+    moved = compose(inverse(out[0]), out)
+    expected = compose(inverse(compose(truth[0], place)), compose(truth, place))
+    assert np.abs(moved - expected)[:, :2].max() < 0.03
+    summary = corrector.summary()
+    assert summary["mode"] == "laser odometry" and "final_translation_m" not in summary
+    with pytest.raises(InputFormatError, match="first sensor"):
+        corrector.correct([None], [place])
 
 
 # --- summaries -----------------------------------------------------------------------------

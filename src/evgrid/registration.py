@@ -60,6 +60,7 @@ __all__ = [
     "AlignResult",
     "LocalMap",
     "MatchResult",
+    "PoseCorrector",
     "ScanMatchParams",
     "ScanMatcher",
     "align_points",
@@ -531,6 +532,8 @@ class ScanMatcher:
     Parameters
     ----------
     params : ScanMatchParams, optional
+    initial_pose : (3,) array_like, keyword-only
+        Where laser odometry (no odometry pose at the first scan) starts; default the origin.
 
     Examples
     --------
@@ -553,11 +556,13 @@ class ScanMatcher:
     True
     """
 
-    def __init__(self, params: ScanMatchParams | None = None) -> None:
+    def __init__(self, params: ScanMatchParams | None = None, *,
+                 initial_pose=(0.0, 0.0, 0.0)) -> None:
         params = ScanMatchParams() if params is None else params
         if not isinstance(params, ScanMatchParams):
             raise ParameterError(f"params must be a ScanMatchParams, got {type(params).__name__}")
         self.params = params
+        self.initial_pose = _check_pose(initial_pose, "initial_pose")
         self.map = LocalMap(params.local_map_scans, voxel=params.map_voxel,
                             normal_radius=params.normal_radius)
         self.reset()
@@ -583,8 +588,8 @@ class ScanMatcher:
         odom_pose : (3,) array_like, optional
             The sensor's pose in the fixed frame by odometry (or tf) at this scan. The motion
             between two scans' odometry poses is the prior; the odometry's absolute pose is used
-            only at the first scan. ``None`` for every scan: laser odometry, starting at the
-            origin.
+            only at the first scan. ``None`` for every scan: laser odometry, starting at
+            ``initial_pose``.
 
         Returns
         -------
@@ -596,7 +601,7 @@ class ScanMatcher:
         if p.max_range is not None and pts.shape[0]:
             pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= p.max_range]
         if self._last_pose is None:
-            predicted = np.zeros(3) if odom is None else odom.copy()
+            predicted = self.initial_pose.copy() if odom is None else odom.copy()
             sigmas = (p.prior_sigma_xy, p.prior_sigma_yaw)
         elif odom is not None and self._last_odom is not None:
             motion = compose(inverse(self._last_odom), odom)
@@ -638,6 +643,118 @@ class ScanMatcher:
         self.n_scans += 1
         return MatchResult(pose=pose.copy(), predicted=np.asarray(predicted, dtype=np.float64),
                            matched=matched, matches=matches, rms=rms, keyframe=bool(keyframe))
+
+
+class PoseCorrector:
+    """Scan matching as a pose stage of a pipeline: the first sensor's scan corrects every pose.
+
+    Per synchronised step, the first sensor's scan is matched (:class:`ScanMatcher`) from its
+    pose by the pose source, and the correction ``refined ∘ inverse(pose)`` (a rigid motion of
+    the fixed frame) is applied to every sensor's pose of the step, so that sensors on one robot
+    stay rigidly together. With ``laser_odometry`` the poses given are the sensors' fixed places
+    on a robot that does not know it moves (a static pose source): the scans are then the only
+    motion source, starting from the first sensor's given pose.
+
+    Parameters
+    ----------
+    params : ScanMatchParams, optional
+    laser_odometry : bool, keyword-only
+        The poses carry no motion (see above).
+    max_range : float, optional, keyword-only
+        Returns beyond this (m) are not matched (the pipeline's own ``max_range``).
+
+    Examples
+    --------
+    >>> from evgrid.sensors import Scan
+    >>> ranges = np.full(360, 2.0)  # a round room of radius 2 m around the sensor
+    >>> scan = Scan(ranges, angle_min=-np.pi, angle_increment=np.pi / 180, range_min=0.1,
+    ...             range_max=10.0)
+    >>> corrector = PoseCorrector(laser_odometry=True)
+    >>> corrector.correct([scan], [(1.0, 2.0, 0.0)])[0].tolist()
+    [1.0, 2.0, 0.0]
+    >>> corrector.summary()["mode"], corrector.summary()["scans"]
+    ('laser odometry', 1)
+    """
+
+    def __init__(self, params: ScanMatchParams | None = None, *, laser_odometry: bool = False,
+                 max_range: float | None = None) -> None:
+        self.matcher = ScanMatcher(params)
+        self.laser_odometry = bool(laser_odometry)
+        self.max_range = max_range
+        self._first: tuple[np.ndarray, np.ndarray] | None = None  # (refined, given) at scan 0
+        self._last_refined: np.ndarray | None = None
+        self._path = 0.0
+        self._final = (0.0, 0.0)
+        self._max = (0.0, 0.0)
+        self._matched = 0
+
+    def correct(self, scans, poses) -> list:
+        """Correct one step's poses.
+
+        Parameters
+        ----------
+        scans : sequence of Scan or None
+            The step's scans, the first sensor's first (it must be there).
+        poses : sequence of (3,) array_like or None
+            Each sensor's pose in the fixed frame from the pose source (None where no scan).
+
+        Returns
+        -------
+        list of (3,) ndarray of float64 or None
+            The corrected poses, in the same order.
+        """
+        from evgrid.sensors import scan_to_points
+
+        if not scans or scans[0] is None or poses[0] is None:
+            raise InputFormatError("scan matching needs the first sensor's scan and pose each step")
+        given = _check_pose(poses[0], "the first sensor's pose")
+        points = scan_to_points(scans[0], max_range=self.max_range)
+        if self._first is None and self.laser_odometry:
+            self.matcher.initial_pose = given.copy()
+        result = self.matcher.match(points, None if self.laser_odometry else given)
+        refined = result.pose
+        self._matched += int(result.matched)
+        correction = compose(refined, inverse(given))
+        if self._first is None:
+            self._first = (refined.copy(), given.copy())
+        else:
+            self._path += float(np.hypot(*(refined[:2] - self._last_refined[:2])))
+        self._last_refined = refined.copy()
+        if not self.laser_odometry:
+            # drift_summary's offset, one scan at a time
+            placed = compose(compose(self._first[0], inverse(self._first[1])), given)
+            offset = (float(np.hypot(*(refined[:2] - placed[:2]))),
+                      float(abs(wrap_angle(refined[2] - placed[2]))))
+            self._final = offset
+            self._max = (max(self._max[0], offset[0]), max(self._max[1], offset[1]))
+        return [None if pose is None else compose(correction, _check_pose(pose, "pose"))
+                for pose in poses]
+
+    def summary(self) -> dict:
+        """What scan matching did, for ``run.json`` and the node's status.
+
+        Returns
+        -------
+        dict
+            ``mode`` (``"refined odometry"`` or ``"laser odometry"``), ``scans``, ``matched``
+            (scans whose alignment was accepted; the others kept the prediction),
+            ``path_length_m``; when refining, the drift against the pose source as
+            :func:`drift_summary` defines it: ``final_translation_m``, ``final_rotation_rad``,
+            ``max_translation_m``, ``max_rotation_rad``, ``translation_per_metre``.
+        """
+        out = {
+            "mode": "laser odometry" if self.laser_odometry else "refined odometry",
+            "scans": self.matcher.n_scans,
+            "matched": self._matched,
+            "path_length_m": self._path,
+        }
+        if not self.laser_odometry:
+            out.update({
+                "final_translation_m": self._final[0], "final_rotation_rad": self._final[1],
+                "max_translation_m": self._max[0], "max_rotation_rad": self._max[1],
+                "translation_per_metre": self._final[0] / self._path if self._path > 1e-3 else 0.0,
+            })
+        return out
 
 
 def relative_pose_errors(estimated, reference, *, step: int = 1):
