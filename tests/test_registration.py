@@ -332,6 +332,7 @@ def test_pose_corrector_moves_every_sensor_rigidly_and_reports_the_drift():
                             [o, compose(o, rear)])
         assert np.array_equal(out[0], refined[k])
         assert np.allclose(compose(inverse(out[0]), out[1]), rear)
+        assert np.allclose(compose(again.correction, compose(o, rear)), out[1])
     summary = corrector.summary()
     expected = drift_summary(np.array(refined), np.array(given))
     assert summary["mode"] == "refined odometry" and summary["scans"] == 40

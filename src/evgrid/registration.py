@@ -687,6 +687,7 @@ class PoseCorrector:
         self._final = (0.0, 0.0)
         self._max = (0.0, 0.0)
         self._matched = 0
+        self.correction = np.zeros(3)
 
     def correct(self, scans, poses) -> list:
         """Correct one step's poses.
@@ -701,7 +702,9 @@ class PoseCorrector:
         Returns
         -------
         list of (3,) ndarray of float64 or None
-            The corrected poses, in the same order.
+            The corrected poses, in the same order. ``self.correction`` then holds the step's
+            correction, for other poses of the step (the poses at the scans' ends, for
+            deskewing): ``compose(corrector.correction, pose)``.
         """
         from evgrid.sensors import scan_to_points
 
@@ -715,6 +718,7 @@ class PoseCorrector:
         refined = result.pose
         self._matched += int(result.matched)
         correction = compose(refined, inverse(given))
+        self.correction = correction
         if self._first is None:
             self._first = (refined.copy(), given.copy())
         else:
