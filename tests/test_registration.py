@@ -361,6 +361,38 @@ def test_pose_corrector_alone_is_laser_odometry_from_the_static_places():
         corrector.correct([None], [place])
 
 
+def test_pose_corrector_deskews_the_first_sensors_returns():
+    from evgrid.sensors import Scan
+
+    walls = corridor(length=20.0)
+    beams, fov = 768, 1.5 * math.pi
+    angles = np.linspace(-fov / 2, fov / 2, beams)
+
+    def swept(start, end):
+        """A scan taken while the sensor moves from start (beam 0) to end (the last beam)."""
+        motion = compose(inverse(start), end)
+        ranges = np.full(beams, np.inf)
+        for i, a in enumerate(angles):
+            f = i / (beams - 1)
+            pose = compose(start, f * motion)
+            ray = cast(walls, compose(pose, (0.0, 0.0, a)), beams=1, fov=0.0, ranges_only=True)
+            ranges[i] = ray[0]
+        return Scan(ranges, angle_min=-fov / 2, angle_increment=fov / (beams - 1),
+                    range_min=0.05, range_max=11.0, time_increment=0.1 / beams)
+
+    poses = [np.array([2.0 + 0.3 * k, 0.0, 0.4 * k]) for k in range(4)]  # 0.3 m and 23° a sweep
+    ends = [compose(p, (0.3, 0.0, 0.4)) for p in poses]
+    scans = [swept(p, e) for p, e in zip(poses, ends)]
+    with_ends, without = PoseCorrector(), PoseCorrector()
+    for scan, pose, end in zip(scans, poses, ends):
+        fixed = with_ends.correct([scan], [pose], end_poses=[end])[0]
+        skewed = without.correct([scan], [pose])[0]
+    # Exact poses stay where they are (to the 5 cm map squares' millimetres); matching the
+    # skewed returns moves them by about 10 cm and 5 degrees.
+    assert np.abs(fixed - poses[-1])[:2].max() < 0.005 and abs(fixed[2] - poses[-1][2]) < 1e-3
+    assert np.abs(skewed - poses[-1])[:2].max() > 0.05 and abs(skewed[2] - poses[-1][2]) > 0.05
+
+
 # --- summaries -----------------------------------------------------------------------------
 
 def test_relative_pose_errors_ignore_the_frame():

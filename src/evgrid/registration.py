@@ -645,6 +645,22 @@ class ScanMatcher:
                            matched=matched, matches=matches, rms=rms, keyframe=bool(keyframe))
 
 
+def _deskewed_points(scan, start, end, max_range) -> np.ndarray:
+    """A scan's returns in the sensor frame at beam 0, each beam placed from its own pose."""
+    from evgrid.sensors import scan_to_points
+
+    if end is None or scan.n_beams < 2:
+        return scan_to_points(scan, max_range=max_range)
+    motion = compose(inverse(start), end)
+    keep = scan.returns(max_range=max_range)
+    fraction = (np.arange(scan.n_beams) / (scan.n_beams - 1))[keep]
+    r = scan.ranges[keep]
+    yaw = fraction * motion[2]  # the shortest way: compose wraps the turn to [-pi, pi)
+    angles = yaw + scan.angles[keep]
+    return np.column_stack((fraction * motion[0] + r * np.cos(angles),
+                            fraction * motion[1] + r * np.sin(angles)))
+
+
 class PoseCorrector:
     """Scan matching as a pose stage of a pipeline: the first sensor's scan corrects every pose.
 
@@ -689,7 +705,7 @@ class PoseCorrector:
         self._matched = 0
         self.correction = np.zeros(3)
 
-    def correct(self, scans, poses) -> list:
+    def correct(self, scans, poses, *, end_poses=None) -> list:
         """Correct one step's poses.
 
         Parameters
@@ -698,6 +714,10 @@ class PoseCorrector:
             The step's scans, the first sensor's first (it must be there).
         poses : sequence of (3,) array_like or None
             Each sensor's pose in the fixed frame from the pose source (None where no scan).
+        end_poses : sequence of (3,) array_like or None, optional, keyword-only
+            The poses at the scans' ends (``Scan.end_stamp``): the first sensor's returns are
+            then deskewed before matching, each from the pose interpolated at its beam's time,
+            as :func:`evgrid.sensors.scan_to_grid` casts them.
 
         Returns
         -------
@@ -706,12 +726,12 @@ class PoseCorrector:
             correction, for other poses of the step (the poses at the scans' ends, for
             deskewing): ``compose(corrector.correction, pose)``.
         """
-        from evgrid.sensors import scan_to_points
-
         if not scans or scans[0] is None or poses[0] is None:
             raise InputFormatError("scan matching needs the first sensor's scan and pose each step")
         given = _check_pose(poses[0], "the first sensor's pose")
-        points = scan_to_points(scans[0], max_range=self.max_range)
+        end = None if end_poses is None or end_poses[0] is None else _check_pose(
+            end_poses[0], "the first sensor's pose at the scan's end")
+        points = _deskewed_points(scans[0], given, end, self.max_range)
         if self._first is None and self.laser_odometry:
             self.matcher.initial_pose = given.copy()
         result = self.matcher.match(points, None if self.laser_odometry else given)
