@@ -3,6 +3,7 @@ on simulated corridors, and on the CARMEN log (raw odometry against SLAM-correct
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -356,7 +357,10 @@ def test_pose_corrector_alone_is_laser_odometry_from_the_static_places():
     expected = compose(inverse(compose(truth[0], place)), compose(truth, place))
     assert np.abs(moved - expected)[:, :2].max() < 0.03
     summary = corrector.summary()
-    assert summary["mode"] == "laser odometry" and "final_translation_m" not in summary
+    assert summary["mode"] == "laser odometry"
+    # against the static place: how far the robot went (29 steps of about 0.13 m along x)
+    went = compose(inverse(compose(truth[0], place)), compose(truth[-1], place))
+    assert summary["final_translation_m"] == pytest.approx(math.hypot(*went[:2]), abs=0.03)
     with pytest.raises(InputFormatError, match="first sensor"):
         corrector.correct([None], [place])
 
@@ -476,3 +480,104 @@ def test_moving_bag_laser_odometry_follows_the_odometry():
     est = np.array([matcher.match(scan_to_points(s)).pose for s in scans])
     t, r = relative_pose_errors(est, sensor)
     assert np.median(t) < 0.02 and np.median(r) < math.radians(0.3)
+
+
+# --- the front ends: evgrid run --scan-matching (the node: tests/test_ros.py) ----------------
+
+def test_scan_match_corrects_the_steps_of_every_sensor():
+    from evgrid.streams import scan_match
+
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=20)
+    rear = (-0.5, 0.0, 3.0)
+    front_scans = [cast_scan(walls, t) for t in truth]
+    rear_scans = [cast_scan(walls, compose(t, rear)) for t in truth[::2]]  # at half the rate
+    poses = [odom.copy(), compose(odom[::2], rear)]
+    poses[1][3] = np.nan  # a rear scan without a pose: not used, not changed
+    steps = np.column_stack((np.arange(20), np.where(np.arange(20) % 2 == 0,
+                                                     np.arange(20) // 2, -1)))
+    corrected, summary = scan_match([front_scans, rear_scans], poses, steps,
+                                    laser_odometry=False)
+    assert corrected[0] is not poses[0] and np.isnan(corrected[1][3]).all()
+    expected = np.array([PoseCorrector().correct([s], [o])[0] for s, o in
+                         zip(front_scans[:1], odom[:1])])
+    assert np.array_equal(corrected[0][:1], expected)
+    for k in (0, 2, 4, 8):  # the rear sensor keeps its place on the robot
+        assert np.allclose(compose(inverse(corrected[0][2 * k // 2]), corrected[1][k // 2]),
+                           rear)
+    assert summary["mode"] == "refined odometry" and summary["scans"] == 20
+    assert drift_summary(corrected[0], truth)["final_translation_m"] < 0.02
+    with pytest.raises(InputFormatError, match="first sensor"):
+        scan_match([front_scans, rear_scans], poses, np.array([[-1, 0]]), laser_odometry=False)
+
+
+def test_evgrid_run_scan_matching_on_a_synthetic_robot(tmp_path):
+    from rosbag_factory import moving_robot_messages, write_recording
+
+    from evgrid.cli import main
+    from evgrid.io import STATE_TOPIC, Recording
+
+    path = tmp_path / "moving.bag"
+    messages, _ = moving_robot_messages(path, steps=30)
+    write_recording(path, messages)
+    runs = {}
+    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+        out = tmp_path / name
+        assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--resolution",
+                     "0.1", "--size", "8", *extra, "--out", str(out)]) == 0
+        runs[name] = json.loads((out / "run.json").read_text())
+    matched = runs["matched"]
+    assert "scan_matching" not in runs["plain"]
+    assert matched["pose_source"] == ("odometry /odom, corrected by scan matching "
+                                      "(refined odometry)")
+    drift = matched["scan_matching"]
+    assert drift["mode"] == "refined odometry" and drift["scans"] == 30
+    assert drift["matched"] == 29
+    # The factory's corridor is the same everywhere along x: the crossing person is the only
+    # feature along it, and the match follows her (a limit of scan matching the README states).
+    # Across the corridor and in heading the walls hold the exact odometry.
+    assert drift["final_rotation_rad"] < 0.005
+    with Recording(tmp_path / "matched" / "evgrid.bag") as rec:
+        origins = np.array([s.geometry.origin for s in rec.read(STATE_TOPIC)])
+    assert np.all(origins[:, 1] == origins[0, 1]) and origins[-1, 0] > origins[0, 0]
+
+
+@pytest.mark.realdata
+def test_evgrid_run_laser_odometry_on_a_robot_standing_still(tmp_path):
+    """The two-laser recording: no odometry, no tf (a static robot): scan matching is laser
+    odometry, and the robot stays where it stands."""
+    from evgrid.cli import main
+
+    two_lasers = DATA / "obstacle_detector" / "scans_demo.bag"
+    if not two_lasers.is_file():
+        pytest.skip("../shared/data is absent")
+    out = tmp_path / "two"
+    assert main(["run", str(two_lasers), "--sensor", "/front_scan=0.23565,-0.0005,0",
+                 "--sensor", "/rear_scan=-0.23832,0.00542,3.141592", "--fixed-frame", "robot",
+                 "--scan-matching", "--max-steps", "40", "--out", str(out)]) == 0
+    drift = json.loads((out / "run.json").read_text())["scan_matching"]
+    assert drift["mode"] == "laser odometry" and drift["scans"] == 40
+    assert drift["matched"] == 39
+    # a person walks past; the robot does not move (the path sums a millimetre of jitter a step)
+    assert drift["final_translation_m"] < 0.02 and drift["max_translation_m"] < 0.05
+    assert drift["path_length_m"] < 0.15
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_evgrid_run_scan_matching_flags_less_on_the_moving_bag(tmp_path):
+    """The wheelchair: scan-matched odometry flags fewer objects than /odom alone (measured:
+    401 against 595 recently occupied objects in the first 100 steps)."""
+    from evgrid.cli import main
+
+    if not MOVING_BAG.is_file():
+        pytest.skip("../shared/data/leg_tracker_benchmarks is absent")
+    objects = {}
+    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+        out = tmp_path / name
+        assert main(["run", str(MOVING_BAG), "--sensor", "/scan", "--odom", "/odom",
+                     "--max-steps", "60", *extra, "--out", str(out)]) == 0
+        summary = json.loads((out / "run.json").read_text())
+        objects[name] = summary["objects"]["recently_occupied"]
+    assert objects["matched"] < 0.85 * objects["plain"]
+    assert summary["scan_matching"]["max_translation_m"] < 0.3

@@ -645,3 +645,38 @@ def test_example_files_match_the_node():
     assert topics == {"/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free",
                       "/evgrid/objects"}
     assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == params["fixed_frame"]
+
+
+def test_node_scan_matching_is_evgrid_runs(ros):
+    """scan_matching: the node corrects each set's poses as evgrid run's scan_match does (here
+    laser odometry: no odometry, no tf), and reports it in evgrid/status."""
+    import dataclasses
+
+    from test_registration import _walk, cast_scan, corridor
+
+    from evgrid.ros.node import _Input
+    from evgrid.streams import scan_match
+    from evgrid.transforms import compose
+
+    node = _node(ros, sensors=["/t_scan=0.3,0.1,0.2"], use_tf=False, scan_matching=True)
+    try:
+        walls = corridor(length=20.0)
+        truth, _ = _walk(n=12)
+        scans = [dataclasses.replace(cast_scan(walls, compose(t, (0.3, 0.1, 0.2))),
+                                     stamp=0.1 * k, frame_id="laser")
+                 for k, t in enumerate(truth)]
+        placed = []
+        for scan in scans:
+            members = [_Input(record=scan, stamp=scan.stamp, arrival=time.monotonic())]
+            out = node.process(members, node._poses(members))
+            placed.append(out.sensor_poses[0])
+        expected, summary = scan_match([scans], [np.array([[0.3, 0.1, 0.2]] * len(scans))],
+                                       np.arange(len(scans))[:, None], laser_odometry=True)
+        assert np.array_equal(np.array(placed), expected[0])
+        status = json.loads(json.dumps(node.stats.as_dict()))
+        assert status["scan_matching"] == summary
+        assert summary["mode"] == "laser odometry" and summary["matched"] == len(scans) - 1
+        assert summary["path_length_m"] == pytest.approx(11 * 0.13, rel=0.05)
+    finally:
+        node.close()
+        node.destroy_node()

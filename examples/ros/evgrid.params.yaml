@@ -24,6 +24,7 @@ evgrid:
     temporal_conflict: "paper"         # or "liu"
     decision: "categorical"            # or "graded"
     derived_thresholds: false          # true: derive_thresholds(alpha_pred) instead of the paper's
+    scan_matching: false               # true: evgrid run --scan-matching (scan-matched poses)
     min_object_cells: 2
     sync_tolerance: 0.05               # s, pairing with the clock sensor (evgrid run's default)
     sync_timeout: 0.2                  # s, longest wait for the other sensors

@@ -744,13 +744,12 @@ class PoseCorrector:
         else:
             self._path += float(np.hypot(*(refined[:2] - self._last_refined[:2])))
         self._last_refined = refined.copy()
-        if not self.laser_odometry:
-            # drift_summary's offset, one scan at a time
-            placed = compose(compose(self._first[0], inverse(self._first[1])), given)
-            offset = (float(np.hypot(*(refined[:2] - placed[:2]))),
-                      float(abs(wrap_angle(refined[2] - placed[2]))))
-            self._final = offset
-            self._max = (max(self._max[0], offset[0]), max(self._max[1], offset[1]))
+        # drift_summary's offset, one scan at a time
+        placed = compose(compose(self._first[0], inverse(self._first[1])), given)
+        offset = (float(np.hypot(*(refined[:2] - placed[:2]))),
+                  float(abs(wrap_angle(refined[2] - placed[2]))))
+        self._final = offset
+        self._max = (max(self._max[0], offset[0]), max(self._max[1], offset[1]))
         return [None if pose is None else compose(correction, _check_pose(pose, "pose"))
                 for pose in poses]
 
@@ -762,23 +761,22 @@ class PoseCorrector:
         dict
             ``mode`` (``"refined odometry"`` or ``"laser odometry"``), ``scans``, ``matched``
             (scans whose alignment was accepted; the others kept the prediction),
-            ``path_length_m``; when refining, the drift against the pose source as
-            :func:`drift_summary` defines it: ``final_translation_m``, ``final_rotation_rad``,
-            ``max_translation_m``, ``max_rotation_rad``, ``translation_per_metre``.
+            ``path_length_m`` (of the first sensor's corrected path, which also sums its small
+            jitter), and the offset from the pose source's poses as :func:`drift_summary`
+            defines it: ``final_translation_m``, ``final_rotation_rad``, ``max_translation_m``,
+            ``max_rotation_rad``, ``translation_per_metre``. When refining, that is the drift
+            against the odometry (or tf); in laser odometry the pose source is a robot standing
+            still, so it is how far the robot went from where it started.
         """
-        out = {
+        return {
             "mode": "laser odometry" if self.laser_odometry else "refined odometry",
             "scans": self.matcher.n_scans,
             "matched": self._matched,
             "path_length_m": self._path,
+            "final_translation_m": self._final[0], "final_rotation_rad": self._final[1],
+            "max_translation_m": self._max[0], "max_rotation_rad": self._max[1],
+            "translation_per_metre": self._final[0] / self._path if self._path > 1e-3 else 0.0,
         }
-        if not self.laser_odometry:
-            out.update({
-                "final_translation_m": self._final[0], "final_rotation_rad": self._final[1],
-                "max_translation_m": self._max[0], "max_rotation_rad": self._max[1],
-                "translation_per_metre": self._final[0] / self._path if self._path > 1e-3 else 0.0,
-            })
-        return out
 
 
 def relative_pose_errors(estimated, reference, *, step: int = 1):

@@ -63,6 +63,7 @@ __all__ = [
     "parse_sensor",
     "place_scans",
     "pose_source",
+    "scan_match",
     "synchronise",
     "window_size",
 ]
@@ -173,6 +174,10 @@ class StreamParams:
         z band (m) kept from point clouds and depth images.
     derived_thresholds : bool
         Use :func:`~evgrid.derive_thresholds` instead of the paper's printed thresholds.
+    scan_matching : bool
+        Correct the poses by matching the first sensor's scans against a local map
+        (:class:`evgrid.registration.PoseCorrector`): refined odometry or tf, or laser odometry
+        when the pose source is a static robot (:func:`scan_match`).
     """
 
     odom: str | None = option(None, metavar="TOPIC", ros_name="odom_topic",
@@ -203,6 +208,11 @@ class StreamParams:
     )
     derived_thresholds: bool = option(
         False, help="use derive_thresholds(alpha_pred) instead of the paper's printed thresholds"
+    )
+    scan_matching: bool = option(
+        False, help="correct the poses by matching the first sensor's scans against a local map "
+        "of recent scans (with no odometry and no tf: laser odometry); run.json reports the "
+        "drift against the odometry",
     )
 
     def __post_init__(self) -> None:
@@ -749,3 +759,61 @@ def estimate_pose_lag(
     if best is None or best[1] < 0.3:
         return None
     return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}
+
+
+# ---------------------------------------------------------------------------------------------
+# scan matching: a pose stage after the pose source
+# ---------------------------------------------------------------------------------------------
+
+
+def scan_match(
+    scans: Sequence[Sequence],
+    poses: Sequence[np.ndarray],
+    steps: np.ndarray,
+    *,
+    laser_odometry: bool,
+    max_range: float | None = None,
+    params=None,
+) -> tuple[list[np.ndarray], dict]:
+    """Correct every sensor's poses of the chosen steps by scan matching (``--scan-matching``).
+
+    Each step's first-sensor scan is matched against the recent ones from its pose by the pose
+    source, and the correction moves every sensor's pose of the step
+    (:class:`evgrid.registration.PoseCorrector`); the node does the same one set at a time.
+
+    Parameters
+    ----------
+    scans : sequence of sequence of Scan
+        Per sensor, its scans.
+    poses : sequence of (N_k, 3) ndarray of float64
+        Per sensor, its scans' poses from the pose source (:func:`place_scans`; NaN: none).
+    steps : (S, K) ndarray of int
+        The steps, in order: per step, each sensor's scan index (-1: none), as
+        :func:`synchronise` pairs them; the first sensor's scan must have a pose.
+    laser_odometry : bool, keyword-only
+        The pose source is a static robot (:class:`StaticPoses`): the scans are the only motion.
+    max_range : float, optional, keyword-only
+        Returns beyond this (m) are not matched (the pipeline's ``max_range``).
+    params : ScanMatchParams, optional, keyword-only
+
+    Returns
+    -------
+    poses : list of (N_k, 3) ndarray of float64
+        New arrays: the corrected poses (rows of scans in no step are unchanged).
+    summary : dict
+        :meth:`evgrid.registration.PoseCorrector.summary`, for ``run.json``.
+    """
+    from evgrid.registration import PoseCorrector
+
+    corrector = PoseCorrector(params, laser_odometry=laser_odometry, max_range=max_range)
+    out = [np.array(p, dtype=np.float64, copy=True) for p in poses]
+    for row in np.asarray(steps).reshape(-1, len(scans)):
+        members = [(k, int(i)) for k, i in enumerate(row)
+                   if i >= 0 and np.isfinite(poses[k][int(i)]).all()]
+        if not members or members[0][0] != 0:
+            raise InputFormatError("scan matching needs the first sensor's scan in every step")
+        step_scans = [scans[k][i] for k, i in members]
+        corrected = corrector.correct(step_scans, [poses[k][i] for k, i in members])
+        for (k, i), pose in zip(members, corrected):
+            out[k][i] = pose
+    return out, corrector.summary()

@@ -98,6 +98,7 @@ class _Loaded:
     pose_source: str
     without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
+    static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
 
 
 def _read_sensor(rec, spec, band) -> list:
@@ -186,7 +187,7 @@ def _read_bag(path: Path, specs, stream):
 
 
 def _load_bag(path: Path, stream, specs) -> _Loaded:
-    from evgrid.streams import estimate_pose_lag, place_scans, pose_source
+    from evgrid.streams import StaticPoses, estimate_pose_lag, place_scans, pose_source
 
     scans, odometry, tf = _read_bag(path, specs, stream)
     frames = [spec.frame or _frame_id(s[0]) for spec, s in zip(specs, scans)]
@@ -201,7 +202,7 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     if odometry is not None and not grid_inputs:
         lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
     return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
-                   placement.without_pose, lag)
+                   placement.without_pose, lag, static=isinstance(source, StaticPoses))
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -276,6 +277,7 @@ class _Run:
     pairs: np.ndarray  # (steps, sensors) scan index per sensor (-1: none)
     offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
     unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
+    scan_matching: dict | None = None  # PoseCorrector.summary() with --scan-matching
 
 
 def _prepare(args: argparse.Namespace) -> _Run:
@@ -299,8 +301,18 @@ def _prepare(args: argparse.Namespace) -> _Run:
         values, loaded.specs, fixed_frame=loaded.fixed_frame,
         size=_window_size(values["size"], values["max_range"], loaded),
     )
+    matched = None
+    if stream.scan_matching:
+        from evgrid.streams import scan_match
+
+        if _is_grid(loaded.scans[0]):
+            raise ParameterError("--scan-matching needs scans; OccupancyGrid sensors are maps")
+        loaded.poses, matched = scan_match(loaded.scans, loaded.poses, pairs,
+                                           laser_odometry=loaded.static,
+                                           max_range=values["max_range"])
+        loaded.pose_source += f", corrected by scan matching ({matched['mode']})"
     return _Run(path, loaded, params, pairs, stream.offset_of(loaded.specs),
-                [0] * len(loaded.specs))
+                [0] * len(loaded.specs), matched)
 
 
 @dataclass
@@ -460,6 +472,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int) -> 
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
+            **({"scan_matching": run.scan_matching} if run.scan_matching is not None else {}),
             "outputs": [_FORMAT_NAMES[fmt], "objects.csv", "summary.png", "run.gif",
                         "map.yaml", "map.pgm", "run.json"],
         }

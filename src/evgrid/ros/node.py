@@ -35,7 +35,10 @@ sensor frame (or to ``robot_frame`` times the extrinsic); else a robot standing 
 frame's origin with each sensor at its extrinsic. A scan with no pose yet (odometry or tf not
 started, a gap beyond ``pose_tolerance``) is skipped and counted per sensor (``no_pose_scans``;
 a set whose clock scan has none: ``no_pose``), with one warning per sensor, as tf's message
-filter does; static links re-published on /tf hold from their first stamp.
+filter does; static links re-published on /tf hold from their first stamp. With
+``scan_matching`` the poses are then corrected as ``evgrid run --scan-matching`` corrects them
+(:class:`evgrid.registration.PoseCorrector`, laser odometry when the robot is static by the
+above), and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry).
 
 **Time.** A message stamped earlier than the previous one of its topic (a replay that loops or
 restarts) drops what was buffered from the old timeline, and the first set stamped earlier than
@@ -101,6 +104,7 @@ class NodeStats:
     no_pose_scans: dict[str, int] = field(default_factory=dict)  # per sensor: scans without pose
     unpaired: int = 0
     resets: int = 0
+    scan_matching: dict | None = None  # PoseCorrector.summary() with scan_matching
     latencies: list[float] = field(default_factory=list)  # set complete -> published, seconds
 
     def as_dict(self) -> dict:
@@ -159,6 +163,7 @@ class EvgridNode(Node):
         self._queue: deque = deque()
         self._stopping = False
         self._pipeline = None
+        self._corrector = None
         self._last_stamp: float | None = None
         self._clock_pending: deque[_Input] = deque(maxlen=64)
         self._others: list[deque[_Input]] = [deque(maxlen=64) for _ in self.specs[1:]]
@@ -587,9 +592,30 @@ class EvgridNode(Node):
 
             frame = self.fixed_frame(self.specs[0].frame or members[0].record.frame_id)
             self._pipeline = Pipeline(replace(self.pipeline_params, fixed_frame=frame))
+            self._corrector = self._pose_corrector(members)
         scans = [m.record if m is not None and p is not None else None
                  for m, p in zip(members, poses)]
+        if self._corrector is not None:  # evgrid run's --scan-matching, one set at a time
+            poses = self._corrector.correct(scans, poses)
+            with self._lock:
+                self.stats.scan_matching = self._corrector.summary()
         return self._pipeline.step(stamp, scans, poses)
+
+    def _pose_corrector(self, members: list):
+        """With ``scan_matching``: a :class:`evgrid.registration.PoseCorrector`, laser odometry
+        when the poses come from no odometry and no tf (a static robot), as in ``evgrid run``."""
+        if not self.stream.scan_matching:
+            return None
+        from evgrid.registration import PoseCorrector
+        from evgrid.streams import StaticPoses
+
+        frames = [spec.frame or (m.record.frame_id if m is not None else "")
+                  for spec, m in zip(self.specs, members)]
+        try:
+            static = isinstance(self._pose_source(frames), StaticPoses)
+        except EvgridError:
+            static = False
+        return PoseCorrector(laser_odometry=static, max_range=self.pipeline_params.max_range)
 
     def _process_grids(self, members: list):
         """OccupancyGrid sensors: :meth:`evgrid.pipeline.Pipeline.step_grids` (the first
