@@ -3,6 +3,7 @@
 Run from the repository root::
 
     python benchmarks/scanmatch.py          # about a minute
+    python benchmarks/scanmatch.py --flags  # also the flags per scan on the CARMEN log (minutes)
     python benchmarks/scanmatch.py --out FILE
 
 Writes ``benchmarks/SCANMATCH.md`` (atomically). Two recordings from ``../shared/data``:
@@ -134,9 +135,39 @@ HEADER = ("| poses | step error, median (cm / °) | step error, p90 (cm / °) | 
           "|---|---|---|---|---|---|---|")
 
 
+def carmen_flags():
+    """Objects flagged per scan on the CARMEN log (a static lab, so nearly all are false): the
+    pipeline's defaults with a 20 m window and beams, from the corrected poses, the ODOM lines,
+    and the ODOM lines corrected by scan matching."""
+    from evgrid.io.carmen import read_carmen
+    from evgrid.pipeline import Pipeline, PipelineParams
+    from evgrid.registration import PoseCorrector
+    from evgrid.streams import SensorSpec
+
+    log = read_carmen(CARMEN)
+    odom = interpolate_poses(log.odom_stamps, log.odom, log.stamps, tolerance=10.0)
+    rows = []
+    for name, poses, match in (("corrected FLASER poses", log.laser_poses, False),
+                               ("ODOM lines", odom, False),
+                               ("ODOM lines + ScanMatcher", odom, True)):
+        pipe = Pipeline(PipelineParams((SensorSpec("FLASER"),), size=20.0, max_range=20.0))
+        corrector = PoseCorrector(max_range=20.0) if match else None
+        objects, cells = [], []
+        for scan, pose in zip(log.scans, poses):
+            if corrector is not None:
+                pose = corrector.correct([scan], [pose])[0]
+            out = pipe.step(scan.stamp, [scan], [pose])
+            objects.append(len(out.objects))
+            cells.append(int(out.recently_occupied.sum() + out.recently_free.sum()))
+        rows.append(f"| {name} | {np.mean(objects[1:]):.2f} | {np.mean(cells[1:]):.1f} |")
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "SCANMATCH.md")
+    parser.add_argument("--flags", action="store_true",
+                        help="also count the flags per scan on the CARMEN log (a few minutes)")
     args = parser.parse_args(argv)
     if not (CARMEN.is_file() and BAG.is_file()):
         print(f"error: the shared recordings are not at {DATA}", file=sys.stderr)
@@ -167,6 +198,11 @@ def main(argv=None) -> int:
         lines.append(row(f"kiss-icp, {label}", kiss[0], sensor, kiss[1]) if kiss
                      else f"| kiss-icp | {why} |||||")
     print("\n".join(lines[-5:]), flush=True)
+    if args.flags:
+        lines += ["", "## Flags per scan on the CARMEN log (static lab: nearly all are false)", "",
+                  "| poses | objects per scan | flagged cells per scan |", "|---|---|---|",
+                  *carmen_flags()]
+        print("\n".join(lines[-3:]), flush=True)
     atomic_write(args.out, ("\n".join(lines) + "\n").encode())
     print(f"wrote {args.out}")
     return 0
