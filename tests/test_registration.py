@@ -496,8 +496,9 @@ def test_scan_match_corrects_the_steps_of_every_sensor():
     poses[1][3] = np.nan  # a rear scan without a pose: not used, not changed
     steps = np.column_stack((np.arange(20), np.where(np.arange(20) % 2 == 0,
                                                      np.arange(20) // 2, -1)))
-    corrected, summary = scan_match([front_scans, rear_scans], poses, steps,
-                                    laser_odometry=False)
+    corrected, ends, summary = scan_match([front_scans, rear_scans], poses, steps,
+                                          laser_odometry=False)
+    assert ends is None
     assert corrected[0] is not poses[0] and np.isnan(corrected[1][3]).all()
     expected = np.array([PoseCorrector().correct([s], [o])[0] for s, o in
                          zip(front_scans[:1], odom[:1])])
@@ -507,6 +508,13 @@ def test_scan_match_corrects_the_steps_of_every_sensor():
                            rear)
     assert summary["mode"] == "refined odometry" and summary["scans"] == 20
     assert drift_summary(corrected[0], truth)["final_translation_m"] < 0.02
+    # the poses at the scans' ends move with their scans
+    end_poses = [compose(p, (0.01, 0.0, 0.002)) for p in poses]
+    moved, ends, _ = scan_match([front_scans, rear_scans], poses, steps, end_poses=end_poses,
+                                laser_odometry=False)
+    for k in (0, 1):
+        ok = np.isfinite(moved[k]).all(axis=1)
+        assert np.allclose(compose(inverse(moved[k][ok]), ends[k][ok]), (0.01, 0.0, 0.002))
     with pytest.raises(InputFormatError, match="first sensor"):
         scan_match([front_scans, rear_scans], poses, np.array([[-1, 0]]), laser_odometry=False)
 

@@ -274,11 +274,11 @@ def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
     processed = []
     real_process = node.process
 
-    def slow_process(members, poses):
+    def slow_process(members, poses, end_poses=None):
         started.set()
         gate.wait(10.0)
         processed.append(members[0].stamp)
-        return real_process(members, poses)
+        return real_process(members, poses, end_poses)
 
     node.process = slow_process
     try:
@@ -670,8 +670,9 @@ def test_node_scan_matching_is_evgrid_runs(ros):
             members = [_Input(record=scan, stamp=scan.stamp, arrival=time.monotonic())]
             out = node.process(members, node._poses(members))
             placed.append(out.sensor_poses[0])
-        expected, summary = scan_match([scans], [np.array([[0.3, 0.1, 0.2]] * len(scans))],
-                                       np.arange(len(scans))[:, None], laser_odometry=True)
+        expected, _, summary = scan_match([scans],
+                                          [np.array([[0.3, 0.1, 0.2]] * len(scans))],
+                                          np.arange(len(scans))[:, None], laser_odometry=True)
         assert np.array_equal(np.array(placed), expected[0])
         status = json.loads(json.dumps(node.stats.as_dict()))
         assert status["scan_matching"] == summary

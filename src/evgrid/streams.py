@@ -590,11 +590,15 @@ class Placement:
         Per sensor, how many scans have no pose (skipped).
     first_gap : list of str or None
         Per sensor, why its first scan without a pose has none.
+    end_poses : list of (N_k, 3) ndarray of float64, optional
+        Per sensor, the pose at each scan's last beam (for deskewing); NaN rows: none there
+        (the scan is then cast from its first pose alone).
     """
 
     poses: list[np.ndarray]
     without_pose: list[int]
     first_gap: list[str | None]
+    end_poses: list[np.ndarray] | None = None
 
     def warnings(self, specs: Sequence[SensorSpec]) -> list[str]:
         """One line per sensor with skipped scans, as ROS's tf message filter warns."""
@@ -613,6 +617,7 @@ def place_scans(
     stamps: Sequence[Sequence[float]],
     *,
     offsets: Sequence[float] | None = None,
+    end_stamps: Sequence[Sequence[float]] | None = None,
 ) -> Placement:
     """Every scan's pose from ``source``, looked up at its stamp plus its sensor's offset.
 
@@ -629,14 +634,17 @@ def place_scans(
         Each sensor's scan stamps, seconds.
     offsets : sequence of float, optional, keyword-only
         Per sensor, seconds added to its stamps before the lookup (default 0).
+    end_stamps : sequence of (N_k,) array_like of float, optional, keyword-only
+        Each scan's last-beam stamp (:attr:`evgrid.sensors.Scan.end_stamp`): the poses there
+        are looked up too (:attr:`Placement.end_poses`), for deskewing.
 
     Returns
     -------
     Placement
     """
     offsets = tuple(offsets) if offsets is not None else (0.0,) * len(specs)
-    poses, missing, first = [], [], []
-    for spec, frame, sensor_stamps, offset in zip(specs, frames, stamps, offsets):
+    poses, missing, first, ends = [], [], [], []
+    for k, (spec, frame, sensor_stamps, offset) in enumerate(zip(specs, frames, stamps, offsets)):
         rows = np.full((len(sensor_stamps), 3), np.nan)
         count, why = 0, None
         for i, stamp in enumerate(sensor_stamps):
@@ -648,7 +656,20 @@ def place_scans(
         poses.append(rows)
         missing.append(count)
         first.append(why)
-    return Placement(poses, missing, first)
+        if end_stamps is not None:
+            end_rows = np.full((len(sensor_stamps), 3), np.nan)
+            for i, (stamp, end) in enumerate(zip(sensor_stamps, end_stamps[k])):
+                if not np.isfinite(rows[i]).all():
+                    continue
+                if end == stamp:  # no time_increment: nothing to deskew
+                    end_rows[i] = rows[i]
+                    continue
+                try:
+                    end_rows[i] = source.sensor_pose(spec, frame, float(end) + offset)
+                except PoseUnavailableError:
+                    pass  # cast from the first pose alone
+            ends.append(end_rows)
+    return Placement(poses, missing, first, ends if end_stamps is not None else None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -772,9 +793,10 @@ def scan_match(
     steps: np.ndarray,
     *,
     laser_odometry: bool,
+    end_poses: Sequence[np.ndarray] | None = None,
     max_range: float | None = None,
     params=None,
-) -> tuple[list[np.ndarray], dict]:
+) -> tuple[list[np.ndarray], list[np.ndarray] | None, dict]:
     """Correct every sensor's poses of the chosen steps by scan matching (``--scan-matching``).
 
     Each step's first-sensor scan is matched against the recent ones from its pose by the pose
@@ -792,6 +814,10 @@ def scan_match(
         :func:`synchronise` pairs them; the first sensor's scan must have a pose.
     laser_odometry : bool, keyword-only
         The pose source is a static robot (:class:`StaticPoses`): the scans are the only motion.
+    end_poses : sequence of (N_k, 3) ndarray of float64, optional, keyword-only
+        Per sensor, its scans' poses at their last beams (:attr:`Placement.end_poses`): the
+        first sensor's returns are deskewed with them before matching, and they are corrected
+        with their scans.
     max_range : float, optional, keyword-only
         Returns beyond this (m) are not matched (the pipeline's ``max_range``).
     params : ScanMatchParams, optional, keyword-only
@@ -800,6 +826,8 @@ def scan_match(
     -------
     poses : list of (N_k, 3) ndarray of float64
         New arrays: the corrected poses (rows of scans in no step are unchanged).
+    end_poses : list of (N_k, 3) ndarray of float64, or None
+        The same for ``end_poses`` (None when not given).
     summary : dict
         :meth:`evgrid.registration.PoseCorrector.summary`, for ``run.json``.
     """
@@ -807,13 +835,21 @@ def scan_match(
 
     corrector = PoseCorrector(params, laser_odometry=laser_odometry, max_range=max_range)
     out = [np.array(p, dtype=np.float64, copy=True) for p in poses]
+    ends = None if end_poses is None else [np.array(p, dtype=np.float64, copy=True)
+                                           for p in end_poses]
     for row in np.asarray(steps).reshape(-1, len(scans)):
         members = [(k, int(i)) for k, i in enumerate(row)
                    if i >= 0 and np.isfinite(poses[k][int(i)]).all()]
         if not members or members[0][0] != 0:
             raise InputFormatError("scan matching needs the first sensor's scan in every step")
         step_scans = [scans[k][i] for k, i in members]
-        corrected = corrector.correct(step_scans, [poses[k][i] for k, i in members])
+        first_end = None
+        if end_poses is not None and np.isfinite(end_poses[0][members[0][1]]).all():
+            first_end = [end_poses[0][members[0][1]]]
+        corrected = corrector.correct(step_scans, [poses[k][i] for k, i in members],
+                                      end_poses=first_end)
         for (k, i), pose in zip(members, corrected):
             out[k][i] = pose
-    return out, corrector.summary()
+            if ends is not None and np.isfinite(end_poses[k][i]).all():
+                ends[k][i] = compose(corrector.correction, end_poses[k][i])
+    return out, ends, corrector.summary()
