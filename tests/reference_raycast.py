@@ -100,7 +100,7 @@ def reference_scan_to_grid(
         start, end = starts[i], ends[i]
         beam = end - start
         fraction = 1.0
-        if is_hit[i] and grazing_angle is not None:
+        if is_hit[i] and grazing_angle is not None and grazing_angle < 90:
             chord = np.zeros(2)
             for j in (i - 1, i + 1):
                 if 0 <= j < n and is_hit[j] and np.hypot(*(ends[j] - end)) <= normal_gap:

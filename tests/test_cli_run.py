@@ -186,6 +186,18 @@ def test_carmen_log_writes_a_map(tmp_path):
     assert (data == 100).sum() > 500 and (data == 0).sum() > 10 * (data == 100).sum()
 
 
+@pytest.mark.realdata
+@pytest.mark.skipif(not INTEL.exists(), reason="../shared/data is absent")
+def test_carmen_log_with_its_odom_lines(tmp_path, capsys):
+    out = tmp_path / "odom"
+    assert main(["run", str(INTEL), "--odom", "ODOM", "--max-steps", "5", "--resolution", "0.1",
+                 "--size", "20", "--out", str(out)]) == 0
+    assert "ODOM lines" in json.loads((out / "run.json").read_text())["pose_source"]
+    capsys.readouterr()
+    assert main(["run", str(INTEL), "--odom", "/odom", "--out", str(tmp_path / "x")]) == 2
+    assert "ODOM lines" in capsys.readouterr().err
+
+
 # ---- bad input: one line, exit 2, nothing left behind -----------------------------------------
 
 

@@ -95,3 +95,35 @@ def test_intel_log_reads_as_sources_md_describes():
     assert log.params["robot_frontlaser_offset"] == "0.0"
     # corrected log: the laser poses and the odometry columns are the same here
     np.testing.assert_allclose(log.laser_poses, log.odom_poses)
+
+
+def test_odometry_laser_poses_interpolate_the_odom_lines(tmp_path):
+    path = tmp_path / "a.log"
+    text = LOG.format(ranges=_ranges()).replace("robot_frontlaser_offset 0.0",
+                                                "robot_frontlaser_offset 0.2")
+    path.write_text(text)
+    log = read_carmen(path)
+    # scan at 10.5 s: 5/7 of the way from ODOM (0.5, 0.25) at 10.0 to (0.6, 0.25) at 10.7,
+    # heading 0.1; the laser sits 0.2 m ahead along it
+    x = 0.5 + 0.1 * 5 / 7 + 0.2 * math.cos(0.1)
+    np.testing.assert_allclose(log.odometry_laser_poses(), [[x, 0.25 + 0.2 * math.sin(0.1), 0.1]])
+    no_odom = tmp_path / "b.log"
+    no_odom.write_text("\n".join(line for line in text.splitlines() if not line.startswith("ODOM")))
+    with pytest.raises(InputFormatError, match="no ODOM line"):
+        read_carmen(no_odom).odometry_laser_poses()
+
+
+def test_intel_odometry_differs_from_the_corrected_poses_as_sources_md_says():
+    if not INTEL.exists():
+        pytest.skip("../shared/data is absent")
+    log = read_carmen(INTEL)
+    odom = log.odometry_laser_poses()
+    assert odom.shape == (910, 3) and np.isfinite(odom).all()
+    # not the corrected poses: SOURCES.md measured a median of 5.3 cm between them (nearest
+    # earlier ODOM line; interpolated: 5.2 cm); the steps between scans stay close (median
+    # 0.63 m against 0.67 m, differing by 3.3 cm)
+    assert 0.02 < np.median(np.hypot(*(odom - log.laser_poses)[:, :2].T)) < 0.2
+    step_odom = np.hypot(*np.diff(odom[:, :2], axis=0).T)
+    step_corrected = np.hypot(*np.diff(log.laser_poses[:, :2], axis=0).T)
+    assert np.median(np.abs(step_odom - step_corrected)) < 0.1
+    assert np.median(step_corrected) == pytest.approx(np.median(step_odom), rel=0.1)

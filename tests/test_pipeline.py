@@ -179,8 +179,15 @@ def _figures(outs):
 def test_stationary_bag_flags_walking_people_and_almost_no_wall():
     scans = read_topic(STATIONARY, "/scan")
     spec = SensorSpec("/scan")
-    memory = _figures(_run([spec], [scans], [(0, 0, 0)], 300))
-    raw = _figures(_run([spec], [scans], [(0, 0, 0)], 300, sensor_grid="scan"))
+    # the plain inverse model (the laser model of issue 14 off), memory against raw scan grids
+    plain = dict(no_return_range=None, hit_margin=0.0, grazing_angle=None, deskew=False)
+    memory = _figures(_run([spec], [scans], [(0, 0, 0)], 300, **plain))
+    raw = _figures(_run([spec], [scans], [(0, 0, 0)], 300, sensor_grid="scan", **plain))
+    model = _figures(_run([spec], [scans], [(0, 0, 0)], 300))
+    # The laser model's defaults (hit margin, grazing incidence) cut the wall flags further,
+    # keeping the people (measured: 0.29 % of the steps, 77 % of the steps with a mover).
+    assert model["wall_flag_rate"] < 0.5 * memory["wall_flag_rate"]
+    assert model["steps_with_person"] > 0.7
     # Measured on the first 300 steps (30 s): memory grids flag a wall cell in 1.6 % of the
     # steps (raw scan grids 3.2 %), 79 % of the steps have a recently occupied object more
     # than 0.3 m from any wall (one or two people walk there from about 5 s on), and such

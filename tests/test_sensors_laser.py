@@ -222,7 +222,8 @@ def test_negative_angle_increment():
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), hit_margin=-1), ParameterError, "hit_margin"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), no_return_range=np.nan), ParameterError,
          "no_return_range"),
-        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle=90), ParameterError, "(0, 90)"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle=91), ParameterError, "must be in"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), hit_margin=np.inf), ParameterError, "finite"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle="x"), ParameterError, "number"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), silent=[True, False]), InputFormatError,
          "one flag per beam"),
@@ -383,6 +384,8 @@ def test_no_return_range_limits_what_a_beam_without_return_clears():
     np.testing.assert_array_equal(scan_to_grid(one_beam(4.2), UNIT, pose, no_return_range=1.0)[1],
                                   [F, F, F, F, O, U])
     assert (scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=0.0) == U).all()
+    np.testing.assert_array_equal(scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=np.inf),
+                                  scan_to_grid(one_beam(np.inf), UNIT, pose))
 
 
 def test_silent_beams_clear_nothing_but_keep_their_returns():
@@ -431,6 +434,9 @@ def test_grazing_returns_free_less_of_their_beams():
     # Beams near the normal (|x| < tan(70°)) keep all their free cells.
     near = np.abs(x) < math.tan(math.radians(70)) - 0.2
     assert not lost[near].any()
+    # 90 degrees is off (nothing meets a surface beyond it), as is None
+    np.testing.assert_array_equal(
+        scan_to_grid(scan, geometry, (0.0, 0.0, 0.0), grazing_angle=90, normal_gap=10.0), plain)
     # Without neighbours near enough there is no normal, so nothing is grazing.
     np.testing.assert_array_equal(
         scan_to_grid(scan, geometry, (0.0, 0.0, 0.0), grazing_angle=70, normal_gap=0.01), plain)
@@ -571,6 +577,10 @@ def test_pipeline_passes_the_laser_model_to_each_scan():
     still = Pipeline(PipelineParams((SensorSpec("/scan"),), resolution=0.1, size=8.0,
                                     sensor_grid="scan", deskew=False))
     out = still.step(1.0, [scan], [pose], scan_end_poses=[end])
-    np.testing.assert_array_equal(out.sensor_grids[0], scan_to_grid(scan, out.geometry, pose))
+    q = still.params
+    np.testing.assert_array_equal(
+        out.sensor_grids[0],
+        scan_to_grid(scan, out.geometry, pose, no_return_range=q.no_return_range,
+                     hit_margin=q.hit_margin, grazing_angle=q.grazing_angle))
     with pytest.raises(InputFormatError, match="end pose per sensor"):
         pipe.step(5.0, [scan], [pose], scan_end_poses=[end, end])

@@ -125,15 +125,16 @@ class PipelineParams:
     )
     no_return: NoReturn = option("free", help="what a beam without a return does")
     no_return_range: float | None = option(
-        None, help="metres a beam without a return clears (default: up to its range limit)")
+        8.0, help="metres a beam without a return clears at most (inf: up to its range limit)")
     silent_window: int | None = option(
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
     hit_margin: float = option(
-        0.0, help="metres around each return of a scan where that scan marks nothing free")
+        0.075, help="metres around each return of a scan where that scan marks nothing free "
+        "(0: off)")
     grazing_angle: float | None = option(
-        None, help="degrees from the surface normal beyond which a return frees its beam only "
-        "up to max(hit_margin, resolution) / cos(angle) before it; default off")
+        75.0, help="degrees from the surface normal beyond which a return frees its beam only "
+        "up to max(hit_margin, resolution) / cos(angle) before it (90: off)")
     deskew: bool = option(
         True, help="cast each beam from the pose at its own time (LaserScan time_increment), "
         "when the poses at scan end are given")

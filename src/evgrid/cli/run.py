@@ -6,7 +6,9 @@
                      [--fixed-frame F] [--resolution R] [--size METRES] [--out DIR]
 
 INPUT is a ROS1 ``.bag``, a ROS2 bag folder, an ``.mcap`` file, or a CARMEN ``.log``/``.log.gz``
-(whose FLASER scans come with their poses; ``--sensor`` is then optional).
+(whose FLASER scans come with their poses; ``--sensor`` is then optional; ``--odom ODOM`` takes
+the raw ODOM lines' poses instead). Laser scans are deskewed (``--deskew``): each scan's pose is
+also looked up at its last beam (``time_increment``) and each beam cast from the pose between.
 
 Where each sensor is, at each scan's stamp, in the fixed frame, is :mod:`evgrid.streams`'s
 choice (odometry times the extrinsic, else tf, else a robot standing still); a scan with no pose
@@ -98,6 +100,7 @@ class _Loaded:
     pose_source: str
     without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
+    end_poses: list | None = None  # per sensor: (N_k, 3) poses at each scan's last beam, or None
 
 
 def _read_sensor(rec, spec, band) -> list:
@@ -197,11 +200,16 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
                             offsets=stream.offset_of(specs))
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
+    end_poses = None
+    if not grid_inputs:  # deskewing: each scan's pose at its last beam (NaN: none, not deskewed)
+        end_poses = place_scans(source, specs, frames,
+                                [[s.end_stamp for s in sensor] for sensor in scans],
+                                offsets=stream.offset_of(specs)).poses
     lag = [None] * len(specs)
     if odometry is not None and not grid_inputs:
         lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
     return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
-                   placement.without_pose, lag)
+                   placement.without_pose, lag, end_poses)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -214,11 +222,20 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
         )
     if specs and specs[0].extrinsic is not None:
         raise ParameterError("CARMEN FLASER lines carry the laser's own pose; drop =x,y,yaw")
+    if stream.odom not in (None, "ODOM"):
+        raise ParameterError(
+            f"--odom {stream.odom}: a CARMEN log's odometry is its ODOM lines (--odom ODOM); "
+            "without --odom the FLASER lines' own poses are used"
+        )
     log = read_carmen(path)
     spec = SensorSpec("FLASER", frame="laser")
+    if stream.odom == "ODOM":
+        poses, source = log.odometry_laser_poses(), "CARMEN ODOM lines (raw odometry)"
+    else:
+        poses, source = log.laser_poses, "CARMEN FLASER poses"
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
-    return _Loaded((spec,), [list(log.scans)], [log.laser_poses], stream.fixed_frame or "map",
-                   "CARMEN FLASER poses", [0], [None])
+    return _Loaded((spec,), [list(log.scans)], [poses], stream.fixed_frame or "map", source,
+                   [0], [None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,7 +336,7 @@ def _steps(run: _Run):
     pipeline = Pipeline(run.params)
     grid_mode = _is_grid(loaded.scans[0])
     for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
-        scans, poses = [], []
+        scans, poses, ends = [], [], []
         for k in range(len(loaded.specs)):
             index = int(row[k])
             pose = loaded.poses[k][index] if index >= 0 else None
@@ -327,14 +344,17 @@ def _steps(run: _Run):
                 run.unpaired[k] += 1
                 scans.append(None)
                 poses.append(None)
+                ends.append(None)
             else:
                 scans.append(loaded.scans[k][index])
                 poses.append(pose)
+                end = loaded.end_poses[k][index] if loaded.end_poses is not None else None
+                ends.append(end if end is not None and np.isfinite(end).all() else None)
         stamp = scans[0].stamp
         if grid_mode:
             output = pipeline.step_grids(stamp, scans)
         else:
-            output = pipeline.step(stamp, scans, poses)
+            output = pipeline.step(stamp, scans, poses, scan_end_poses=ends)
         yield _Step(output, poses[0])
 
 

@@ -63,6 +63,38 @@ class CarmenLog:
         """``(N,)`` stamps of the scans."""
         return np.asarray([s.stamp for s in self.scans], dtype=np.float64)
 
+    def odometry_laser_poses(self) -> np.ndarray:
+        """The laser's pose at each scan from the raw ``ODOM`` lines, in the odometry's frame.
+
+        The ODOM poses are interpolated at each scan's stamp (held at the log's ends) and moved
+        forward by ``PARAM robot_frontlaser_offset`` (metres ahead of the robot's centre, 0 when
+        absent). In a corrected log these are the poses before correction: the pose source a
+        robot without SLAM has.
+
+        Returns
+        -------
+        (N, 3) ndarray of float64
+
+        Raises
+        ------
+        InputFormatError
+            When the log has no ODOM line.
+        """
+        from evgrid.transforms import compose, interpolate_poses
+
+        if self.odom.shape[0] == 0:
+            raise InputFormatError("the CARMEN log has no ODOM line to take poses from")
+        try:
+            offset = float(self.params.get("robot_frontlaser_offset", 0.0))
+        except ValueError:
+            raise InputFormatError(
+                "PARAM robot_frontlaser_offset must be a number of metres, got "
+                f"{self.params['robot_frontlaser_offset']!r}"
+            ) from None
+        robot = interpolate_poses(self.odom_stamps, self.odom, self.stamps, tolerance=np.inf,
+                                  what="CARMEN ODOM lines").reshape(-1, 3)
+        return np.array([compose(pose, (offset, 0.0, 0.0)) for pose in robot]).reshape(-1, 3)
+
 
 def _beam_geometry(count: int) -> tuple[float, float]:
     if count in (180, 181):

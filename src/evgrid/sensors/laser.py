@@ -190,15 +190,17 @@ def _check_scan(scan) -> Scan:
     return scan
 
 
-def _non_negative(name: str, value, *, allow_none: bool = False) -> float | None:
+def _non_negative(name: str, value, *, allow_none: bool = False,
+                  allow_inf: bool = False) -> float | None:
     if value is None and allow_none:
         return None
     try:
         number = float(value)
     except (TypeError, ValueError) as err:
         raise ParameterError(f"{name} must be a number, got {value!r}") from err
-    if not (math.isfinite(number) and number >= 0.0):
-        raise ParameterError(f"{name} must be finite and >= 0, got {value!r}")
+    if not (number >= 0.0 and (math.isfinite(number) or allow_inf)):
+        raise ParameterError(f"{name} must be {'' if allow_inf else 'finite and '}>= 0, "
+                             f"got {value!r}")
     return number
 
 
@@ -260,14 +262,15 @@ def scan_to_grid(
         drops the beam, for sensors whose missing returns are unreliable (glass, black surfaces).
     no_return_range : float, optional
         With ``no_return="free"``: a beam with no return clears only this many metres (capped by
-        the limit above). Default: up to the limit. 0 is ``no_return="ignore"``.
+        the limit above). Default (None, or ``inf``): up to the limit. 0 is
+        ``no_return="ignore"``.
     silent : (N,) array_like of bool, optional
         Beams that clear nothing when they have no return: sectors of the scanner that never
         return (a mount, a window; :class:`SilentBeams` finds them). Their returns still count.
     hit_margin : float, optional
         Metres, >= 0 (default 0: off).
     grazing_angle : float, optional
-        Degrees from the normal, in (0, 90) (default None: off).
+        Degrees from the normal, in (0, 90] (default None, or 90: off).
     normal_gap : float, optional
         Metres, > 0: how near a neighbouring return must be to take part in a normal.
     end_pose : tuple of float, optional
@@ -319,15 +322,15 @@ def scan_to_grid(
     limit = _limit(scan, max_range)
     if no_return not in ("free", "ignore"):
         raise ParameterError(f"no_return must be 'free' or 'ignore', got {no_return!r}")
-    clear = _non_negative("no_return_range", no_return_range, allow_none=True)
+    clear = _non_negative("no_return_range", no_return_range, allow_none=True, allow_inf=True)
     margin = _non_negative("hit_margin", hit_margin)
-    if grazing_angle is None:
-        grazing_cos = 0.0
-    else:
+    grazing_cos = 0.0
+    if grazing_angle is not None:
         angle = _non_negative("grazing_angle", grazing_angle)
-        if not 0.0 < angle < 90.0:
-            raise ParameterError(f"grazing_angle must be in (0, 90) degrees, got {grazing_angle!r}")
-        grazing_cos = math.cos(math.radians(angle))
+        if not 0.0 < angle <= 90.0:
+            raise ParameterError(f"grazing_angle must be in (0, 90] degrees, got {grazing_angle!r}")
+        if angle < 90.0:  # nothing meets a surface beyond 90 degrees: 90 is off
+            grazing_cos = math.cos(math.radians(angle))
     gap = _non_negative("normal_gap", normal_gap)
     if silent is None:
         silent_beams = np.zeros(scan.n_beams, dtype=np.bool_)
