@@ -708,7 +708,8 @@ def estimate_pose_lag(
 
     The laser's heading rate comes from the scans alone: the angular shift that best aligns
     consecutive range profiles is the sensor's rotation between them (a rotation about the
-    sensor moves every return by the same angle; translation adds less at the scan rate). The
+    sensor moves every return by the same angle; translation adds less at the scan rate), at
+    the time of the scans' middle beams (``time_increment``). The
     odometry's heading rate is the derivative of its unwrapped yaw. The lag is the shift ``s``
     in ``[-max_lag, max_lag]`` that maximises the correlation of the scans' rate at ``t`` with
     the odometry's rate at ``t + s``: a positive lag means the odometry stamps a motion ``s``
@@ -742,15 +743,17 @@ def estimate_pose_lag(
     period = float(np.median(np.diff(stamps)))
     max_shift = int(min(n_beams // 4, math.ceil(np.abs(odom_rate).max() * period / increment) + 3))
     rates, mids = [], []
-    for prev, cur in zip(scans[:-1], scans[1:]):
-        dt = cur.stamp - prev.stamp
+    # a scan's returns are seen over its sweep: it stands for its middle beam's time
+    times = np.array([0.5 * (s.stamp + s.end_stamp) for s in scans], dtype=np.float64)
+    for k, (prev, cur) in enumerate(zip(scans[:-1], scans[1:])):
+        dt = times[k + 1] - times[k]
         if not 0 < dt < 3 * period:
             continue
         shift = _scan_rotation(np.asarray(prev.ranges, float), np.asarray(cur.ranges, float),
                                max_shift)
         if math.isfinite(shift):
             rates.append(shift * increment / dt)
-            mids.append(0.5 * (prev.stamp + cur.stamp))
+            mids.append(0.5 * (times[k] + times[k + 1]))
     if len(rates) < 10:
         return None
     rates_arr, mids_arr = np.asarray(rates), np.asarray(mids)
