@@ -381,3 +381,38 @@ def test_summary_draws_tracks_with_ids(tmp_path):
     assert any("track" in n for n, _ in record.legend)
     with pytest.raises(ParameterError, match="one entry per step"):
         _summary(tmp_path, "bad.png", trajectory, tracks[:1])
+
+
+def test_run_pictures_take_the_trackers_records(tmp_path):
+    from evgrid.tracks import Track
+
+    steps = [_run_step(k) for k in range(2)]
+    tracks = [[Track(5, 2.0, 1.0, 0.4, 0.2, 3, 3, 0, True)],
+              [Track(5, 2.04, 1.02, 0.4, 0.2, 4, 4, 0, True)]]
+    record = viz.save_run_gif(tmp_path / "run.gif", steps, recording="r", frame_id="map",
+                              tracks=tracks)
+    assert record.gaps() == [] and viz.TRACK in record.used
+    ids, xy, v = viz.figures._track_table(tracks[1])
+    assert ids.tolist() == [5] and xy.tolist() == [[2.04, 1.02]] and v.tolist() == [[0.4, 0.2]]
+
+
+def test_a_large_window_keeps_every_flag_in_blocks():
+    state = np.zeros((1201, 1000), np.int8)
+    state[:, :100] = -1
+    ro = np.zeros(state.shape, bool)
+    rf = np.zeros(state.shape, bool)
+    state[700, 500] = 1
+    ro[700, 500] = True  # one recently occupied cell
+    rf[10, 990] = True  # one recently free cell
+    state[1200, 999] = 1  # one occupied cell in the last, padded block
+    step = viz.RunStep(0, 0.0, state, ro, rf, (0.0, 50.0, 0.0, 60.05))
+    assert step.state.shape == (401, 334)  # stride 3 = ceil(1201 / 576)
+    assert max(step.state.shape) <= viz.RUN_MAX_CELLS
+    assert step.recently_occupied.sum() == 1 and step.recently_occupied[233, 166]
+    assert step.recently_free.sum() == 1 and step.recently_free[3, 330]
+    assert step.state[233, 166] == 1 and step.state[3, 330] == 0 and step.state[400, 333] == 1
+    assert step.state[0, 0] == -1 and step.state[0, 40] == 0  # cols 120-122: free
+    # the padded blocks widen the extent by whole cells
+    assert step.extent == pytest.approx((0.0, 50.0 * 1002 / 1000, 0.0, 60.05 * 1203 / 1201))
+    small = viz.RunStep(0, 0.0, state[:500, :500], ro[:500, :500], rf[:500, :500], (0, 1, 0, 1))
+    assert small.state.shape == (500, 500)  # cell by cell

@@ -371,11 +371,13 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
     """Refuse, before allocating, a run that would not fit in the memory available."""
     from evgrid.io.system import available_memory
     from evgrid.memory import check_memory, estimate_run_memory
+    from evgrid.viz import RUN_MAX_CELLS
 
     params = run.params
     estimate = estimate_run_memory(
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
-        decision=params.detector.decision, gif_frames=gif_frames, gif_frame_shape=params.shape,
+        decision=params.detector.decision, gif_frames=gif_frames,
+        gif_frame_shape=(min(params.shape[0], RUN_MAX_CELLS), min(params.shape[1], RUN_MAX_CELLS)),
     )
     size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
     check_memory(estimate, available_memory(), what="evgrid run", lowered_by={

@@ -9,6 +9,7 @@ so that a test can compare a figure's colours with its legend.
 
 from evgrid.viz.figures import (
     RUN_FRAME_SIZE,
+    RUN_MAX_CELLS,
     SUMMARY_SIZE,
     FigureRecord,
     FrameRenderer,
@@ -59,6 +60,7 @@ __all__ = [
     "RECENTLY_OCCUPIED",
     "ROBOT",
     "RUN_FRAME_SIZE",
+    "RUN_MAX_CELLS",
     "SUMMARY_SIZE",
     "TRACK",
     "UNKNOWN",

@@ -43,6 +43,7 @@ from evgrid.viz.palette import (
 
 __all__ = [
     "RUN_FRAME_SIZE",
+    "RUN_MAX_CELLS",
     "SUMMARY_SIZE",
     "FigureRecord",
     "FrameRenderer",
@@ -63,6 +64,8 @@ __all__ = [
 
 #: (width, height) in pixels of one frame of ``run.gif`` (:class:`RunRenderer`).
 RUN_FRAME_SIZE = (720, 780)
+#: Largest window side, in cells, that a frame of ``run.gif`` shows cell by cell (:class:`RunStep`).
+RUN_MAX_CELLS = 576
 #: (width, height) in pixels of ``summary.png`` (:func:`save_run_summary`).
 SUMMARY_SIZE = (1280, 520)
 
@@ -320,11 +323,11 @@ def _fixed_palette(colours: Sequence[RGB]) -> Any:
     """A GIF palette holding ``colours`` exactly, plus greys and tints for text and edges."""
     from PIL import Image
 
-    exact = list(dict.fromkeys(tuple(int(v) for v in c) for c in (*colours, (255, 255, 255))))
+    exact = list(dict.fromkeys((int(r), int(g), int(b)) for r, g, b in (*colours, (255, 255, 255))))
     extra = [(v, v, v) for v in range(0, 256, 9)]
-    for c in exact:  # halfway to white and to black: antialiased edges
-        extra.append(tuple((v + 255) // 2 for v in c))
-        extra.append(tuple(v // 2 for v in c))
+    for r, g, b in exact:  # halfway to white and to black: antialiased edges
+        extra.append(((r + 255) // 2, (g + 255) // 2, (b + 255) // 2))
+        extra.append((r // 2, g // 2, b // 2))
     # Pillow maps pixels through a coarse colour cache: an extra entry close to an exact colour
     # could take that colour's pixels, so none may come within 12 of one.
     table = list(exact)
@@ -343,7 +346,7 @@ def _gif_image(frame: np.ndarray, palette_image=None):
 
     image = Image.fromarray(np.asarray(frame, np.uint8))
     if palette_image is None:
-        return image.convert("P", palette=Image.ADAPTIVE, colors=64)
+        return image.convert("P", palette=Image.Palette.ADAPTIVE, colors=64)
     return image.quantize(palette=palette_image, dither=Image.Dither.NONE)
 
 
@@ -415,14 +418,16 @@ def view_of(scenario, *, margin: float = 1.0, labels: bool = True) -> View:
     res = geometry.resolution
     xs = [x0 + cols.min() * res, x0 + (cols.max() + 1) * res, scenario.robot[0]]
     ys = [y0 + rows.min() * res, y0 + (rows.max() + 1) * res, scenario.robot[1]]
-    window = (min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin)
+    window: tuple[float, float, float, float] = (
+        min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin)
     if scenario.window is not None:
-        window = tuple(float(v) for v in scenario.window)
+        x_min, x_max, y_min, y_max = (float(v) for v in scenario.window)
+        window = (x_min, x_max, y_min, y_max)
     # square, so that cells stay square in square panels
     cx, cy = 0.5 * (window[0] + window[1]), 0.5 * (window[2] + window[3])
     half = 0.5 * max(window[1] - window[0], window[3] - window[2])
     window = (cx - half, cx + half, cy - half, cy + half)
-    names = ()
+    names: tuple[tuple[str, float, float], ...] = ()
     if labels:
         names = tuple(
             (name, *(float(v) for v in geometry.cell_to_world(r, c)))
@@ -830,6 +835,11 @@ def plot_conflict_pairs(
 class RunStep:
     """One step of a run, as :class:`RunRenderer` draws it (the arrays are copied).
 
+    A window of more than :data:`RUN_MAX_CELLS` cells a side is kept as square blocks of cells,
+    each showing the most telling state among its cells (recently occupied, then recently free,
+    occupied, free, unknown): every flag stays visible at the frame's size, and a frame holds
+    at most about 3 x 576² bytes however large the window.
+
     Attributes
     ----------
     step : int
@@ -861,12 +871,35 @@ class RunStep:
                 f"state {state.shape}, recently_occupied {ro.shape} and recently_free "
                 f"{rf.shape} must be one (H, W)"
             )
+        extent = tuple(float(v) for v in self.extent)
+        stride = -(-max(state.shape) // RUN_MAX_CELLS)
+        if stride > 1:
+            state, ro, rf, extent = _blocks(state, ro, rf, extent, stride)
         object.__setattr__(self, "state", state)
         object.__setattr__(self, "recently_occupied", ro)
         object.__setattr__(self, "recently_free", rf)
-        object.__setattr__(self, "extent", tuple(float(v) for v in self.extent))
+        object.__setattr__(self, "extent", extent)
         if self.pose is not None:
             object.__setattr__(self, "pose", np.array(self.pose, dtype=np.float64).reshape(3))
+
+
+def _blocks(state, ro, rf, extent, stride: int):
+    """``stride x stride`` blocks of a step: flags first, then occupied, free, unknown."""
+    h, w = state.shape
+    hb, wb = -(-h // stride), -(-w // stride)
+
+    def block_any(mask):
+        padded = np.zeros((hb * stride, wb * stride), bool)
+        padded[:h, :w] = mask
+        return padded.reshape(hb, stride, wb, stride).any(axis=(1, 3))
+
+    ro_b, rf_b = block_any(ro), block_any(rf)
+    rf_b &= ~ro_b
+    occupied, free = block_any(state == 1), block_any(state == 0)
+    state_b = np.where(ro_b | (occupied & ~rf_b), 1, np.where(rf_b | free, 0, -1)).astype(np.int8)
+    x0, x1, y0, y1 = extent
+    extent_b = (x0, x0 + (x1 - x0) * wb * stride / w, y0, y0 + (y1 - y0) * hb * stride / h)
+    return state_b, ro_b, rf_b, extent_b
 
 
 _TRACK_FIELDS = ("id", "x", "y", "vx", "vy")

@@ -411,5 +411,9 @@ def legend_gaps(used: Iterable[Sequence[int]], legend: Iterable[tuple[str, Seque
     >>> legend_gaps([(0, 0, 0), (1, 2, 3)], [("free", (0, 0, 0))])
     [(1, 2, 3)]
     """
-    shown = {tuple(int(v) for v in c) for _, c in legend}
-    return sorted({tuple(int(v) for v in c) for c in used} - shown)  # type: ignore[misc]
+    shown = {_rgb3(c) for _, c in legend}
+    return sorted({_rgb3(c) for c in used} - shown)
+
+
+def _rgb3(colour: Sequence[int]) -> RGB:
+    return (int(colour[0]), int(colour[1]), int(colour[2]))
