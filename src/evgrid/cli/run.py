@@ -6,7 +6,9 @@
                      [--fixed-frame F] [--resolution R] [--size METRES] [--out DIR]
 
 INPUT is a ROS1 ``.bag``, a ROS2 bag folder, an ``.mcap`` file, or a CARMEN ``.log``/``.log.gz``
-(whose FLASER scans come with their poses; ``--sensor`` is then optional).
+(whose FLASER scans come with their poses; ``--sensor`` is then optional; ``--odom ODOM`` takes
+the raw ODOM lines' poses instead). Laser scans are deskewed (``--deskew``): each scan's pose is
+also looked up at its last beam (``time_increment``) and each beam cast from the pose between.
 
 Where each sensor is, at each scan's stamp, in the fixed frame, is :mod:`evgrid.streams`'s
 choice (odometry times the extrinsic, else tf, else a robot standing still); a scan with no pose
@@ -224,11 +226,20 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
         )
     if specs and specs[0].extrinsic is not None:
         raise ParameterError("CARMEN FLASER lines carry the laser's own pose; drop =x,y,yaw")
+    if stream.odom not in (None, "ODOM"):
+        raise ParameterError(
+            f"--odom {stream.odom}: a CARMEN log's odometry is its ODOM lines (--odom ODOM); "
+            "without --odom the FLASER lines' own poses are used"
+        )
     log = read_carmen(path)
     spec = SensorSpec("FLASER", frame="laser")
+    if stream.odom == "ODOM":
+        poses, source = log.odometry_laser_poses(), "CARMEN ODOM lines (raw odometry)"
+    else:
+        poses, source = log.laser_poses, "CARMEN FLASER poses"
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
-    return _Loaded((spec,), [list(log.scans)], [log.laser_poses], stream.fixed_frame or "map",
-                   "CARMEN FLASER poses", [0], [None])
+    return _Loaded((spec,), [list(log.scans)], [poses], stream.fixed_frame or "map", source,
+                   [0], [None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -391,11 +402,13 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
     """Refuse, before allocating, a run that would not fit in the memory available."""
     from evgrid.io.system import available_memory
     from evgrid.memory import check_memory, estimate_run_memory
+    from evgrid.viz import RUN_MAX_CELLS
 
     params = run.params
     estimate = estimate_run_memory(
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
-        decision=params.detector.decision, gif_frames=gif_frames, gif_frame_shape=params.shape,
+        decision=params.detector.decision, gif_frames=gif_frames,
+        gif_frame_shape=(min(params.shape[0], RUN_MAX_CELLS), min(params.shape[1], RUN_MAX_CELLS)),
     )
     size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
     check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
