@@ -63,6 +63,7 @@ __all__ = [
     "parse_sensor",
     "place_scans",
     "pose_source",
+    "scan_match",
     "synchronise",
     "window_size",
 ]
@@ -173,6 +174,10 @@ class StreamParams:
         z band (m) kept from point clouds and depth images.
     derived_thresholds : bool
         Use :func:`~evgrid.derive_thresholds` instead of the paper's printed thresholds.
+    scan_matching : bool
+        Correct the poses by matching the first sensor's scans against a local map
+        (:class:`evgrid.registration.PoseCorrector`): refined odometry or tf, or laser odometry
+        when the pose source is a static robot (:func:`scan_match`).
     """
 
     odom: str | None = option(None, metavar="TOPIC", ros_name="odom_topic",
@@ -203,6 +208,11 @@ class StreamParams:
     )
     derived_thresholds: bool = option(
         False, help="use derive_thresholds(alpha_pred) instead of the paper's printed thresholds"
+    )
+    scan_matching: bool = option(
+        False, help="correct the poses by matching the first sensor's scans against a local map "
+        "of recent scans (with no odometry and no tf: laser odometry); run.json reports the "
+        "drift against the odometry",
     )
 
     def __post_init__(self) -> None:
@@ -708,7 +718,8 @@ def estimate_pose_lag(
 
     The laser's heading rate comes from the scans alone: the angular shift that best aligns
     consecutive range profiles is the sensor's rotation between them (a rotation about the
-    sensor moves every return by the same angle; translation adds less at the scan rate). The
+    sensor moves every return by the same angle; translation adds less at the scan rate), at
+    the time of the scans' middle beams (``time_increment``). The
     odometry's heading rate is the derivative of its unwrapped yaw. The lag is the shift ``s``
     in ``[-max_lag, max_lag]`` that maximises the correlation of the scans' rate at ``t`` with
     the odometry's rate at ``t + s``: a positive lag means the odometry stamps a motion ``s``
@@ -742,15 +753,17 @@ def estimate_pose_lag(
     period = float(np.median(np.diff(stamps)))
     max_shift = int(min(n_beams // 4, math.ceil(np.abs(odom_rate).max() * period / increment) + 3))
     rates, mids = [], []
-    for prev, cur in zip(scans[:-1], scans[1:]):
-        dt = cur.stamp - prev.stamp
+    # a scan's returns are seen over its sweep: it stands for its middle beam's time
+    times = np.array([0.5 * (s.stamp + s.end_stamp) for s in scans], dtype=np.float64)
+    for k, (prev, cur) in enumerate(zip(scans[:-1], scans[1:])):
+        dt = times[k + 1] - times[k]
         if not 0 < dt < 3 * period:
             continue
         shift = _scan_rotation(np.asarray(prev.ranges, float), np.asarray(cur.ranges, float),
                                max_shift)
         if math.isfinite(shift):
             rates.append(shift * increment / dt)
-            mids.append(0.5 * (prev.stamp + cur.stamp))
+            mids.append(0.5 * (times[k] + times[k + 1]))
     if len(rates) < 10:
         return None
     rates_arr, mids_arr = np.asarray(rates), np.asarray(mids)
@@ -770,3 +783,76 @@ def estimate_pose_lag(
     if best is None or best[1] < 0.3:
         return None
     return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}
+
+
+# ---------------------------------------------------------------------------------------------
+# scan matching: a pose stage after the pose source
+# ---------------------------------------------------------------------------------------------
+
+
+def scan_match(
+    scans: Sequence[Sequence],
+    poses: Sequence[np.ndarray],
+    steps: np.ndarray,
+    *,
+    laser_odometry: bool,
+    end_poses: Sequence[np.ndarray] | None = None,
+    max_range: float | None = None,
+    params=None,
+) -> tuple[list[np.ndarray], list[np.ndarray] | None, dict]:
+    """Correct every sensor's poses of the chosen steps by scan matching (``--scan-matching``).
+
+    Each step's first-sensor scan is matched against the recent ones from its pose by the pose
+    source, and the correction moves every sensor's pose of the step
+    (:class:`evgrid.registration.PoseCorrector`); the node does the same one set at a time.
+
+    Parameters
+    ----------
+    scans : sequence of sequence of Scan
+        Per sensor, its scans.
+    poses : sequence of (N_k, 3) ndarray of float64
+        Per sensor, its scans' poses from the pose source (:func:`place_scans`; NaN: none).
+    steps : (S, K) ndarray of int
+        The steps, in order: per step, each sensor's scan index (-1: none), as
+        :func:`synchronise` pairs them; the first sensor's scan must have a pose.
+    laser_odometry : bool, keyword-only
+        The pose source is a static robot (:class:`StaticPoses`): the scans are the only motion.
+    end_poses : sequence of (N_k, 3) ndarray of float64, optional, keyword-only
+        Per sensor, its scans' poses at their last beams (:attr:`Placement.end_poses`): the
+        first sensor's returns are deskewed with them before matching, and they are corrected
+        with their scans.
+    max_range : float, optional, keyword-only
+        Returns beyond this (m) are not matched (the pipeline's ``max_range``).
+    params : ScanMatchParams, optional, keyword-only
+
+    Returns
+    -------
+    poses : list of (N_k, 3) ndarray of float64
+        New arrays: the corrected poses (rows of scans in no step are unchanged).
+    end_poses : list of (N_k, 3) ndarray of float64, or None
+        The same for ``end_poses`` (None when not given).
+    summary : dict
+        :meth:`evgrid.registration.PoseCorrector.summary`, for ``run.json``.
+    """
+    from evgrid.registration import PoseCorrector
+
+    corrector = PoseCorrector(params, laser_odometry=laser_odometry, max_range=max_range)
+    out = [np.array(p, dtype=np.float64, copy=True) for p in poses]
+    ends = None if end_poses is None else [np.array(p, dtype=np.float64, copy=True)
+                                           for p in end_poses]
+    for row in np.asarray(steps).reshape(-1, len(scans)):
+        members = [(k, int(i)) for k, i in enumerate(row)
+                   if i >= 0 and np.isfinite(poses[k][int(i)]).all()]
+        if not members or members[0][0] != 0:
+            raise InputFormatError("scan matching needs the first sensor's scan in every step")
+        step_scans = [scans[k][i] for k, i in members]
+        first_end = None
+        if end_poses is not None and np.isfinite(end_poses[0][members[0][1]]).all():
+            first_end = [end_poses[0][members[0][1]]]
+        corrected = corrector.correct(step_scans, [poses[k][i] for k, i in members],
+                                      end_poses=first_end)
+        for (k, i), pose in zip(members, corrected):
+            out[k][i] = pose
+            if ends is not None and np.isfinite(end_poses[k][i]).all():
+                ends[k][i] = compose(corrector.correction, end_poses[k][i])
+    return out, ends, corrector.summary()
