@@ -589,3 +589,24 @@ def test_evgrid_run_scan_matching_flags_less_on_the_moving_bag(tmp_path):
         objects[name] = summary["objects"]["recently_occupied"]
     assert objects["matched"] < 0.85 * objects["plain"]
     assert summary["scan_matching"]["max_translation_m"] < 0.3
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_evgrid_run_scan_matching_on_the_carmen_odometry(tmp_path):
+    """The Intel lab from its raw ODOM lines: scan matching removes most of the false flags
+    (measured on the first 150 steps: 88 recently occupied objects against 676)."""
+    from evgrid.cli import main
+
+    if not CARMEN.is_file():
+        pytest.skip("../shared/data/carmen is absent")
+    objects = {}
+    for name, extra in (("odom", []), ("matched", ["--scan-matching"])):
+        out = tmp_path / name
+        assert main(["run", str(CARMEN), "--odom", "ODOM", "--max-steps", "150", *extra,
+                     "--out", str(out)]) == 0
+        summary = json.loads((out / "run.json").read_text())
+        objects[name] = summary["objects"]["recently_occupied"]
+    assert objects["matched"] < 0.3 * objects["odom"]
+    assert summary["scan_matching"]["mode"] == "refined odometry"
+    assert summary["scan_matching"]["matched"] == 149
