@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -183,7 +183,9 @@ def validate_masses(m, *, frame: Frame | None = None, atol: float = 1e-6) -> np.
     if arr.size == 0:
         return arr
     if not np.all(np.isfinite(arr)):
-        raise MassError(f"masses must be finite; found {np.count_nonzero(~np.isfinite(arr))} NaN/inf")
+        raise MassError(
+            f"masses must be finite; found {np.count_nonzero(~np.isfinite(arr))} NaN/inf"
+        )
     low = arr.min()
     if low < -atol:
         raise MassError(f"masses must be >= 0; the smallest is {low:.6g}")
@@ -226,8 +228,8 @@ def _commonality(m: np.ndarray, n: int) -> np.ndarray:
     q = _bit_view(m.copy(), n)
     for i in range(n):
         axis = q.ndim - 1 - i
-        without = [slice(None)] * q.ndim
-        with_bit = [slice(None)] * q.ndim
+        without: list[slice | int] = [slice(None)] * q.ndim
+        with_bit: list[slice | int] = [slice(None)] * q.ndim
         without[axis], with_bit[axis] = 0, 1
         q[tuple(without)] += q[tuple(with_bit)]
     return q.reshape(m.shape)
@@ -238,8 +240,8 @@ def _mass_from_commonality(q: np.ndarray, n: int) -> np.ndarray:
     m = _bit_view(q.copy(), n)
     for i in range(n):
         axis = m.ndim - 1 - i
-        without = [slice(None)] * m.ndim
-        with_bit = [slice(None)] * m.ndim
+        without: list[slice | int] = [slice(None)] * m.ndim
+        with_bit: list[slice | int] = [slice(None)] * m.ndim
         without[axis], with_bit[axis] = 0, 1
         m[tuple(without)] -= m[tuple(with_bit)]
     return m.reshape(q.shape)
@@ -427,7 +429,7 @@ def discount(m, alpha, *, check: bool = True) -> np.ndarray:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def _pignistic_matrix(n: int) -> np.ndarray:
     """W[A, x] = [x in A] / |A| (row 0, the empty set, is zero): BetP = m @ W / (1 - m(empty))."""
     size = 1 << n

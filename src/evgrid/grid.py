@@ -166,8 +166,8 @@ class GridGeometry:
         xy = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         lo = xy.min(axis=0) - margin
         hi = xy.max(axis=0) + margin
-        shape = tuple(int(v) for v in np.ceil((hi - lo) / resolution)[::-1])
-        return cls(resolution, shape, (float(lo[0]), float(lo[1])), frame_id)
+        rows, cols = (int(v) for v in np.ceil((hi - lo) / resolution)[::-1])
+        return cls(resolution, (rows, cols), (float(lo[0]), float(lo[1])), frame_id)
 
     @property
     def height(self) -> int:

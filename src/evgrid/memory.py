@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 from evgrid.errors import ParameterError
 
@@ -40,7 +41,9 @@ GIF_BYTES_PER_PIXEL = 3
 
 def format_bytes(n: float) -> str:
     """``n`` bytes as a short decimal figure: ``'23.8 GB'``."""
-    for unit, size in (("EB", 1e18), ("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+    for unit, size in (
+        ("EB", 1e18), ("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)
+    ):
         if abs(n) >= size:
             return f"{n / size:.3g} {unit}"
     return f"{int(n)} B"
@@ -132,8 +135,9 @@ def estimate_run_memory(
         window=window_cells * per_cell,
         canvas=_cells(canvas_shape) * CANVAS_BYTES_PER_CELL,
         pictures=int(gif_frames) * _cells(gif_frame_shape) * GIF_BYTES_PER_PIXEL,
-        window_shape=tuple(int(v) for v in window_shape),
-        canvas_shape=tuple(int(v) for v in canvas_shape),
+        # the shapes are (rows, cols) pairs (see the signature); tuple() loses their length
+        window_shape=cast("tuple[int, int]", tuple(int(v) for v in window_shape)),
+        canvas_shape=cast("tuple[int, int]", tuple(int(v) for v in canvas_shape)),
     )
 
 

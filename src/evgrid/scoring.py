@@ -193,6 +193,8 @@ def label_walking(
         if t.size < 2 or np.ptp(t) == 0:
             continue
         tc = t - t.mean()
-        velocity = (tc[:, None] * (positions[sel] - positions[sel].mean(axis=0))).sum(0) / (tc**2).sum()
+        velocity = (
+            (tc[:, None] * (positions[sel] - positions[sel].mean(axis=0))).sum(0) / (tc**2).sum()
+        )
         out[i] = bool(np.hypot(*velocity) >= min_speed)
     return out

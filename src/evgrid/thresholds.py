@@ -60,9 +60,13 @@ class Thresholds:
             try:
                 pair = tuple(float(v) for v in value)
             except TypeError:
-                raise ParameterError(f"threshold {name} must be a pair of numbers, got {value!r}") from None
+                raise ParameterError(
+                    f"threshold {name} must be a pair of numbers, got {value!r}"
+                ) from None
             if len(pair) != 2 or not all(abs(v) < float("inf") for v in pair):
-                raise ParameterError(f"threshold {name} must be a pair of finite numbers, got {value!r}")
+                raise ParameterError(
+                    f"threshold {name} must be a pair of finite numbers, got {value!r}"
+                )
             object.__setattr__(self, name, pair)
 
     def as_dict(self) -> dict[str, list[float]]:
@@ -79,10 +83,13 @@ def check_alpha_pred(alpha_pred: float) -> float:
     try:
         value = float(alpha_pred)
     except (TypeError, ValueError):
-        raise ParameterError(f"alpha_pred must be a number in (0, 0.5), got {alpha_pred!r}") from None
+        raise ParameterError(
+            f"alpha_pred must be a number in (0, 0.5), got {alpha_pred!r}"
+        ) from None
     if not 0.0 < value < 0.5:
         raise ParameterError(
-            f"alpha_pred must be in the open interval (0, 0.5) (paper appendix, step 5), got {value:g}"
+            "alpha_pred must be in the open interval (0, 0.5) (paper appendix, step 5), "
+            f"got {value:g}"
         )
     return value
 
@@ -148,8 +155,9 @@ def derive_thresholds(
         ``eta = (0, (n - 1) / (2 n))``  -- ``(0, 0.25)`` for n = 2 (eq. 14), ``(0, 3/8)`` for n = 4.
 
     **epsilon** (Section IV-C's conditions): conflict starts when ``m_perc(D) >= 0.5`` and
-    ``m_pred(E) >= 0.5`` for an element ``E != D``. Then ``m_temp(empty) = m_perc(D) m_pred(E) >= 0.25``
-    and ``DifBetP_apost``, increasing in both masses, is smallest at 0.5 / 0.5, where the pignistic
+    ``m_pred(E) >= 0.5`` for an element ``E != D``. Then
+    ``m_temp(empty) = m_perc(D) m_pred(E) >= 0.25`` and ``DifBetP_apost``, increasing in both
+    masses, is smallest at 0.5 / 0.5, where the pignistic
     vectors are ``(0.5 + 0.5/n)`` on D against ``0.5/n``, giving 0.5 for every n:
 
         ``epsilon = (0.25, 0.5)``.

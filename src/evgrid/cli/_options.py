@@ -32,12 +32,16 @@ def add_options(parser: argparse.ArgumentParser, options: Sequence[FrontEndOptio
                                    else "")
         kwargs: dict[str, Any] = {"dest": option.name, "help": help_text}
         if option.kind == "bool":
-            kwargs["action"] = "store_true" if not option.default else argparse.BooleanOptionalAction
+            kwargs["action"] = (
+                "store_true" if not option.default else argparse.BooleanOptionalAction
+            )
             kwargs["default"] = option.default
         elif option.kind == "strs":
             kwargs.update(action="append", default=None, metavar=option.metavar or "TEXT")
         else:
-            kwargs.update(type=option.parse_text, default=None if option.per_sensor else option.default)
+            kwargs.update(
+                type=option.parse_text, default=None if option.per_sensor else option.default
+            )
             if option.choices is not None:
                 kwargs["choices"] = option.choices
             elif option.metavar:

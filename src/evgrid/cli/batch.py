@@ -194,6 +194,7 @@ def batch(args: argparse.Namespace) -> int:
         if todo:
             from distributed import as_completed
 
+            assert client is not None  # _client() ran: there is work to do
             futures = {
                 client.submit(run_recording, path, str((out / name).resolve()), options,
                               key=f"evgrid-run-{name}-{key}", pure=False): (name, path, key)

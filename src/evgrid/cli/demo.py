@@ -28,10 +28,14 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from evgrid.cli._progress import progress
+
+if TYPE_CHECKING:
+    from evgrid.sim import GridMode
 
 DEFAULT_OUT_PARENT = Path("evgrid-out")
 DEFAULT_SCENARIO = "paper"
@@ -141,7 +145,7 @@ def class_table(metrics: dict) -> str:
 
 
 def run_demo(
-    scenario_name: str, out: Path, *, steps: int | None, seed: int, mode: str, stream=None,
+    scenario_name: str, out: Path, *, steps: int | None, seed: int, mode: GridMode, stream=None,
     force: bool = False,
 ) -> dict:
     """Run one demo into ``out``; returns the metrics dict (as written to ``metrics.json``)."""
@@ -162,10 +166,11 @@ def run_demo(
     sc = scenario(scenario_name, seed=seed)
     with folder:
         tmp = folder.staging
+        assert tmp is not None  # entering the folder opened it
         (tmp / "frames").mkdir()
         view = viz.view_of(sc)
         classes = sc.frame is not None
-        palette = viz.class_palette(sc.frame) if classes else viz.Palette()
+        palette = viz.class_palette(sc.frame) if sc.frame is not None else viz.Palette()
         legend = palette.legend(truth=True, sensor_grids=classes)
         if classes:
             titles = [

@@ -22,11 +22,14 @@ def register(subparsers) -> None:
                         help="prediction discount rate, in (0, 0.5) (default "
                         f"{PAPER_ALPHA_PRED:g}, the paper's)")
     parser.add_argument("--elements", type=int, default=2, metavar="N",
-                        help="number of frame elements (default 2: free, occupied); N > 2 needs --derived")
+                        help="number of frame elements (default 2: free, occupied); "
+                        "N > 2 needs --derived")
     parser.add_argument("--derived", action="store_true",
-                        help="derive the thresholds from the paper's conditions instead of printing its values")
+                        help="derive the thresholds from the paper's conditions instead of "
+                        "printing its values")
     parser.add_argument("--prediction", choices=("categorical", "range"), default=None,
-                        help="with --derived: the prediction masses delta ranges over (default categorical)")
+                        help="with --derived: the prediction masses delta ranges over "
+                        "(default categorical)")
     parser.add_argument("--json", action="store_true", help="print JSON {epsilon, eta, delta}")
     parser.set_defaults(func=run)
 

@@ -53,7 +53,9 @@ CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
-SUPPORTED_TYPES = (LASER_SCAN, POINT_CLOUD2, IMAGE, CAMERA_INFO, OCCUPANCY_GRID, ODOMETRY, *TF_TYPES)
+SUPPORTED_TYPES = (
+    LASER_SCAN, POINT_CLOUD2, IMAGE, CAMERA_INFO, OCCUPANCY_GRID, ODOMETRY, *TF_TYPES
+)
 
 
 @dataclass(frozen=True)
@@ -155,7 +157,9 @@ def _point_cloud(msg, fallback_ns: int) -> PointCloud:
     for f in msg.fields:
         if f.name in ("x", "y", "z"):
             if f.datatype not in _POINT_FIELD_TYPES:
-                raise InputFormatError(f"PointCloud2 field {f.name!r} has unknown datatype {f.datatype}")
+                raise InputFormatError(
+                    f"PointCloud2 field {f.name!r} has unknown datatype {f.datatype}"
+                )
             offsets[f.name] = (int(f.offset), _POINT_FIELD_TYPES[f.datatype])
     if set(offsets) != {"x", "y", "z"}:
         raise InputFormatError(

@@ -31,11 +31,17 @@ import shutil
 import uuid
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
+
+if TYPE_CHECKING:
+    from rosbags.interfaces import Connection
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys.store import Typestore
 
 __all__ = [
     "FLAG_TOPICS",
@@ -162,9 +168,9 @@ class GridBagWriter:
         if not self.path.parent.is_dir():
             raise ParameterError(f"output folder {str(self.path.parent)!r} does not exist")
         self._tmp: Path | None = None
-        self._writer = None
-        self._connections: dict[str, object] = {}
-        self._typestore = None
+        self._writer: Writer1 | Writer2 | None = None
+        self._connections: dict[str, Connection] = {}
+        self._typestore: Typestore | None = None
         self._seq = 0
         self.steps_written = 0
 
@@ -260,6 +266,7 @@ class GridBagWriter:
     # -- messages --------------------------------------------------------------------------
     def _grid_message(self, stamp: float, geometry, data: np.ndarray):
         ts = self._typestore
+        assert ts is not None  # set by __enter__, before any message is built
         types = ts.types
         sec = int(np.floor(stamp))
         nanosec = int(round((stamp - sec) * 1e9))
@@ -267,7 +274,8 @@ class GridBagWriter:
             sec, nanosec = sec + 1, nanosec - 1_000_000_000
         time = types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
         header_cls = types["std_msgs/msg/Header"]
-        header_fields = {f.name for f in dataclass_fields(header_cls)}
+        # rosbags builds its message classes as dataclasses but types them as a MsgType Protocol
+        header_fields = {f.name for f in dataclass_fields(header_cls)}  # type: ignore[arg-type]
         header_args = {"stamp": time, "frame_id": geometry.frame_id}
         if "seq" in header_fields:  # ROS1 headers carry a sequence number
             header_args["seq"] = self._seq
@@ -314,10 +322,9 @@ class GridBagWriter:
             RECENTLY_FREE_TOPIC: flags_to_occupancy(recently_free, state),
         }
         timestamp = int(round(stamp * 1e9))
-        serialize = (
-            self._typestore.serialize_ros1 if self.format == "rosbag1"
-            else self._typestore.serialize_cdr
-        )
+        ts = self._typestore
+        assert ts is not None  # set by __enter__ together with the writer
+        serialize = ts.serialize_ros1 if self.format == "rosbag1" else ts.serialize_cdr
         for topic, data in grids.items():
             msg = self._grid_message(stamp, geometry, data)
             self._writer.write(self._connections[topic], timestamp, serialize(msg, _GRID_TYPE))

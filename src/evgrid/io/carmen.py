@@ -15,7 +15,7 @@ are spread evenly over 180°. SICK scanners report "no return" as their maximum 
 the Intel log), so readings at or above ``max_range`` become ``+inf`` (REP 117: no return within
 range_max). Other lines (NEFF, SYNC, RLASER, comments) are skipped. Lines keep the file's order;
 their IPC stamps can go backwards (four times in the Intel log).
-"""
+"""  # noqa: E501 -- the FLASER record format above is quoted verbatim, on one line
 
 from __future__ import annotations
 

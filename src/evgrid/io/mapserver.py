@@ -81,7 +81,9 @@ def read_map(yaml_path, *, mode: MapMode | None = None):
     meta = _parse_yaml(path.read_text(), path)
     missing = [k for k in _REQUIRED if k not in meta]
     if missing:
-        raise InputFormatError(f"{path.name} lacks {', '.join(missing)}; map_server needs {_REQUIRED}")
+        raise InputFormatError(
+            f"{path.name} lacks {', '.join(missing)}; map_server needs {_REQUIRED}"
+        )
     mode = mode or meta.get("mode", "trinary")
     if mode not in ("trinary", "scale", "raw"):
         raise InputFormatError(f"{path.name}: mode must be trinary, scale or raw, got {mode!r}")
@@ -125,7 +127,9 @@ def read_map(yaml_path, *, mode: MapMode | None = None):
     if pixels.dtype == np.uint16:  # 16-bit PGMs: map_server works on 8-bit values
         value = value / 257.0
     value = np.flipud(value)  # image row 0 is the map's top (largest y)
-    geometry = GridGeometry(resolution=resolution, shape=value.shape, origin=(ox, oy), frame_id="map")
+    geometry = GridGeometry(
+        resolution=resolution, shape=value.shape, origin=(ox, oy), frame_id="map"
+    )
     if mode == "raw":
         return geometry, np.rint(value).astype(np.uint8)
     p = value / 255.0 if negate else (255.0 - value) / 255.0

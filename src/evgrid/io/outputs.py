@@ -338,7 +338,8 @@ def _listing(names: Iterable[str], limit: int = 4) -> str:
 
 
 def _os_error(err: OSError, option: str, folder: Path) -> OutputError:
-    reason = {
+    # err.errno is None for OSErrors raised without one: .get then falls back to strerror
+    reasons: dict[int | None, str] = {
         errno.EACCES: "permission denied",
         errno.EPERM: "permission denied",
         errno.EROFS: "the file system is read-only",
@@ -346,7 +347,8 @@ def _os_error(err: OSError, option: str, folder: Path) -> OutputError:
         errno.EDQUOT: "disk quota exceeded",
         errno.ENOTDIR: "a part of the path is a file, not a folder",
         errno.EEXIST: "a part of the path is a file, not a folder",
-    }.get(err.errno, err.strerror or type(err).__name__)
+    }
+    reason = reasons.get(err.errno, err.strerror or type(err).__name__)
     return OutputError(f"cannot write into {option} {folder}: {reason}")
 
 
@@ -509,7 +511,9 @@ class OutputFolder:
         staged = sorted(n for n in os.listdir(staging) if n not in (MANIFEST, _REPLACED))
         extra = [n for n in staged if n not in self.outputs]
         if extra:
-            raise RuntimeError(f"staged entries {extra!r} are not declared outputs {self.outputs!r}")
+            raise RuntimeError(
+                f"staged entries {extra!r} are not declared outputs {self.outputs!r}"
+            )
         try:
             atomic_write(staging / MANIFEST, (json.dumps(
                 _manifest_for(staging, staged, self.command), indent=1) + "\n").encode())

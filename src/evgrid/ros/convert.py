@@ -241,8 +241,9 @@ def occupancy_grid(stamp, geometry, data: np.ndarray):
     """A ``nav_msgs/OccupancyGrid`` of int8 ``data`` (shape ``geometry.shape``) on ``geometry``.
 
     The header's frame is ``geometry.frame_id`` and its stamp ``stamp`` (float seconds, or a
-    ``builtin_interfaces/Time`` kept exactly, as the node does with its input's header stamp); ``info.origin`` is the
-    outer corner of cell ``(0, 0)`` with yaw 0 and ``map_load_time`` is the stamp too, as in
+    ``builtin_interfaces/Time`` kept exactly, as the node does with its input's header stamp);
+    ``info.origin`` is the outer corner of cell ``(0, 0)`` with yaw 0 and ``map_load_time`` is the
+    stamp too, as in
     :class:`evgrid.io.bag_writer.GridBagWriter`.
     """
     from nav_msgs.msg import OccupancyGrid
@@ -298,9 +299,9 @@ def object_markers(
 
     The array starts with a ``DELETEALL`` marker (so objects of earlier steps disappear), then one
     cylinder per object: centred on its centroid, with the diameter of a disc of the object's area
-    (``2 sqrt(area / pi)``; one cell of side ``r`` gives ``1.13 r``), ``height`` tall, coloured by kind (:data:`MARKER_COLOURS`), ``ns``
-    ``evgrid_objects`` and ``id`` its index in ``objects``. ``text`` holds the kind and the number
-    of cells.
+    (``2 sqrt(area / pi)``; one cell of side ``r`` gives ``1.13 r``), ``height`` tall, coloured
+    by kind (:data:`MARKER_COLOURS`), ``ns`` ``evgrid_objects`` and ``id`` its index in
+    ``objects``. ``text`` holds the kind and the number of cells.
 
     Parameters
     ----------

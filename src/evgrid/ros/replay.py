@@ -231,6 +231,7 @@ class BagPlayer:
 
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(int(receive_ns), 1_000_000_000)
+        assert self._clock is not None  # called only when the /clock publisher exists
         self._clock.publish(msg)
 
     @staticmethod

@@ -62,7 +62,9 @@ def occupied_subset(frame: Frame, occupied: tuple[str, ...] | None = None) -> tu
     else:
         occ_mask = frame.subset(*occupied)
         if occ_mask & free_mask:
-            raise ParameterError(f"the occupied union {occupied!r} must not contain the free element")
+            raise ParameterError(
+                f"the occupied union {occupied!r} must not contain the free element"
+            )
     if occ_mask == 0:
         raise ParameterError(f"the frame {frame.elements!r} has no element left for 'occupied'")
     return free_mask, occ_mask

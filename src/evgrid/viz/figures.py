@@ -983,8 +983,10 @@ def _scale_bar(ax, *, colour: str = "white") -> None:
 
     bar = AuxTransformBox(ax.transData)
     bar.add_artist(Rectangle((0, 0), 1.0, 0.06, facecolor=colour, edgecolor="k", lw=0.5))
-    text = TextArea("1 m", textprops={"color": colour, "fontsize": 9, "weight": "bold", "path_effects": [
-        effects.withStroke(linewidth=2, foreground="k")]})
+    text = TextArea("1 m", textprops={
+        "color": colour, "fontsize": 9, "weight": "bold",
+        "path_effects": [effects.withStroke(linewidth=2, foreground="k")],
+    })
     box = AnchoredOffsetbox(loc="lower left", child=VPacker(children=[text, bar], align="center",
                             pad=0, sep=3), pad=0.4, borderpad=0.6, frameon=False)
     box.set_gid(_LABELLED)

@@ -221,7 +221,9 @@ class Palette:
             elements.append(colors.get(name, pair[0]))
             recents.append(recent.get(name, pair[1]))
         obstacle = OBSTACLE if len(frame.elements) > 2 else None
-        return cls(tuple(elements), tuple(recents), UNKNOWN, tuple(frame.elements), MOVING, obstacle)
+        return cls(
+            tuple(elements), tuple(recents), UNKNOWN, tuple(frame.elements), MOVING, obstacle
+        )
 
     def legend(self, *, truth: bool = False, sensor_grids: bool = False) -> list[tuple[str, RGB]]:
         """``(label, colour)`` for every colour the mapping functions paint with this palette.
