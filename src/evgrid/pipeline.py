@@ -24,8 +24,10 @@ both were multiplied by ``memory_decay``; a cell whose weight ``hits + misses`` 
 3.3 being the steady-state misses), while a wall cell that a beam grazes past once stays occupied.
 On the stationary recording of ``../shared/data/leg_tracker`` (1265 steps; wall = cells occupied
 in the majority of steps) this cuts the flags per wall cell and step from 3.2 %
-(``sensor_grid="scan"``) to 1.1 %, while 87 % of the steps (90 % with raw scans) still have a
-recently occupied object more than 0.3 m from any wall: the walking people.
+(``sensor_grid="scan"``) to 1.1 % with the plain inverse sensor model, while 87 % of the steps
+(90 % with raw scans) still have a recently occupied object more than 0.3 m from any wall: the
+walking people. The laser model's defaults (``hit_margin`` and the others below; see
+``docs/REAL_DATA.md``) cut them further, to 0.32 % and 0.24 % (86 % of the steps with a mover).
 ``sensor_grid="scan"`` passes each scan grid as it is.
 """
 
@@ -125,15 +127,16 @@ class PipelineParams:
     )
     no_return: NoReturn = option("free", help="what a beam without a return does")
     no_return_range: float | None = option(
-        None, help="metres a beam without a return clears (default: up to its range limit)")
+        8.0, help="metres a beam without a return clears at most (inf: up to its range limit)")
     silent_window: int | None = option(
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
     hit_margin: float = option(
-        0.0, help="metres around each return of a scan where that scan marks nothing free")
+        0.075, help="metres around each return of a scan where that scan marks nothing free "
+        "(0: off)")
     grazing_angle: float | None = option(
-        None, help="degrees from the surface normal beyond which a return frees its beam only "
-        "up to max(hit_margin, resolution) / cos(angle) before it; default off")
+        75.0, help="degrees from the surface normal beyond which a return frees its beam only "
+        "up to max(hit_margin, resolution) / cos(angle) before it (90: off)")
     deskew: bool = option(
         True, help="cast each beam from the pose at its own time (LaserScan time_increment), "
         "when the poses at scan end are given")
