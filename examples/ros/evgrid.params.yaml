@@ -4,7 +4,8 @@
 #
 #   evgrid-ros --ros-args --params-file examples/ros/evgrid.params.yaml
 #
-# Every parameter is read once at start-up; `evgrid-ros --help` lists them all.
+# Every parameter is read once at start-up; `evgrid-ros --help` lists them all (generated from
+# the fields of DetectorParams, PipelineParams and StreamParams, as `evgrid run`'s options).
 evgrid:
   ros__parameters:
     # TOPIC[@FRAME][=x,y,yaw] as `evgrid run --sensor`: the pose (m, m, rad) on the robot.
@@ -23,10 +24,13 @@ evgrid:
     alpha_pred: 0.2                    # eq. 8
     temporal_conflict: "paper"         # or "liu"
     decision: "categorical"            # or "graded"
+    coverage: "paper"                  # or "observed": judge a cell by the lasers that see it
     derived_thresholds: false          # true: derive_thresholds(alpha_pred) instead of the paper's
     min_object_cells: 2
     sync_tolerance: 0.05               # s, pairing with the clock sensor (evgrid run's default)
     sync_timeout: 0.2                  # s, longest wait for the other sensors
+    pose_tolerance: 0.1                # s; scans farther from odometry/tf are skipped and counted
+    time_offsets: [""]                 # "SENSOR=S": poses at stamp + S (odometry lagging scans)
     max_range: 0.0                     # m; 0: each scan's range_max
     queue_size: 1                      # sets waiting for processing; older ones are dropped
     marker_lifetime: 0.5               # s

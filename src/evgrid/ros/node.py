@@ -171,6 +171,7 @@ class EvgridNode(Node):
         self._tf_dirty = False
         self._warned: dict[str, float] = {}
         self._lag_scans: deque = deque(maxlen=300)  # the clock laser's recent scans
+        self._set_source = None  # the pose source of the set being placed
         self._newest: dict[int, float] = {}
 
         latched = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -466,13 +467,14 @@ class EvgridNode(Node):
         except EvgridError:
             self.stats.no_pose += 1  # counted and logged per sensor by _poses
             return
+        end_poses = self._end_poses(members, poses)
         complete = max(m.arrival for m in members if m is not None)
         with self._ready:
             self.stats.sets += 1
             while len(self._queue) >= self.queue_size:
                 self._queue.popleft()
                 self.stats.dropped += 1
-            self._queue.append((members, poses, self._end_poses(members, poses), complete))
+            self._queue.append((members, poses, end_poses, complete))
             self._ready.notify()
 
     # -- poses -----------------------------------------------------------------------------
@@ -525,6 +527,7 @@ class EvgridNode(Node):
         except PoseUnavailableError as err:
             self._no_pose(self.specs[0].topic, err)
             raise
+        self._set_source = source  # for _end_poses of the same set
         poses = []
         for k, member in enumerate(members):
             if member is None:
@@ -548,9 +551,8 @@ class EvgridNode(Node):
             return None
         frames = [spec.frame or (m.record.frame_id if m is not None else "")
                   for spec, m in zip(self.specs, members)]
-        try:
-            source = self._pose_source(frames)
-        except EvgridError:
+        source = self._set_source
+        if source is None:
             return None
         ends: list = []
         for k, (member, pose) in enumerate(zip(members, poses)):
