@@ -574,8 +574,8 @@ def test_evgrid_run_laser_odometry_on_a_robot_standing_still(tmp_path):
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_evgrid_run_scan_matching_flags_less_on_the_moving_bag(tmp_path):
-    """The wheelchair: scan-matched odometry flags fewer objects than /odom alone (measured:
-    401 against 595 recently occupied objects in the first 100 steps)."""
+    """The wheelchair: scan-matched odometry flags fewer objects than /odom alone (the README
+    quotes the whole file: 1123 against 1251 recently occupied objects)."""
     from evgrid.cli import main
 
     if not MOVING_BAG.is_file():
