@@ -701,3 +701,50 @@ def test_fuzz_mcap_reader_on_mutated_bytes(tmp_path_factory, mcap_output, flips)
     path = tmp_path_factory.mktemp("fuzz") / "mutated.mcap"
     path.write_bytes(_mutated(mcap_output, [(p % len(mcap_output), b) for p, b in flips]))
     _outcome(_read_all, path)
+
+
+# ---- defect 9: evgrid replay publishes a recording's first message ------------------------------
+
+
+@pytest.mark.parametrize("first_ns", [1_483_992_048_546_396_848, 1_403_201_183_687_882_605])
+def test_replay_publishes_the_first_message(tmp_path, first_ns):
+    """The shared recordings' first stamps: rebuilt from float seconds they landed 80 and 147 ns
+    late, and main never published the first message."""
+    rclpy = pytest.importorskip("rclpy")
+    from rosbag_factory import LASER_SCAN, scan_msg, typestore_for
+
+    from evgrid.io import Recording
+    from evgrid.ros import localhost_environment
+    from evgrid.ros.replay import BagPlayer
+
+    from rosbags.rosbag1 import Writer
+
+    path = tmp_path / "exact.bag"
+    ts = typestore_for(path)
+    with Writer(path) as writer:  # receive times in exact integer nanoseconds
+        conn = writer.add_connection("/scan", LASER_SCAN, typestore=ts)
+        for k in range(5):
+            ns = first_ns + 1_000_000 * k
+            msg = scan_msg(ts, ns * 1e-9, "laser", np.ones(10), angle_min=0.0,
+                           angle_increment=0.1)
+            writer.write(conn, ns, ts.serialize_ros1(msg, LASER_SCAN))
+    with Recording(path) as rec:
+        start_ns = rec.start_ns
+        assert int(round(rec.start_time * 1e9)) != start_ns  # the float is not exact
+    saved = dict(os.environ)
+    os.environ.update(localhost_environment())
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node(f"replay_test_{time.monotonic_ns()}", context=context)
+        player = BagPlayer(node, path, rate=100.0)
+        sent = []
+        stats = player.play(on_publish=lambda topic, msg, t: sent.append(msg))
+        assert stats.published == {"/scan": 5}
+        first = sent[0].header.stamp
+        assert first.sec * 1_000_000_000 + first.nanosec == pytest.approx(start_ns, abs=1000)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+        os.environ.clear()
+        os.environ.update(saved)

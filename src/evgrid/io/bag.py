@@ -368,6 +368,16 @@ class Recording:
         return 1e-9 * self._reader.start_time
 
     @property
+    def start_ns(self) -> int:
+        """Earliest receive time, integer nanoseconds (exact: a float of seconds is not)."""
+        return int(self._reader.start_time)
+
+    @property
+    def end_ns(self) -> int:
+        """Latest receive time, integer nanoseconds."""
+        return int(self._reader.end_time)
+
+    @property
     def end_time(self) -> float:
         """Latest receive time, seconds."""
         return 1e-9 * self._reader.end_time

@@ -101,9 +101,11 @@ class BagPlayer:
         self.rate = float(rate)
         with Recording(self.path) as rec:
             available = rec.topics
-            t0 = rec.start_time
-        self._start_ns = int(round((t0 + start) * 1e9))
-        self._stop_ns = None if duration is None else int(round((t0 + start + duration) * 1e9))
+            t0_ns = rec.start_ns
+        # Integer nanoseconds end to end: seconds since the epoch as a float are ~100 ns coarse,
+        # and a start rebuilt from them lands after the first message, which was then lost.
+        self._start_ns = t0_ns + int(round(start * 1e9))
+        self._stop_ns = None if duration is None else self._start_ns + int(round(duration * 1e9))
         wanted = list(topics) if topics else sorted(available)
         missing = [t for t in wanted if t not in available]
         if missing:
