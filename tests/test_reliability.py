@@ -748,3 +748,37 @@ def test_replay_publishes_the_first_message(tmp_path, first_ns):
         rclpy.shutdown(context=context)
         os.environ.clear()
         os.environ.update(saved)
+
+
+# ---- the soak benchmark runs (its figures come from benchmarks/soak.py, not from here) ---------
+
+
+def _soak_module():
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("decision", ["categorical", "graded"])
+def test_soak_detector_runs_and_checks_its_sums(decision):
+    row = _soak_module().soak_detector(decision, 30, 48)
+    assert row["steps"] == 30 and row["sums_within_1e-12"] and row["flagged_cells"] > 0
+    assert row["posteriors_checked"] == (30 if decision == "graded" else 1)
+
+
+def test_soak_node_counts_a_malformed_flood_and_stays_alive():
+    pytest.importorskip("rclpy")
+    saved = dict(os.environ)
+    try:
+        result = _soak_module().soak_node(110)
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    assert result["alive"] and result["failed"] == 0
+    assert result["counted_malformed"] + sum(result["received"].values()) == 110 + 20
+    assert set(result["kinds"]) and sum(result["kinds"].values()) == 110
