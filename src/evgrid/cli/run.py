@@ -6,7 +6,9 @@
                      [--fixed-frame F] [--resolution R] [--size METRES] [--out DIR]
 
 INPUT is a ROS1 ``.bag``, a ROS2 bag folder, an ``.mcap`` file, or a CARMEN ``.log``/``.log.gz``
-(whose FLASER scans come with their poses; ``--sensor`` is then optional).
+(whose FLASER scans come with their poses; ``--sensor`` is then optional; ``--odom ODOM`` takes
+the raw ODOM lines' poses instead). Laser scans are deskewed (``--deskew``): each scan's pose is
+also looked up at its last beam (``time_increment``) and each beam cast from the pose between.
 
 Where each sensor is, at each scan's stamp, in the fixed frame, is :mod:`evgrid.streams`'s
 choice (odometry times the extrinsic, else tf, else a robot standing still); a scan with no pose
@@ -103,6 +105,7 @@ class _Loaded:
     without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
     end_poses: list | None = None  # per sensor: (N_k, 3) poses at the last beam (NaN: none)
+    static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
 
 
 def _read_sensor(rec, spec, band) -> list:
@@ -191,7 +194,7 @@ def _read_bag(path: Path, specs, stream):
 
 
 def _load_bag(path: Path, stream, specs) -> _Loaded:
-    from evgrid.streams import estimate_pose_lag, place_scans, pose_source
+    from evgrid.streams import StaticPoses, estimate_pose_lag, place_scans, pose_source
 
     scans, odometry, tf = _read_bag(path, specs, stream)
     frames = [spec.frame or _frame_id(s[0]) for spec, s in zip(specs, scans)]
@@ -209,7 +212,8 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     if odometry is not None and not grid_inputs:
         lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
     return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
-                   placement.without_pose, lag, placement.end_poses)
+                   placement.without_pose, lag, placement.end_poses,
+                   static=isinstance(source, StaticPoses))
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -222,11 +226,20 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
         )
     if specs and specs[0].extrinsic is not None:
         raise ParameterError("CARMEN FLASER lines carry the laser's own pose; drop =x,y,yaw")
+    if stream.odom not in (None, "ODOM"):
+        raise ParameterError(
+            f"--odom {stream.odom}: a CARMEN log's odometry is its ODOM lines (--odom ODOM); "
+            "without --odom the FLASER lines' own poses are used"
+        )
     log = read_carmen(path)
     spec = SensorSpec("FLASER", frame="laser")
+    if stream.odom == "ODOM":
+        poses, source = log.odometry_laser_poses(), "CARMEN ODOM lines (raw odometry)"
+    else:
+        poses, source = log.laser_poses, "CARMEN FLASER poses"
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
-    return _Loaded((spec,), [list(log.scans)], [log.laser_poses], stream.fixed_frame or "map",
-                   "CARMEN FLASER poses", [0], [None])
+    return _Loaded((spec,), [list(log.scans)], [poses], stream.fixed_frame or "map", source,
+                   [0], [None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,6 +299,7 @@ class _Run:
     pairs: np.ndarray  # (steps, sensors) scan index per sensor (-1: none)
     offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
     unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
+    scan_matching: dict | None = None  # PoseCorrector.summary() with --scan-matching
 
 
 def _prepare(args: argparse.Namespace) -> _Run:
@@ -306,8 +320,18 @@ def _prepare(args: argparse.Namespace) -> _Run:
         values, loaded.specs, fixed_frame=loaded.fixed_frame,
         size=_window_size(values["size"], values["max_range"], loaded),
     )
+    matched = None
+    if stream.scan_matching:
+        from evgrid.streams import scan_match
+
+        if _is_grid(loaded.scans[0]):
+            raise ParameterError("--scan-matching needs scans; OccupancyGrid sensors are maps")
+        loaded.poses, loaded.end_poses, matched = scan_match(
+            loaded.scans, loaded.poses, pairs, end_poses=loaded.end_poses,
+            laser_odometry=loaded.static, max_range=values["max_range"])
+        loaded.pose_source += f", corrected by scan matching ({matched['mode']})"
     return _Run(path, loaded, params, pairs, stream.offset_of(loaded.specs),
-                [0] * len(loaded.specs))
+                [0] * len(loaded.specs), matched)
 
 
 @dataclass
@@ -378,11 +402,13 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
     """Refuse, before allocating, a run that would not fit in the memory available."""
     from evgrid.io.system import available_memory
     from evgrid.memory import check_memory, estimate_run_memory
+    from evgrid.viz import RUN_MAX_CELLS
 
     params = run.params
     estimate = estimate_run_memory(
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
-        decision=params.detector.decision, gif_frames=gif_frames, gif_frame_shape=params.shape,
+        decision=params.detector.decision, gif_frames=gif_frames,
+        gif_frame_shape=(min(params.shape[0], RUN_MAX_CELLS), min(params.shape[1], RUN_MAX_CELLS)),
     )
     size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
     check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
@@ -493,6 +519,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
+            **({"scan_matching": run.scan_matching} if run.scan_matching is not None else {}),
             "outputs": list(folder.outputs),
         }
         (tmp / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
