@@ -1,4 +1,4 @@
-"""Tracks of moving objects (evgrid.tracks): hand-made sequences, a simulated scene, the moving bag."""
+"""evgrid.tracks: hand-made sequences, a simulated scene with ground truth, the moving bag."""
 
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ def test_blob_missing_for_two_scans_keeps_its_id():
 
 
 def test_blob_that_vanishes_ends_after_max_missed():
-    tracker = Tracker(TrackerParams(max_missed=3))
+    tracker = Tracker(TrackerParams(track_max_missed=3))
     steps = _walk(tracker, 14, skip=range(10, 14))
     assert [t.id for t in steps[12]] == [1]  # three misses: still coasting
     assert steps[13] == []  # the fourth ends it
@@ -94,7 +94,7 @@ def test_blob_that_vanishes_ends_after_max_missed():
 
 
 def test_track_that_stops_ends():
-    tracker = Tracker(TrackerParams(stop_steps=5))
+    tracker = Tracker(TrackerParams(track_stop_steps=5))
     ids = []
     for k in range(40):
         state, dynamic = _free()
@@ -143,7 +143,7 @@ def test_wall_end_sliding_into_free_space_is_rejected_by_the_long_occupied_memor
         return found
 
     assert run(TrackerParams()) == []
-    assert run(TrackerParams(touching="cut")) != []
+    assert run(TrackerParams(track_touching="cut")) != []
 
 
 def test_person_beside_a_wall_is_still_tracked():
@@ -188,7 +188,7 @@ def test_memories_follow_a_rolling_window():
 
 
 def test_max_range_ignores_far_blobs():
-    tracker = Tracker(TrackerParams(max_range=1.0))
+    tracker = Tracker(TrackerParams(track_max_range=1.0))
     for k in range(15):
         state, dynamic = _free()
         _blob(state, dynamic, 3.0 + 0.1 * k, 2.0)
@@ -204,14 +204,14 @@ def test_bad_input_is_refused():
     tracker.update(1.0, GEO, state, dynamic)
     with pytest.raises(InputFormatError, match="must increase"):
         tracker.update(1.0, GEO, state, dynamic)
-    with pytest.raises(ParameterError, match="touching must be one of"):
-        TrackerParams(touching="keep")
-    with pytest.raises(ParameterError, match="occupied_decay"):
-        TrackerParams(occupied_decay=1.0)
-    with pytest.raises(ParameterError, match="min_hits"):
-        TrackerParams(min_hits=1.5)
+    with pytest.raises(ParameterError, match="track_touching must be one of"):
+        TrackerParams(track_touching="keep")
+    with pytest.raises(ParameterError, match="track_static_decay"):
+        TrackerParams(track_static_decay=1.0)
+    with pytest.raises(ParameterError, match="track_min_hits"):
+        TrackerParams(track_min_hits=1.5)
     with pytest.raises(ParameterError, match="params must be a TrackerParams"):
-        Tracker({"gate": 3})
+        Tracker({"track_gate": 3})
 
 
 def test_track_ids_for_and_records():

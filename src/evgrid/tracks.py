@@ -3,54 +3,60 @@
 The detector's flags on a walking person are intermittent: a leg is flagged *recently occupied*
 in the scan it lands in, then it is simply occupied, and the flags come back at the next stride.
 Tracking the flags alone breaks. :class:`Tracker` therefore tracks the **occupied blob** behind the
-flags, lets the flags only start tracks, and confirms a track when the evidential grid says the
-blob moved:
+flags, lets only the flags start tracks, and confirms a track when the evidential grid says the
+blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...``):
 
-1. **Per-cell memories** (shifted with the rolling window): ``free_run``, the number of
-   consecutive steps a cell has been decided free, and ``occupied_weight``, a decayed count of
-   the steps it has been decided occupied (``w <- decay * w + occupied`` on every step the cell is
-   observed). A cell with ``occupied_weight >= static_weight`` is **long occupied**: static
-   structure. A walking person never stays long enough in a cell to reach it.
-2. **Measurements.** Occupied cells (``state == occupied``, which under the categorical decision
-   is the posterior's decided mass) farther than ``static_margin`` from long-occupied cells are
-   linked within ``link_radius`` (a person's two legs) and labelled; blobs larger than
-   ``max_extent`` are structure and dropped. Each blob carries its centroid, its number of flagged
-   cells (``dynamic``: the conflict pairs' decision) and its number of **cells entered from
-   confidently free space**: cells decided free for at least ``free_steps`` consecutive steps
-   before this one. A wall that comes into view enters unknown cells, and a flickering wall
-   re-enters cells that were occupied most of the time; only a moving object enters free space.
+1. **Per-cell memories**, shifted with the rolling window: the number of consecutive steps a cell
+   has been decided free, and a decayed count of the steps it has been decided occupied
+   (``w <- track_static_decay * w + occupied``, every step). A cell with
+   ``w >= track_static_weight`` is **long occupied**: static structure. On the moving leg_tracker
+   bag no walking person has a long-occupied cell within 0.2 m of them, even with the memory
+   three times as long as the default.
+2. **Measurements.** The occupied cells of the decided state (under the categorical decision,
+   READING.md convention 4, the posterior's decided element has mass 1, so the state *is* the
+   posterior) are linked within ``track_link_radius`` (a person's two legs) and labelled into
+   blobs. A blob joined to long-occupied cells, within ``track_static_margin``, is dropped whole
+   (``track_touching="drop"``): the visible end of a wall slides along the wall as the robot
+   drives by, into cells that the no-return beams had cleared, and looks like a walker in every
+   other way. Blobs larger than ``track_max_extent`` are structure. Each blob carries its
+   centroid, its number of flagged cells (``dynamic``: the conflict pairs' decision) and its
+   number of **cells entered from confident free space**: cells decided free for at least
+   ``track_free_steps`` consecutive steps before this one. A wall that comes into view enters
+   unknown cells and a flickering wall re-enters cells it held a moment ago; a moving object
+   enters free space.
 3. **Motion model.** A constant-velocity Kalman filter per track, state ``(x, y, vx, vy)`` in the
-   fixed frame, transition ``x' = x + vx dt``; process noise is white acceleration with spectral
-   density ``process_noise`` (m² s⁻³): per axis ``Q = q [[dt³/3, dt²/2], [dt²/2, dt]]``;
-   measurement noise is isotropic, ``R = measurement_sigma² I`` (the blob centroid moves with the
-   legs). A new track starts at its blob with zero velocity and standard deviation
-   ``initial_speed_sigma`` on each velocity component.
+   fixed frame, transition ``x' = x + vx dt``. The process noise is white acceleration of
+   spectral density ``q = track_process_noise`` (m² s⁻³), per axis
+   ``Q = q [[dt³/3, dt²/2], [dt²/2, dt]]``; the measurement is the blob centroid with isotropic
+   noise ``R = track_measurement_sigma² I`` (it moves with the legs). A new track starts at its
+   blob with zero velocity, standard deviation ``track_initial_speed_sigma`` on each velocity
+   component.
 4. **Association.** Predicted tracks and blobs are paired by
    :func:`scipy.optimize.linear_sum_assignment` on the squared Mahalanobis distance of the
-   innovation, plus ``evidence_weight * (1 - motion_evidence)``, where a blob's motion evidence
-   is the fraction of its cells that are flagged or entered free space: of two blobs equally near
-   a prediction, the one that moved is the continuation. Pairs beyond the chi-square gate
-   ``gate`` (2 degrees of freedom) or ``max_distance`` are not allowed.
-5. **Births** only from unpaired blobs with at least one flagged cell, farther than
-   ``birth_separation`` from every track (a person's second leg does not start a second track).
-6. **Confirmation** once a track has ``min_hits`` measurements, has moved ``min_displacement``
-   from where it was born, moves at ``min_speed`` or more, and its blob entered free space in
-   ``min_free_steps`` steps. A confirmed track stays confirmed.
-7. **Ends.** A track without a measurement coasts on its prediction (reported while confirmed)
-   and ends after ``max_missed`` consecutive misses; a confirmed track whose speed stays below
-   ``min_speed`` for ``stop_steps`` updates has stopped and ends; a tentative track not confirmed
-   within ``max_tentative_steps`` ends.
+   innovation plus ``track_evidence_weight * (1 - motion evidence)``, a blob's motion evidence
+   being the fraction of its cells that are flagged or entered free space: of two blobs equally
+   near a prediction, the one that moved continues the track. Pairs beyond the chi-square gate
+   ``track_gate`` (2 degrees of freedom) or farther than ``track_max_distance`` are not allowed.
+5. **Births** only from unpaired blobs with a flagged cell, farther than
+   ``track_birth_separation`` from every track (a person's second leg starts no second track).
+6. **Confirmation** once a track has ``track_min_hits`` measurements, has moved
+   ``track_min_displacement`` from where it was born, moves at ``track_min_speed`` or more, and
+   its blob entered free space in ``track_min_free_steps`` steps. A confirmed track stays so.
+7. **Ends.** A track without a blob coasts on its prediction (reported while confirmed) and ends
+   after ``track_max_missed`` consecutive misses; a confirmed track slower than
+   ``track_min_speed`` for ``track_stop_steps`` updates has stopped and ends; a tentative track
+   not confirmed within ``track_max_tentative_steps`` steps ends.
 
-Why not norfair, stonesoup or motpy: the association and the confirmation here read per-cell
-evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes;
-the filter itself is the textbook four-state Kalman filter, a few lines of NumPy. Pure: arrays in,
+Why not norfair, stonesoup or motpy: here the association and the confirmation read per-cell
+evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes,
+and the filter is the textbook four-state Kalman filter, a few lines of NumPy. Pure: arrays in,
 records out; no file is read or written.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -68,77 +74,89 @@ _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """Configuration of a :class:`Tracker` (see the module docstring for each mechanism)."""
+    """Configuration of a :class:`Tracker`; the module docstring says what each field does.
 
-    static_weight: float = option(
-        2.0, help="decayed count of occupied steps from which a cell is long occupied (static)")
-    occupied_decay: float = option(
-        0.95, help="decay per observed step of the long-occupied memory, in (0, 1)")
-    static_margin: float = option(
-        0.2, help="metres around long-occupied cells where no blob is measured")
-    touching: Literal["drop", "cut"] = option(
-        "drop", help="a blob joined to long-occupied cells: dropped whole, or cut at the margin")
-    forget: Literal["observed", "always"] = option(
-        "always", help="the long-occupied memory decays every step, or only when observed")
-    free_steps: int = option(
-        2, help="consecutive free steps after which a cell is confidently free")
-    link_radius: float = option(
-        0.15, help="metres within which occupied cells join one blob (a person's legs)")
-    max_extent: float = option(
-        1.2, help="largest side of a blob's bounding box in metres; larger blobs are structure")
-    measurement_sigma: float = option(
-        0.1, help="standard deviation of a blob centroid, metres (R = sigma^2 I)")
-    process_noise: float = option(
-        2.0, help="white-acceleration spectral density q, m^2/s^3")
-    initial_speed_sigma: float = option(
-        1.0, help="standard deviation of each velocity component of a new track, m/s")
-    gate: float = option(
-        9.21, help="chi-square gate on the squared Mahalanobis distance (2 dof; 9.21 = 99 %)")
-    max_distance: float = option(
-        1.0, help="largest distance from a prediction to its blob, metres")
-    evidence_weight: float = option(
-        2.0, help="association cost added for a blob without motion evidence")
-    birth_separation: float = option(
-        0.5, help="metres from an existing track within which no track is born")
-    min_hits: int = option(3, help="measurements a track needs before it can be confirmed")
-    min_displacement: float = option(
-        0.3, help="metres a track must move from its birth to be confirmed")
-    min_speed: float = option(0.3, help="speed (m/s) below which a track is not moving")
-    min_free_steps: int = option(
-        2, help="steps whose blob entered confidently free cells, needed to confirm")
-    max_missed: int = option(3, help="consecutive steps without a blob after which a track ends")
-    stop_steps: int = option(
-        5, help="consecutive updates below min_speed after which a confirmed track ends")
-    max_tentative_steps: int = option(
-        15, help="steps a tentative track may live without being confirmed")
-    max_range: float | None = option(
-        None, help="ignore blobs farther than this from the sensor, metres (None: no limit)")
+    The ``track_`` prefix keeps the names unique among the options of ``evgrid run`` and the
+    node, which are generated from the parameter records.
+    """
+
+    track_static_weight: float = option(
+        2.0, help="tracks: decayed count of occupied steps that makes a cell long occupied")
+    track_static_decay: float = option(
+        0.95, help="tracks: decay per step of the long-occupied memory, in (0, 1)")
+    track_static_margin: float = option(
+        0.2, help="tracks: metres from long-occupied cells within which a blob is structure")
+    track_touching: Literal["drop", "cut"] = option(
+        "drop", help="tracks: a blob within the margin of long-occupied cells is dropped whole, "
+        "or only cut at the margin")
+    track_free_steps: int = option(
+        2, help="tracks: consecutive free steps after which a cell is confidently free")
+    track_link_radius: float = option(
+        0.15, help="tracks: metres within which occupied cells join one blob (a person's legs)")
+    track_max_extent: float = option(
+        1.2, help="tracks: largest side of a blob in metres; larger blobs are structure")
+    track_measurement_sigma: float = option(
+        0.1, help="tracks: standard deviation of a blob centroid, metres (R = sigma^2 I)")
+    track_process_noise: float = option(
+        2.0, help="tracks: white-acceleration spectral density q of the constant-velocity "
+        "model, m^2/s^3")
+    track_initial_speed_sigma: float = option(
+        1.0, help="tracks: standard deviation of each velocity component of a new track, m/s")
+    track_gate: float = option(
+        9.21, help="tracks: chi-square gate on the squared Mahalanobis distance (2 degrees of "
+        "freedom; 9.21 keeps 99 in 100 true pairs)")
+    track_max_distance: float = option(
+        1.0, help="tracks: largest distance from a prediction to its blob, metres")
+    track_evidence_weight: float = option(
+        2.0, help="tracks: association cost added for a blob with no motion evidence")
+    track_birth_separation: float = option(
+        0.5, help="tracks: metres from a live track within which no track is born")
+    track_min_hits: int = option(
+        3, help="tracks: measurements a track needs before it is confirmed")
+    track_min_displacement: float = option(
+        0.3, help="tracks: metres a track must move from its birth to be confirmed")
+    track_min_speed: float = option(
+        0.3, help="tracks: speed (m/s) below which a track is not moving")
+    track_min_free_steps: int = option(
+        2, help="tracks: steps whose blob entered confidently free cells, needed to confirm")
+    track_max_missed: int = option(
+        3, help="tracks: consecutive steps without a blob after which a track ends")
+    track_stop_steps: int = option(
+        5, help="tracks: consecutive updates below the minimum speed that end a confirmed track")
+    track_max_tentative_steps: int = option(
+        15, help="tracks: steps a track may stay unconfirmed before it ends")
+    track_max_range: float | None = option(
+        None, help="tracks: ignore blobs farther than this from the sensor, metres "
+        "(default: no limit)")
 
     def __post_init__(self) -> None:
         check_choices(self)
-        positive = ("static_weight", "measurement_sigma", "process_noise", "initial_speed_sigma",
-                    "gate", "max_distance", "max_extent")
+        positive = ("track_static_weight", "track_measurement_sigma", "track_process_noise",
+                    "track_initial_speed_sigma", "track_gate", "track_max_distance",
+                    "track_max_extent")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be finite and > 0, got {value!r}")
-        non_negative = ("static_margin", "link_radius", "evidence_weight", "birth_separation",
-                        "min_displacement", "min_speed")
+        non_negative = ("track_static_margin", "track_link_radius", "track_evidence_weight",
+                        "track_birth_separation", "track_min_displacement", "track_min_speed")
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ParameterError(f"{name} must be finite and >= 0, got {value!r}")
-        if not 0.0 < self.occupied_decay < 1.0:
-            raise ParameterError(f"occupied_decay must be in (0, 1), got {self.occupied_decay!r}")
-        counts = ("free_steps", "min_hits", "min_free_steps", "max_missed", "stop_steps",
-                  "max_tentative_steps")
+        if not 0.0 < self.track_static_decay < 1.0:
+            raise ParameterError(
+                f"track_static_decay must be in (0, 1), got {self.track_static_decay!r}"
+            )
+        counts = ("track_free_steps", "track_min_hits", "track_min_free_steps", "track_max_missed",
+                  "track_stop_steps", "track_max_tentative_steps")
         for name in counts:
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ParameterError(f"{name} must be an integer >= 0, got {value!r}")
-        if self.max_range is not None and not (math.isfinite(self.max_range)
-                                                and self.max_range > 0):
-            raise ParameterError(f"max_range must be > 0 metres or None, got {self.max_range!r}")
+        limit = self.track_max_range
+        if limit is not None and not (math.isfinite(limit) and limit > 0):
+            raise ParameterError(f"track_max_range must be > 0 metres or None, got {limit!r}")
 
 
 @dataclass(frozen=True)
@@ -220,7 +238,6 @@ class _State:
     slow_steps: int = 0
     confirmed: bool = False
     max_displacement: float = 0.0
-    ended: bool = field(default=False)
 
     def record(self) -> Track:
         x, y, vx, vy = (float(v) for v in self.mean)
@@ -285,7 +302,7 @@ class Tracker:
         """(H, W) bool: the cells the tracker holds for static structure (None before a step)."""
         if self._occupied_weight is None:
             return None
-        return self._occupied_weight >= self.params.static_weight
+        return self._occupied_weight >= self.params.track_static_weight
 
     # -- per-cell memories ------------------------------------------------------------------
 
@@ -317,27 +334,27 @@ class Tracker:
     def _measure(self, geometry, occupied, dynamic, was_free, sensor_pose) -> list[Measurement]:
         p = self.params
         res = geometry.resolution
-        static = self._occupied_weight >= p.static_weight
+        static = self._occupied_weight >= p.track_static_weight
         candidate = occupied.copy()
         near = np.zeros_like(static)
         if static.any():
-            margin = int(math.ceil(p.static_margin / res - 1e-9))
+            margin = int(math.ceil(p.track_static_margin / res - 1e-9))
             near = ndimage.binary_dilation(static, _disk(margin)) if margin else static
-            if p.touching == "cut":
+            if p.track_touching == "cut":
                 candidate &= ~near
         if not candidate.any():
             return []
-        link = int(math.ceil(p.link_radius / res - 1e-9))
+        link = int(math.ceil(p.track_link_radius / res - 1e-9))
         linked = ndimage.binary_dilation(candidate, _disk(link)) if link else candidate
         labels, count = ndimage.label(linked, structure=_EIGHT)
-        if p.touching == "drop" and count:
+        if p.track_touching == "drop" and count:
             touched = np.unique(labels[near & candidate])
             labels[np.isin(labels, touched[touched > 0])] = 0
         labels = np.where(candidate, labels, 0)
         flag_near = ndimage.binary_dilation(dynamic, _EIGHT)
         found = []
         objects = ndimage.find_objects(labels)
-        max_cells = int(math.ceil(p.max_extent / res))
+        max_cells = int(math.ceil(p.track_max_extent / res))
         for index, box in enumerate(objects, start=1):
             if box is None:
                 continue
@@ -345,11 +362,12 @@ class Tracker:
             rows, cols = np.nonzero(mask)
             if rows.size == 0:
                 continue
-            if (rows.max() - rows.min() + 1) > max_cells or (cols.max() - cols.min() + 1) > max_cells:
+            if max(np.ptp(rows), np.ptp(cols)) + 1 > max_cells:
                 continue
             x, y = geometry.cell_to_world(rows.mean() + box[0].start, cols.mean() + box[1].start)
-            if sensor_pose is not None and p.max_range is not None:
-                if math.hypot(float(x) - sensor_pose[0], float(y) - sensor_pose[1]) > p.max_range:
+            if sensor_pose is not None and p.track_max_range is not None:
+                reach = math.hypot(float(x) - sensor_pose[0], float(y) - sensor_pose[1])
+                if reach > p.track_max_range:
                     continue
             found.append(Measurement(
                 x=float(x), y=float(y), cells=int(rows.size),
@@ -388,7 +406,7 @@ class Tracker:
             The step's recently occupied cells (``res.recently_occupied``): the conflict pairs'
             decision, which alone may start a track.
         sensor_pose : (x, y, yaw), optional, keyword-only
-            The first sensor's pose in the fixed frame, for ``max_range``.
+            The first sensor's pose in the fixed frame, for ``track_max_range``.
         occupied_index, free_index : int, keyword-only
             The frame elements read as occupied and free.
 
@@ -424,16 +442,13 @@ class Tracker:
         occupied = state == occupied_index
         free = state == free_index
         observed = state >= 0
-        was_free = self._free_run >= max(p.free_steps, 1)
+        was_free = self._free_run >= max(p.track_free_steps, 1)
         measurements = self._measure(geometry, occupied, dynamic, was_free, sensor_pose)
         self.measurements = measurements
         # the memories take this step after it was measured against them
         self._free_run = np.where(free, self._free_run + 1, 0).astype(np.int32)
         weight = self._occupied_weight
-        decayed = p.occupied_decay * weight + occupied
-        if p.forget == "observed":
-            decayed = np.where(observed, decayed, weight)
-        self._occupied_weight = decayed.astype(np.float32)
+        self._occupied_weight = (p.track_static_decay * weight + occupied).astype(np.float32)
 
         for track in self._tracks:
             track.age += 1
@@ -450,7 +465,7 @@ class Tracker:
         for mi, m in enumerate(measurements):
             if mi in used or m.flagged == 0:
                 continue
-            if any(math.hypot(m.x - t.mean[0], m.y - t.mean[1]) < p.birth_separation
+            if any(math.hypot(m.x - t.mean[0], m.y - t.mean[1]) < p.track_birth_separation
                    for t in self._tracks):
                 continue
             self._tracks.append(self._birth(m))
@@ -458,7 +473,7 @@ class Tracker:
         return [t.record() for t in self._tracks if t.confirmed]
 
     def _predict(self, track: _State, dt: float) -> None:
-        q = self.params.process_noise
+        q = self.params.track_process_noise
         F = np.eye(4)
         F[0, 2] = F[1, 3] = dt
         Q1 = q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
@@ -469,7 +484,7 @@ class Tracker:
         track.cov = F @ track.cov @ F.T + Q
 
     def _innovation(self, track: _State, m: Measurement):
-        r = self.params.measurement_sigma ** 2
+        r = self.params.track_measurement_sigma ** 2
         innovation = np.array([m.x - track.mean[0], m.y - track.mean[1]])
         S = track.cov[:2, :2] + r * np.eye(2)
         return innovation, S
@@ -483,12 +498,12 @@ class Tracker:
         for ti, track in enumerate(self._tracks):
             for mi, m in enumerate(measurements):
                 innovation, S = self._innovation(track, m)
-                if math.hypot(*innovation) > p.max_distance:
+                if math.hypot(*innovation) > p.track_max_distance:
                     continue
                 d2 = float(innovation @ np.linalg.solve(S, innovation))
-                if d2 > p.gate:
+                if d2 > p.track_gate:
                     continue
-                cost[ti, mi] = d2 + p.evidence_weight * (1.0 - m.motion_evidence)
+                cost[ti, mi] = d2 + p.track_evidence_weight * (1.0 - m.motion_evidence)
         rows, cols = linear_sum_assignment(cost)
         return [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < big]
 
@@ -509,11 +524,11 @@ class Tracker:
             math.hypot(track.mean[0] - track.born_xy[0], track.mean[1] - track.born_xy[1]),
         )
         speed = math.hypot(track.mean[2], track.mean[3])
-        track.slow_steps = track.slow_steps + 1 if speed < self.params.min_speed else 0
+        track.slow_steps = track.slow_steps + 1 if speed < self.params.track_min_speed else 0
 
     def _birth(self, m: Measurement) -> _State:
         p = self.params
-        cov = np.diag([p.measurement_sigma ** 2] * 2 + [p.initial_speed_sigma ** 2] * 2)
+        cov = np.diag([p.track_measurement_sigma ** 2] * 2 + [p.track_initial_speed_sigma ** 2] * 2)
         track = _State(self._next_id, np.array([m.x, m.y, 0.0, 0.0]), cov, (m.x, m.y))
         if m.entered_free > 0:
             track.free_steps = 1
@@ -526,14 +541,15 @@ class Tracker:
         self.ended = []
         for track in self._tracks:
             speed = math.hypot(track.mean[2], track.mean[3])
-            if (not track.confirmed and track.hits >= p.min_hits
-                    and track.max_displacement >= p.min_displacement and speed >= p.min_speed
-                    and track.free_steps >= p.min_free_steps):
+            if (not track.confirmed and track.hits >= p.track_min_hits
+                    and track.max_displacement >= p.track_min_displacement
+                    and speed >= p.track_min_speed
+                    and track.free_steps >= p.track_min_free_steps):
                 track.confirmed = True
                 track.slow_steps = 0
-            over = (track.missed > p.max_missed
-                    or (track.confirmed and track.slow_steps >= p.stop_steps)
-                    or (not track.confirmed and track.age > p.max_tentative_steps))
+            over = (track.missed > p.track_max_missed
+                    or (track.confirmed and track.slow_steps >= p.track_stop_steps)
+                    or (not track.confirmed and track.age > p.track_max_tentative_steps))
             if over:
                 self.ended.append(track.record())
             else:
