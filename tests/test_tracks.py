@@ -222,6 +222,28 @@ def test_track_ids_for_and_records():
     assert Measurement(0.0, 0.0, cells=4, flagged=1, entered_free=3).motion_evidence == 0.75
 
 
+def test_track_markers():
+    pytest.importorskip("visualization_msgs")
+    from visualization_msgs.msg import Marker
+
+    from evgrid.ros.convert import time_to_seconds, track_markers
+
+    tracks = [Track(4, 1.0, 2.0, 0.5, -0.25, 6, 6, 0, True),
+              Track(9, 3.0, 0.0, 0.0, 0.0, 3, 3, 1, True)]
+    markers = track_markers(7.25, "odom", tracks, lifetime=0.5).markers
+    assert markers[0].action == Marker.DELETEALL and markers[0].ns == "evgrid_tracks"
+    assert [(m.type, m.id) for m in markers[1:]] == [
+        (Marker.ARROW, 8), (Marker.TEXT_VIEW_FACING, 9), (Marker.ARROW, 18),
+        (Marker.TEXT_VIEW_FACING, 19)]
+    arrow = markers[1]
+    # one second of (0.5, -0.25) m/s from (1, 2)
+    assert [(p.x, p.y) for p in arrow.points] == [(1.0, 2.0), (1.5, 1.75)]
+    assert markers[2].text == "4" and markers[4].text == "9"
+    assert {m.header.frame_id for m in markers} == {"odom"}
+    assert time_to_seconds(markers[3].header.stamp) == 7.25
+    assert markers[1].lifetime.nanosec == 500_000_000
+
+
 # ---------------------------------------------------------------------------------------------
 # a simulated scene with ground truth
 # ---------------------------------------------------------------------------------------------

@@ -7,8 +7,9 @@
 - :func:`to_record` turns an rclpy message into the evgrid record :mod:`evgrid.io.bag` gives for
   the same message in a recording, through the very same converter, so that the node and
   ``evgrid run`` read messages identically.
-- :func:`occupancy_grid`, :func:`grid_messages` and :func:`object_markers` build the node's
-  outputs; the grid values are those :class:`evgrid.io.bag_writer.GridBagWriter` writes.
+- :func:`occupancy_grid`, :func:`grid_messages`, :func:`object_markers` and
+  :func:`track_markers` build the node's outputs; the grid values are those
+  :class:`evgrid.io.bag_writer.GridBagWriter` writes.
 
 Importing this module needs the ROS 2 message packages (``pip install "evgrid[ros]"``).
 """
@@ -44,6 +45,7 @@ __all__ = [
     "time_to_seconds",
     "to_record",
     "to_ros",
+    "track_markers",
 ]
 
 # rosidl basic type name -> (numpy dtype, array.array typecode, python type)
@@ -346,4 +348,85 @@ def object_markers(
         m.lifetime.sec, m.lifetime.nanosec = life_sec, life_nsec
         m.text = f"{obj.kind} {int(obj.cells)}"
         out.markers.append(m)
+    return out
+
+
+TRACK_NAMESPACE = "evgrid_tracks"
+#: Track marker colour (r, g, b): white, as the tracks in run.gif and summary.png.
+TRACK_COLOUR = (1.0, 1.0, 1.0)
+
+
+def track_markers(
+    stamp,
+    frame_id: str,
+    tracks: Sequence[Any],
+    *,
+    lifetime: float = 0.5,
+    height: float = 0.3,
+    arrow_seconds: float = 1.0,
+):
+    """The confirmed tracks of one step as a ``visualization_msgs/MarkerArray``.
+
+    The array starts with a ``DELETEALL`` marker of namespace ``evgrid_tracks`` (tracks that
+    ended disappear), then two markers per track: an ``ARROW`` from the track's position to
+    where it will be in ``arrow_seconds`` at its velocity (``id = 2 * track.id``), and a
+    ``TEXT_VIEW_FACING`` with the track's id above it (``id = 2 * track.id + 1``). So a track keeps
+    its marker ids from step to step.
+
+    Parameters
+    ----------
+    stamp : float or builtin_interfaces/Time
+        The step's stamp.
+    frame_id : str
+        The fixed frame the tracks are in.
+    tracks : sequence of evgrid.tracks.Track
+    lifetime : float, keyword-only
+        Seconds a marker stays when no newer array replaces it.
+    height : float, keyword-only
+        Height of the arrow above the ground, metres (the text is ``height`` above it).
+    arrow_seconds : float, keyword-only
+        The arrow is the velocity times this.
+    """
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    time = _as_time(stamp)
+    out = MarkerArray()
+    clear = Marker()
+    clear.header.stamp = time
+    clear.header.frame_id = frame_id
+    clear.ns = TRACK_NAMESPACE
+    clear.action = Marker.DELETEALL
+    out.markers.append(clear)
+    life_sec = int(math.floor(lifetime))
+    life_nsec = int(round((lifetime - life_sec) * 1e9))
+    r, g, b = TRACK_COLOUR
+    for track in tracks:
+        x, y = float(track.x), float(track.y)
+        arrow = Marker()
+        arrow.type = Marker.ARROW
+        arrow.id = 2 * int(track.id)
+        tail, head = Point(), Point()
+        tail.x, tail.y, tail.z = x, y, float(height)
+        head.x = x + float(track.vx) * arrow_seconds
+        head.y = y + float(track.vy) * arrow_seconds
+        head.z = float(height)
+        arrow.points = [tail, head]
+        arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.05, 0.12, 0.12  # shaft, head width, length
+        text = Marker()
+        text.type = Marker.TEXT_VIEW_FACING
+        text.id = 2 * int(track.id) + 1
+        text.pose.position.x, text.pose.position.y = x, y
+        text.pose.position.z = 2.0 * float(height)
+        text.scale.z = 0.3  # letter height, metres
+        text.text = str(int(track.id))
+        for m in (arrow, text):
+            m.header.stamp = time
+            m.header.frame_id = frame_id
+            m.ns = TRACK_NAMESPACE
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.color.r, m.color.g, m.color.b, m.color.a = r, g, b, 1.0
+            m.lifetime.sec, m.lifetime.nanosec = life_sec, life_nsec
+            out.markers.append(m)
     return out
