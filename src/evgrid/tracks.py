@@ -14,7 +14,7 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    three times as long as the default.
 2. **Measurements.** The occupied cells of the decided state (under the categorical decision,
    READING.md convention 4, the posterior's decided element has mass 1, so the state *is* the
-   posterior) are linked within ``track_link_radius`` (a person's two legs) and labelled into
+   posterior) are linked within ``track_link_distance`` (a person's two legs) and labelled into
    blobs. A blob joined to long-occupied cells, within ``track_static_margin``, is dropped whole
    (``track_touching="drop"``): the visible end of a wall slides along the wall as the robot
    drives by, into cells that the no-return beams had cleared, and looks like a walker in every
@@ -60,16 +60,16 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from evgrid._params import check_choices, option
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry, shift_array
 
 __all__ = ["Measurement", "Track", "Tracker", "TrackerParams", "track_ids_for"]
-
-_EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
 @dataclass(frozen=True)
@@ -91,8 +91,9 @@ class TrackerParams:
         "or only cut at the margin")
     track_free_steps: int = option(
         2, help="tracks: consecutive free steps after which a cell is confidently free")
-    track_link_radius: float = option(
-        0.15, help="tracks: metres within which occupied cells join one blob (a person's legs)")
+    track_link_distance: float = option(
+        0.35, help="tracks: occupied cells nearer than this (metres) join one blob (a person's "
+        "legs)")
     track_max_extent: float = option(
         1.2, help="tracks: largest side of a blob in metres; larger blobs are structure")
     track_measurement_sigma: float = option(
@@ -138,7 +139,7 @@ class TrackerParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be finite and > 0, got {value!r}")
-        non_negative = ("track_static_margin", "track_link_radius", "track_evidence_weight",
+        non_negative = ("track_static_margin", "track_link_distance", "track_evidence_weight",
                         "track_birth_separation", "track_min_displacement", "track_min_speed")
         for name in non_negative:
             value = getattr(self, name)
@@ -244,12 +245,6 @@ class _State:
         return Track(self.id, x, y, vx, vy, self.age, self.hits, self.missed, self.confirmed)
 
 
-def _disk(radius_cells: int) -> np.ndarray:
-    r = int(radius_cells)
-    rows, cols = np.ogrid[-r:r + 1, -r:r + 1]
-    return rows * rows + cols * cols <= r * r
-
-
 class Tracker:
     """Tracks of moving objects from a detector's steps (see the module docstring).
 
@@ -332,48 +327,60 @@ class Tracker:
     # -- measurements -----------------------------------------------------------------------
 
     def _measure(self, geometry, occupied, dynamic, was_free, sensor_pose) -> list[Measurement]:
+        """The step's blobs, computed on the occupied cells only (they are few: sparse)."""
         p = self.params
         res = geometry.resolution
-        static = self._occupied_weight >= p.track_static_weight
-        candidate = occupied.copy()
-        near = np.zeros_like(static)
-        if static.any():
-            margin = int(math.ceil(p.track_static_margin / res - 1e-9))
-            near = ndimage.binary_dilation(static, _disk(margin)) if margin else static
-            if p.track_touching == "cut":
-                candidate &= ~near
-        if not candidate.any():
+        cells = np.argwhere(occupied)  # (N, 2) rows, cols
+        if len(cells) == 0:
             return []
-        link = int(math.ceil(p.track_link_radius / res - 1e-9))
-        linked = ndimage.binary_dilation(candidate, _disk(link)) if link else candidate
-        labels, count = ndimage.label(linked, structure=_EIGHT)
-        if p.track_touching == "drop" and count:
-            touched = np.unique(labels[near & candidate])
-            labels[np.isin(labels, touched[touched > 0])] = 0
-        labels = np.where(candidate, labels, 0)
-        flag_near = ndimage.binary_dilation(dynamic, _EIGHT)
+        static = np.argwhere(self._occupied_weight >= p.track_static_weight)
+        near = np.zeros(len(cells), bool)
+        if len(static):
+            margin = p.track_static_margin / res + 1e-9
+            distance, _ = cKDTree(static).query(cells, k=1, distance_upper_bound=margin + 1.0)
+            near = distance <= margin
+            if p.track_touching == "cut":
+                cells, near = cells[~near], near[~near]
+                if len(cells) == 0:
+                    return []
+        # cells nearer than the link distance, or touching (8-connected), are one blob
+        link = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
+        pairs = cKDTree(cells).query_pairs(link, output_type="ndarray")
+        n = len(cells)
+        graph = coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        count, blob = connected_components(graph, directed=False)
+        keep = np.ones(count, bool)
+        if near.any():  # touching == "drop": a blob within the margin of structure is structure
+            keep[blob[near]] = False
+        rows, cols = cells[:, 0], cells[:, 1]
+        size = np.bincount(blob, minlength=count)
+        extent = np.zeros((count, 2), np.int64)
+        for axis, values in enumerate((rows, cols)):
+            high = np.full(count, np.iinfo(np.int64).min)
+            low = np.full(count, np.iinfo(np.int64).max)
+            np.maximum.at(high, blob, values)
+            np.minimum.at(low, blob, values)
+            extent[:, axis] = high - low + 1
+        keep &= extent.max(axis=1) <= int(math.ceil(p.track_max_extent / res - 1e-9))
+        # flagged: a dynamic cell in the blob or next to it (a flag sits on the cell a leg entered)
+        padded = np.pad(np.asarray(dynamic, bool), 1)
+        flag_near = np.zeros(n, bool)
+        for dr in (0, 1, 2):
+            for dc in (0, 1, 2):
+                flag_near |= padded[rows + dr, cols + dc]
+        flagged = np.bincount(blob, weights=flag_near, minlength=count)
+        entered = np.bincount(blob, weights=was_free[rows, cols], minlength=count)
+        mean_row = np.bincount(blob, weights=rows, minlength=count) / np.maximum(size, 1)
+        mean_col = np.bincount(blob, weights=cols, minlength=count) / np.maximum(size, 1)
+        xs, ys = geometry.cell_to_world(mean_row, mean_col)
         found = []
-        objects = ndimage.find_objects(labels)
-        max_cells = int(math.ceil(p.track_max_extent / res))
-        for index, box in enumerate(objects, start=1):
-            if box is None:
-                continue
-            mask = labels[box] == index
-            rows, cols = np.nonzero(mask)
-            if rows.size == 0:
-                continue
-            if max(np.ptp(rows), np.ptp(cols)) + 1 > max_cells:
-                continue
-            x, y = geometry.cell_to_world(rows.mean() + box[0].start, cols.mean() + box[1].start)
+        for k in np.nonzero(keep)[0]:
+            x, y = float(xs[k]), float(ys[k])
             if sensor_pose is not None and p.track_max_range is not None:
-                reach = math.hypot(float(x) - sensor_pose[0], float(y) - sensor_pose[1])
-                if reach > p.track_max_range:
+                if math.hypot(x - sensor_pose[0], y - sensor_pose[1]) > p.track_max_range:
                     continue
-            found.append(Measurement(
-                x=float(x), y=float(y), cells=int(rows.size),
-                flagged=int(flag_near[box][mask].sum()),
-                entered_free=int(was_free[box][mask].sum()),
-            ))
+            found.append(Measurement(x=x, y=y, cells=int(size[k]), flagged=int(flagged[k]),
+                                     entered_free=int(entered[k])))
         return found
 
     # -- the step ---------------------------------------------------------------------------
