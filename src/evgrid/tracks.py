@@ -9,9 +9,13 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
 1. **Per-cell memories**, shifted with the rolling window: the number of consecutive steps a cell
    has been decided free, and a decayed count of the steps it has been decided occupied
    (``w <- track_static_decay * w + occupied``, every step). A cell with
-   ``w >= track_static_weight`` is **long occupied**: static structure. On the moving leg_tracker
-   bag no walking person has a long-occupied cell within 0.2 m of them, even with the memory
-   three times as long as the default.
+   ``w >= track_static_weight`` is **long occupied**: static structure. The default (2, with
+   decay 0.95: occupied in three steps out of the last few dozen) is short on purpose: walls come
+   into view all the time on a moving robot and must become structure quickly. It has a price:
+   on the moving leg_tracker bag 6 of the 55 walking annotations have a long-occupied cell within
+   0.2 m (a leg that stands for a stride, smeared by the sensor grid's hit/miss memory); with
+   ``track_static_weight=8`` none has, but recall falls from 0.71 to 0.49 and precision from
+   0.44 to 0.27 (walls seen for the first time make tracks, and people walk past them).
 2. **Measurements.** The occupied cells of the decided state (under the categorical decision,
    READING.md convention 4, the posterior's decided element has mass 1, so the state *is* the
    posterior) are linked within ``track_link_distance`` (a person's two legs) and labelled into
