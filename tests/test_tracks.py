@@ -122,12 +122,13 @@ def test_flickering_wall_is_rejected():
     assert confirmed == []
 
 
-def test_wall_end_sliding_into_free_space_is_rejected_by_the_long_occupied_memory():
+def test_wall_end_sliding_into_free_space_is_rejected_by_two_mechanisms():
     """The visible end of a wall sliding along it (a robot driving by): new cells were free.
 
-    It moves at 1 m/s into confidently free, flagged cells, like a person; only its being joined
-    to long-occupied cells tells it apart. With ``touching="cut"`` (blobs only cut at the margin
-    of long-occupied cells) it is confirmed: the mechanism is what rejects it.
+    It moves at 1 m/s into confidently free, flagged cells, like a person. Two things tell it
+    apart: it is joined to long-occupied cells (``track_touching="drop"``), and the cells it
+    held before are still occupied, not free (``track_min_vacated``). Either alone rejects it;
+    with neither it is confirmed.
     """
     wall_row = GEO.world_to_cell(0.0, 3.0)[0]
 
@@ -143,7 +144,9 @@ def test_wall_end_sliding_into_free_space_is_rejected_by_the_long_occupied_memor
         return found
 
     assert run(TrackerParams()) == []
-    assert run(TrackerParams(track_touching="cut")) != []
+    assert run(TrackerParams(track_min_vacated=0.0)) == []
+    assert run(TrackerParams(track_touching="cut")) == []
+    assert run(TrackerParams(track_touching="cut", track_min_vacated=0.0)) != []
 
 
 def test_person_beside_a_wall_is_still_tracked():

@@ -44,12 +44,22 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
 5. **Births** only from unpaired blobs with a flagged cell, farther than
    ``track_birth_separation`` from every track (a person's second leg starts no second track).
 6. **Confirmation** once a track has ``track_min_hits`` measurements, has moved
-   ``track_min_displacement`` from where it was born, moves at ``track_min_speed`` or more, and
-   its blob entered free space in ``track_min_free_steps`` steps. A confirmed track stays so.
+   ``track_min_displacement`` from where it was born, moves at ``track_min_speed`` or more, its
+   blob entered free space in ``track_min_free_steps`` steps, and at least ``track_min_vacated``
+   of the cells its blob held in its last steps (and holds no more) are free now: a person leaves
+   free space behind, the sliding end of a wall leaves wall. A confirmed track stays so.
 7. **Ends.** A track without a blob coasts on its prediction (reported while confirmed) and ends
    after ``track_max_missed`` consecutive misses; a confirmed track slower than
    ``track_min_speed`` for ``track_stop_steps`` updates has stopped and ends; a tentative track
    not confirmed within ``track_max_tentative_steps`` steps ends.
+
+What each mechanism is worth, measured with ``touching="cut"`` (the free-space evidence only
+matters where the long-occupied blobs are not dropped whole): on the simulated moving robot of
+:mod:`evgrid.sim` (368 scans) the entered and vacated free space take the false tracks per scan
+from 3.92 to 3.39 at the same recall (0.87); on the moving leg_tracker bag from 3.53 to 2.49
+(recall 0.73 to 0.69). Dropping blobs joined to long-occupied cells takes the bag's false tracks
+to 1.16 per scan at recall 0.71, but costs recall in the simulated corridors, where people walk
+within 0.2 m of furniture: 0.87 to 0.34.
 
 Why not norfair, stonesoup or motpy: here the association and the confirmation read per-cell
 evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes,
@@ -60,7 +70,8 @@ records out; no file is read or written.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -74,6 +85,24 @@ from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry, shift_array
 
 __all__ = ["Measurement", "Track", "Tracker", "TrackerParams", "track_ids_for"]
+
+_HISTORY = 8  # steps of a track's blobs kept for the vacated-cells evidence
+_KEY_OFFSET = 1 << 30  # world cell indices within +-2**30 cells map to unique int64 keys
+
+
+def _world_keys(geometry: GridGeometry, rows, cols) -> np.ndarray:
+    """int64 keys of cells by their world lattice index (unchanged when the window moves)."""
+    row0 = int(round(geometry.origin[1] / geometry.resolution))
+    col0 = int(round(geometry.origin[0] / geometry.resolution))
+    return ((np.asarray(rows, np.int64) + row0 + _KEY_OFFSET) << 31) + (
+        np.asarray(cols, np.int64) + col0 + _KEY_OFFSET)
+
+
+def _local_cells(geometry: GridGeometry, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    row0 = int(round(geometry.origin[1] / geometry.resolution))
+    col0 = int(round(geometry.origin[0] / geometry.resolution))
+    keys = np.asarray(keys, np.int64)
+    return (keys >> 31) - _KEY_OFFSET - row0, (keys & ((1 << 31) - 1)) - _KEY_OFFSET - col0
 
 
 @dataclass(frozen=True)
@@ -124,6 +153,9 @@ class TrackerParams:
         0.3, help="tracks: speed (m/s) below which a track is not moving")
     track_min_free_steps: int = option(
         2, help="tracks: steps whose blob entered confidently free cells, needed to confirm")
+    track_min_vacated: float = option(
+        0.5, help="tracks: fraction of the cells a track's blob held in its last steps, and "
+        "holds no more, that must be free now to confirm it")
     track_max_missed: int = option(
         3, help="tracks: consecutive steps without a blob after which a track ends")
     track_stop_steps: int = option(
@@ -243,6 +275,8 @@ class _State:
     slow_steps: int = 0
     confirmed: bool = False
     max_displacement: float = 0.0
+    vacated: float = 0.0
+    history: deque = field(default_factory=lambda: deque(maxlen=_HISTORY))
 
     def record(self) -> Track:
         x, y, vx, vy = (float(v) for v in self.mean)
@@ -334,6 +368,7 @@ class Tracker:
         """The step's blobs, computed on the occupied cells only (they are few: sparse)."""
         p = self.params
         res = geometry.resolution
+        self._blob_keys: list[np.ndarray] = []  # world keys of each blob's cells
         cells = np.argwhere(occupied)  # (N, 2) rows, cols
         if len(cells) == 0:
             return []
@@ -378,6 +413,9 @@ class Tracker:
         mean_col = np.bincount(blob, weights=cols, minlength=count) / np.maximum(size, 1)
         xs, ys = geometry.cell_to_world(mean_row, mean_col)
         found = []
+        keys = _world_keys(geometry, rows, cols)
+        order = np.argsort(blob, kind="stable")
+        starts = np.searchsorted(blob[order], np.arange(count + 1))
         for k in np.nonzero(keep)[0]:
             x, y = float(xs[k]), float(ys[k])
             if sensor_pose is not None and p.track_max_range is not None:
@@ -385,6 +423,7 @@ class Tracker:
                     continue
             found.append(Measurement(x=x, y=y, cells=int(size[k]), flagged=int(flagged[k]),
                                      entered_free=int(entered[k])))
+            self._blob_keys.append(keys[order[starts[k]:starts[k + 1]]])
         return found
 
     # -- the step ---------------------------------------------------------------------------
@@ -468,6 +507,7 @@ class Tracker:
         assigned = set()
         for ti, mi in pairs:
             self._correct(self._tracks[ti], measurements[mi])
+            self._vacate(self._tracks[ti], self._blob_keys[mi], geometry, free)
             assigned.add(ti)
         for ti, track in enumerate(self._tracks):
             if ti not in assigned:
@@ -480,6 +520,7 @@ class Tracker:
                    for t in self._tracks):
                 continue
             self._tracks.append(self._birth(m))
+            self._tracks[-1].history.append(self._blob_keys[mi])
         self._confirm_and_end()
         return [t.record() for t in self._tracks if t.confirmed]
 
@@ -537,6 +578,16 @@ class Tracker:
         speed = math.hypot(track.mean[2], track.mean[3])
         track.slow_steps = track.slow_steps + 1 if speed < self.params.track_min_speed else 0
 
+    def _vacate(self, track: _State, keys: np.ndarray, geometry: GridGeometry, free) -> None:
+        """How much of where the track's blob was (not where it is) is free now."""
+        if track.history:
+            past = np.setdiff1d(np.concatenate(list(track.history)), keys)
+            rows, cols = _local_cells(geometry, past)
+            inside = geometry.contains(rows, cols)
+            if inside.any():
+                track.vacated = float(free[rows[inside], cols[inside]].mean())
+        track.history.append(keys)
+
     def _birth(self, m: Measurement) -> _State:
         p = self.params
         cov = np.diag([p.track_measurement_sigma ** 2] * 2 + [p.track_initial_speed_sigma ** 2] * 2)
@@ -555,7 +606,8 @@ class Tracker:
             if (not track.confirmed and track.hits >= p.track_min_hits
                     and track.max_displacement >= p.track_min_displacement
                     and speed >= p.track_min_speed
-                    and track.free_steps >= p.track_min_free_steps):
+                    and track.free_steps >= p.track_min_free_steps
+                    and track.vacated >= p.track_min_vacated):
                 track.confirmed = True
                 track.slow_steps = 0
             over = (track.missed > p.track_max_missed
