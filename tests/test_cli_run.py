@@ -27,7 +27,7 @@ STATIONARY = SHARED_DATA / "leg_tracker" / "demo_stationary_simple_environment.b
 TWO_LASERS = SHARED_DATA / "obstacle_detector" / "scans_demo.bag"
 INTEL = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
 needs_data = pytest.mark.skipif(not TWO_LASERS.exists(), reason="../shared/data is absent")
-COLUMNS = ["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells"]
+COLUMNS = ["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells", "track_id"]
 FRONT = "0.23565,-0.0005,0"  # SOURCES.md
 REAR = "-0.23832,0.00542,3.141592"
 
@@ -57,7 +57,8 @@ def test_stationary_bag_subset(tmp_path, capsys):
                "--out", str(out)])
     assert rc == 0
     assert sorted(p.name for p in out.iterdir()) == [
-        ".evgrid-manifest.json", "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif", "run.json", "summary.png"]
+        ".evgrid-manifest.json", "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif",
+        "run.json", "summary.png", "tracks.csv"]
     assert _leftovers(tmp_path) == []
     summary = json.loads((out / "run.json").read_text())
     assert summary["steps"] == 60 and summary["fixed_frame"] == "map"

@@ -25,7 +25,7 @@ from evgrid.io import outputs
 from evgrid.io.outputs import MANIFEST, STAGING_PREFIX, OutputFolder, inspect_folder
 
 RUN_OUTPUTS = [MANIFEST, "evgrid.bag", "map.pgm", "map.yaml", "objects.csv", "run.gif",
-               "run.json", "summary.png"]
+               "run.json", "summary.png", "tracks.csv"]
 
 
 @pytest.fixture(scope="module")

@@ -244,6 +244,30 @@ def _node(ros, **overrides):
                       parameter_overrides=params)
 
 
+def test_node_publishes_tracks(ros):
+    from types import SimpleNamespace
+
+    from evgrid.grid import GridGeometry
+    from evgrid.tracks import Track
+
+    node = _node(ros)
+    published = []
+    node._track_pub = SimpleNamespace(publish=published.append)
+    try:
+        geometry = GridGeometry(0.5, (3, 4), (-1.0, 2.0), "map")
+        empty = np.zeros((3, 4), bool)
+        out = SimpleNamespace(stamp=3.5, geometry=geometry, state=np.zeros((3, 4), np.int8),
+                              recently_occupied=empty, recently_free=empty, objects=[],
+                              tracks=[Track(5, 0.0, 2.5, 1.0, 0.0, 4, 4, 0, True)])
+        node._publish(out)
+    finally:
+        node.destroy_node()
+    (array,) = published
+    assert [(m.ns, m.id, m.text) for m in array.markers[1:]] == [
+        ("evgrid_tracks", 10, ""), ("evgrid_tracks", 11, "5")]
+    assert array.markers[1].points[1].x == 1.0  # the velocity arrow: 1 s at 1 m/s
+
+
 def test_node_pairs_like_synchronise_and_skips_malformed(ros):
     from evgrid.pipeline import synchronise
 
@@ -643,7 +667,7 @@ def test_example_files_match_the_node():
     topics = {d["Topic"]["Value"] for d in rviz["Visualization Manager"]["Displays"]
               if d.get("Enabled") and "Topic" in d}
     assert topics == {"/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free",
-                      "/evgrid/objects"}
+                      "/evgrid/objects", "/evgrid/tracks"}
     assert rviz["Visualization Manager"]["Global Options"]["Fixed Frame"] == params["fixed_frame"]
 
 

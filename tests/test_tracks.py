@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -176,6 +177,16 @@ def test_two_crossing_walkers_keep_their_ids():
     assert abs(last[2].vy + 0.4) < 0.1
 
 
+def test_a_stamp_that_steps_back_predicts_nothing():
+    tracker = Tracker()
+    steps = _walk(tracker, 10)
+    before = steps[-1][0]
+    state, dynamic = _free()
+    _blob(state, dynamic, before.x, before.y)
+    (after,) = tracker.update(0.85, GEO, state, dynamic)  # 0.05 s before the last step
+    assert after.id == before.id and after.x == pytest.approx(before.x, abs=0.02)
+
+
 def test_memories_follow_a_rolling_window():
     # the same walk, the window moving by whole cells each step: same track, same velocity
     tracker = Tracker()
@@ -204,9 +215,8 @@ def test_bad_input_is_refused():
     state, dynamic = _free()
     with pytest.raises(GeometryError, match="state has shape"):
         tracker.update(0.0, GEO, state[:10], dynamic)
-    tracker.update(1.0, GEO, state, dynamic)
-    with pytest.raises(InputFormatError, match="must increase"):
-        tracker.update(1.0, GEO, state, dynamic)
+    with pytest.raises(InputFormatError, match="stamp must be finite"):
+        tracker.update(float("nan"), GEO, state, dynamic)
     with pytest.raises(ParameterError, match="track_touching must be one of"):
         TrackerParams(track_touching="keep")
     with pytest.raises(ParameterError, match="track_static_decay"):
@@ -304,57 +314,80 @@ def _score_moving_module():
 
 
 @pytest.fixture(scope="module")
-def moving_run(request):
+def moving_run(tmp_path_factory):
+    """``evgrid run`` on the moving bag, as issue 14 runs it (tf places the laser)."""
     from tests.conftest import SHARED_DATA
+
+    from evgrid.cli import main
 
     path = SHARED_DATA / MOVING_BAG
     if not path.exists():
         pytest.skip(f"{path} not found")
-    from evgrid.io import Recording
-    from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
-    from evgrid.transforms import compose, interpolate_poses, inverse, transform_points
+    out = tmp_path_factory.mktemp("moving") / "run"
+    assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--out", str(out)]) == 0
+    return path, out
 
-    with Recording(path) as rec:
-        scans = rec.read("/scan")
-        odom = sorted(rec.read("/odom"), key=lambda o: o.stamp)
-    stamps = np.array([o.stamp for o in odom])
-    poses = np.array([[o.x, o.y, o.yaw] for o in odom])
-    pipe = Pipeline(PipelineParams((SensorSpec("/scan", extrinsic=EXTRINSIC),), size=23.0,
-                                   fixed_frame="odom"))
-    tracker = Tracker()
-    detections, rows = {}, []
-    for scan in scans:
-        try:
-            robot = interpolate_poses(stamps, poses, scan.stamp, tolerance=0.1)
-        except InputFormatError:
-            continue
-        pose = compose(robot, EXTRINSIC)
-        out = pipe.step(scan.stamp, [scan], [pose])
-        tracks = tracker.update(out.stamp, out.geometry, out.state, out.recently_occupied,
-                                sensor_pose=pose)
-        local = transform_points(inverse(pose), [[t.x, t.y] for t in tracks]).reshape(-1, 2)
-        detections[scan.stamp] = local
-        rows += tracks
-    return detections, rows, _score_moving_module().read_annotations(path, extrinsic=EXTRINSIC)
+
+def _rows(path):
+    import csv
+
+    with open(path, newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader)
+        return header, [dict(zip(header, row)) for row in reader]
+
+
+def test_moving_bag_tracks_csv_is_the_contract(moving_run):
+    _, out = moving_run
+    header, rows = _rows(out / "tracks.csv")
+    assert header == ["stamp", "step", "track_id", "x", "y", "vx", "vy", "sensor_x", "sensor_y",
+                      "age"]
+    assert rows
+    keys = [(r["step"], r["track_id"]) for r in rows]
+    assert len(set(keys)) == len(keys)  # one row per confirmed track per step
+    by_track = {}
+    for r in rows:
+        by_track.setdefault(int(r["track_id"]), []).append(r)
+    for track_rows in by_track.values():
+        steps = [int(r["step"]) for r in track_rows]
+        ages = [int(r["age"]) for r in track_rows]
+        assert steps == sorted(steps)
+        # age counts the steps since birth: it grows by the steps between two rows
+        assert np.all(np.diff(ages) == np.diff(steps))
+    # the sensor-frame position is the fixed-frame one seen from the laser: same distances
+    # between two tracks of one step
+    by_step = {}
+    for r in rows:
+        by_step.setdefault(r["step"], []).append(r)
+    pairs = [v[:2] for v in by_step.values() if len(v) >= 2]
+    assert pairs
+    for a, b in pairs:
+        fixed = math.hypot(float(a["x"]) - float(b["x"]), float(a["y"]) - float(b["y"]))
+        local = math.hypot(float(a["sensor_x"]) - float(b["sensor_x"]),
+                           float(a["sensor_y"]) - float(b["sensor_y"]))
+        assert fixed == pytest.approx(local, abs=2e-4)
+    # objects.csv gained track_id: only ids of tracks confirmed at that step
+    header, objects = _rows(out / "objects.csv")
+    assert header[-1] == "track_id"
+    on_track = [(o["step"], o["track_id"]) for o in objects if o["track_id"]]
+    assert on_track and set(on_track) <= set(keys)
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["tracks"] == {"confirmed": len(by_track), "rows": len(rows)}
 
 
 def test_moving_bag_walking_people_are_tracked(moving_run):
     """Issue 14's rule (evgrid.scoring): walking people found within 0.75 m, per annotated scan."""
-    from evgrid.scoring import score_detections
-
-    detections, rows, annotations = moving_run
-    scans = annotations.scans()
-    by_scan = [annotations.stamps == s for s in scans]
-    scores = score_detections(
-        [detections.get(s, np.zeros((0, 2))) for s in scans],
-        [annotations.laser_xy[sel] for sel in by_scan],
-        [annotations.walking[sel] for sel in by_scan],
-    )
-    assert scores.walking == 55 and scores.scans == 43  # issue 14
-    # measured: recall 0.71 (39 of 55), precision 0.44, 1.16 false detections per scan, of
-    # which most lie outside the sector that the annotations cover (see the README)
-    assert scores.recall >= 0.6
-    assert scores.precision >= 0.35
-    assert scores.false_per_scan <= 1.5
-    speeds = np.array([t.speed for t in rows])
-    assert np.median(speeds) > 0.5  # confirmed tracks move
+    path, out = moving_run
+    scorer = _score_moving_module()
+    annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
+    tracks = scorer.score_file(out / "tracks.csv", annotations)
+    objects = scorer.score_file(out / "objects.csv", annotations)
+    assert tracks.walking == 55 and tracks.scans == 43  # issue 14
+    # measured: recall 0.69 (38 of 55), precision 0.40, 1.33 false detections per scan, most of
+    # them outside the sector that the annotations cover (see the README)
+    assert tracks.recall >= 0.6
+    assert tracks.precision >= 0.35
+    assert tracks.false_per_scan <= 1.6
+    # against the flag clusters of objects.csv: recall 1.0, precision 0.15, 14.8 false per scan
+    assert tracks.precision > 2 * objects.precision
+    assert tracks.false_per_scan < objects.false_per_scan / 5

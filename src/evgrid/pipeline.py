@@ -10,7 +10,8 @@ node (over callbacks) share it. Per step it
    Algorithm 1 takes (see ``sensor_grid`` below);
 3. runs :class:`~evgrid.DynamicGridDetector` on the sensor grids (one sensor: READING.md
    convention 8);
-4. clusters the dynamic cells into objects (:func:`evgrid.objects.find_objects`).
+4. clusters the dynamic cells into objects (:func:`evgrid.objects.find_objects`);
+5. tracks the moving objects: the occupied blobs behind the flags (:class:`evgrid.tracks.Tracker`).
 
 **Sensor grids from raw scans.** The paper feeds Algorithm 1 with gmapping maps, not raw scans.
 Raw scans of a wall at grazing angles put the return one cell nearer or farther from scan to scan,
@@ -46,6 +47,7 @@ from evgrid.objects import DynamicObject, find_objects
 from evgrid.sensors import Scan, SilentBeams, scan_to_grid
 from evgrid.streams import MAX_WINDOW, SensorSpec, StreamParams, synchronise, window_size
 from evgrid.thresholds import derive_thresholds
+from evgrid.tracks import Track, Tracker, TrackerParams
 
 __all__ = [
     "HitMissMemory",
@@ -106,6 +108,8 @@ class PipelineParams:
     )
     fixed_frame: str = option("map", front_end=False, help="the frame of the window")
     detector: DetectorParams | None = option(None, front_end=False, help="Algorithm 1's")
+    tracker: TrackerParams | None = option(
+        None, front_end=False, help="the tracker of moving objects (None: its defaults)")
     sensor_grid: SensorGridMode = option(
         "memory", help="sensor grid per scan: a short-memory hit/miss map or the raw scan grid"
     )
@@ -168,6 +172,10 @@ class PipelineParams:
             raise ParameterError(
                 f"detector has {self.detector.n_sensors} alpha_sensors for {len(sensors)} sensors"
             )
+        if self.tracker is None:
+            object.__setattr__(self, "tracker", TrackerParams())
+        elif not isinstance(self.tracker, TrackerParams):
+            raise ParameterError(f"tracker must be a TrackerParams, got {self.tracker!r}")
         if not 0.0 < self.memory_decay < 1.0:
             raise ParameterError(f"memory_decay must be in (0, 1), got {self.memory_decay!r}")
         if not 0.0 < self.occupied_ratio < 1.0:
@@ -282,6 +290,9 @@ class StepOutput:
         The grids the detector got, one per sensor.
     sensor_poses : tuple of (x, y, yaw) or None
         Each sensor's pose in the fixed frame (None when it had no scan this step).
+    tracks : list of Track
+        The confirmed tracks after this step (:class:`evgrid.tracks.Tracker`), in the fixed
+        frame.
     """
 
     stamp: float
@@ -293,6 +304,7 @@ class StepOutput:
     objects: list[DynamicObject] = field(default_factory=list)
     sensor_grids: tuple = field(default=(), repr=False)
     sensor_poses: tuple = ()
+    tracks: list[Track] = field(default_factory=list)
 
 
 class Pipeline:
@@ -318,11 +330,13 @@ class Pipeline:
             raise ParameterError(f"params must be a PipelineParams, got {type(params).__name__}")
         self.params = params
         self.detector = DynamicGridDetector(params.detector)
+        self.tracker = Tracker(params.tracker)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next step starts a new window and a vacuous posterior."""
         self.detector.reset()
+        self.tracker.reset()
         self._window: RollingWindow | None = None
         self._memories: list[HitMissMemory] | None = None
         self._silent = ([SilentBeams(self.params.silent_window) for _ in self.params.sensors]
@@ -493,10 +507,13 @@ class Pipeline:
         recently_free = result.recently_free
         objects = find_objects(recently_occupied, recently_free, geometry,
                                min_cells=p.min_object_cells)
+        first_pose = next((q for q in poses if q is not None), None)
+        tracks = self.tracker.update(stamp, geometry, result.state, recently_occupied,
+                                     sensor_pose=first_pose)
         out = StepOutput(
             stamp=float(stamp), step=self.n_steps, geometry=geometry, state=result.state,
             recently_occupied=recently_occupied, recently_free=recently_free, objects=objects,
-            sensor_grids=tuple(grids), sensor_poses=tuple(poses),
+            sensor_grids=tuple(grids), sensor_poses=tuple(poses), tracks=tracks,
         )
         self.n_steps += 1
         return out
@@ -543,7 +560,7 @@ def run_still(
 # ---------------------------------------------------------------------------------------------
 
 #: The records whose fields ``evgrid run`` and ``evgrid-ros`` expose, in the order they list them.
-FRONT_END_RECORDS = (StreamParams, PipelineParams, DetectorParams)
+FRONT_END_RECORDS = (StreamParams, PipelineParams, DetectorParams, TrackerParams)
 
 
 def run_options() -> list[FrontEndOption]:
@@ -577,8 +594,9 @@ def pipeline_params(
     fixed_frame: str,
     size: float | None = None,
 ) -> PipelineParams:
-    """The :class:`PipelineParams` (and its :class:`~evgrid.DetectorParams`) of front-end
-    ``values`` (missing names: the fields' defaults).
+    """The :class:`PipelineParams` (and its :class:`~evgrid.DetectorParams` and
+    :class:`~evgrid.tracks.TrackerParams`) of front-end ``values`` (missing names: the fields'
+    defaults).
 
     Parameters
     ----------
@@ -605,4 +623,5 @@ def pipeline_params(
     if pipeline.get("size") is None:
         pipeline["size"] = size
     return PipelineParams(sensors=tuple(sensors), fixed_frame=fixed_frame,
-                          detector=DetectorParams(**detector), **pipeline)
+                          detector=DetectorParams(**detector),
+                          tracker=TrackerParams(**_values_for(TrackerParams, values)), **pipeline)

@@ -444,7 +444,8 @@ class Tracker:
         Parameters
         ----------
         stamp : float
-            The step's stamp, seconds; must increase from step to step.
+            The step's stamp, seconds. A stamp that does not increase (CARMEN logs step back a
+            little now and then) predicts nothing: ``dt = 0``.
         geometry : GridGeometry
             The step's window in the fixed frame (a rolling window moves by whole cells; the
             memories follow it).
@@ -470,7 +471,7 @@ class Tracker:
         GeometryError
             ``state`` or ``dynamic`` does not have ``geometry.shape``.
         InputFormatError
-            A stamp that does not increase, or a non-finite one.
+            A non-finite stamp.
         """
         p = self.params
         state = np.asarray(state)
@@ -482,12 +483,8 @@ class Tracker:
         stamp = float(stamp)
         if not math.isfinite(stamp):
             raise InputFormatError(f"tracker stamp must be finite, got {stamp!r}")
-        if self._stamp is not None and stamp <= self._stamp:
-            raise InputFormatError(
-                f"tracker stamps must increase: {stamp:.6f} s after {self._stamp:.6f} s"
-            )
-        dt = 0.0 if self._stamp is None else stamp - self._stamp
-        self._stamp = stamp
+        dt = 0.0 if self._stamp is None else max(stamp - self._stamp, 0.0)
+        self._stamp = stamp if self._stamp is None else max(stamp, self._stamp)
         self._follow(geometry)
         occupied = state == occupied_index
         free = state == free_index

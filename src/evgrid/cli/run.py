@@ -356,8 +356,8 @@ def _canvas(run: _Run):
 
 def run_outputs(fmt: str) -> tuple[str, ...]:
     """The names ``evgrid run`` writes into ``--out`` for ``--format fmt``."""
-    return (_FORMAT_NAMES[fmt], "objects.csv", "summary.png", "run.gif", "map.yaml", "map.pgm",
-            "run.json")
+    return (_FORMAT_NAMES[fmt], "objects.csv", "tracks.csv", "summary.png", "run.gif", "map.yaml",
+            "map.pgm", "run.json")
 
 
 def output_folder(out, fmt: str, *, force: bool = False):
@@ -410,6 +410,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
     from evgrid.grid import paste
     from evgrid.io.bag_writer import GridBagWriter
     from evgrid.io.mapserver import write_map
+    from evgrid.tracks import track_ids_for
     from evgrid.transforms import inverse, transform_points
 
     loaded, params, pairs = run.loaded, run.params, run.pairs
@@ -426,25 +427,41 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
         objects_xy: list[tuple[float, float]] = []
         objects_stamp: list[float] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
+        step_tracks, frame_tracks, track_ids = [], [], set()
         bag_path = tmp / _FORMAT_NAMES[fmt]
         bag_format = {"bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"}[fmt]
         with open(tmp / "objects.csv", "w", newline="") as handle, \
+                open(tmp / "tracks.csv", "w", newline="") as track_handle, \
                 GridBagWriter(bag_path, format=bag_format) as bag:
             writer = csv.writer(handle)
-            writer.writerow(["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells"])
+            writer.writerow(["stamp", "step", "kind", "x", "y", "sensor_x", "sensor_y", "cells",
+                             "track_id"])
+            track_writer = csv.writer(track_handle)
+            track_writer.writerow(["stamp", "step", "track_id", "x", "y", "vx", "vy", "sensor_x",
+                                   "sensor_y", "age"])
             for item in steps:
                 step, stamp = item.output, item.output.stamp
                 geo = step.geometry
                 bag.write_step(stamp, geo, step.state, step.recently_occupied, step.recently_free)
                 to_sensor = inverse(item.clock_pose)
-                for obj in step.objects:
+                on_track = track_ids_for([(o.x, o.y) for o in step.objects], step.tracks)
+                for obj, track_id in zip(step.objects, on_track):
                     sx, sy = transform_points(to_sensor, [[obj.x, obj.y]])[0]
                     writer.writerow([f"{stamp:.9f}", step.step, obj.kind, f"{obj.x:.4f}",
-                                     f"{obj.y:.4f}", f"{sx:.4f}", f"{sy:.4f}", obj.cells])
+                                     f"{obj.y:.4f}", f"{sx:.4f}", f"{sy:.4f}", obj.cells,
+                                     "" if track_id is None else track_id])
                     n_objects[obj.kind] += 1
                     if obj.kind == "recently_occupied":
                         objects_xy.append((obj.x, obj.y))
                         objects_stamp.append(stamp)
+                for track in step.tracks:
+                    sx, sy = transform_points(to_sensor, [[track.x, track.y]])[0]
+                    track_writer.writerow([f"{stamp:.9f}", step.step, track.id, f"{track.x:.4f}",
+                                           f"{track.y:.4f}", f"{track.vx:.4f}",
+                                           f"{track.vy:.4f}", f"{sx:.4f}", f"{sy:.4f}",
+                                           track.age])
+                    track_ids.add(track.id)
+                step_tracks.append(step.tracks)
                 paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
                 paste(flag_counts, canvas, step.recently_occupied, geo, add=True)
                 stamps.append(stamp)
@@ -455,9 +472,10 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                     frames.append(viz.RunStep(step.step, stamp, step.state,
                                               step.recently_occupied, step.recently_free,
                                               geo.extent, item.clock_pose))
+                    frame_tracks.append(step.tracks)
         viz.save_run_gif(tmp / "run.gif", frames, recording=run.path.name,
                          frame_id=loaded.fixed_frame, n_steps=len(pairs), first_stamp=stamps[0],
-                         fps=10)
+                         tracks=frame_tracks, fps=10)
         map_values = np.where(canvas_state == 1, 100, np.where(canvas_state == 0, 0, -1))
         write_map(tmp / "map.yaml", map_values, canvas)
         ro = np.asarray(ro_counts)
@@ -468,7 +486,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             free_flags=np.asarray(rf_counts), objects_xy=np.asarray(objects_xy).reshape(-1, 2),
             objects_stamp=np.asarray(objects_stamp),
             trajectory=loaded.poses[0][pairs[:, 0]], frame_id=loaded.fixed_frame,
-            title=f"evgrid run {run.path.name}: {len(pairs)} steps, "
+            tracks=step_tracks, title=f"evgrid run {run.path.name}: {len(pairs)} steps, "
             f"{', '.join(s.topic for s in loaded.specs)}",
         )
         summary = {
@@ -486,6 +504,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "recently_free_per_step": float(np.mean(rf_counts)),
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
+            "tracks": {"confirmed": len(track_ids),
+                       "rows": int(sum(len(t) for t in step_tracks))},
             "outputs": list(folder.outputs),
         }
         (tmp / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -503,7 +523,8 @@ def run(args: argparse.Namespace) -> int:
     objects = summary["objects"]
     print(
         f"{summary['steps']} steps, {objects['recently_occupied']} recently occupied and "
-        f"{objects['recently_free']} recently free objects; "
+        f"{objects['recently_free']} recently free objects, "
+        f"{summary['tracks']['confirmed']} confirmed tracks; "
         f"{summary['recently_occupied_per_step']:.1f} recently occupied cells per step (of "
         f"{summary['occupied_per_step']:.0f} occupied); wrote {out}/",
         file=sys.stdout,

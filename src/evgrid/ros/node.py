@@ -8,6 +8,8 @@ and publishes
 - ``evgrid/state``, ``evgrid/recently_occupied``, ``evgrid/recently_free``: nav_msgs/OccupancyGrid
   (reliable, transient local, depth 2; values as in ``evgrid run``'s output bag);
 - ``evgrid/objects``: visualization_msgs/MarkerArray, one cylinder per moving object;
+- ``evgrid/tracks``: visualization_msgs/MarkerArray, per confirmed track an arrow of its
+  velocity (1 s) and its id as text (:func:`evgrid.ros.convert.track_markers`);
 - ``evgrid/status``: std_msgs/String, a JSON line of counters and latencies.
 
 **Synchronisation** is ``evgrid run``'s (:func:`evgrid.pipeline.synchronise`): the first sensor is
@@ -185,6 +187,7 @@ class EvgridNode(Node):
             for topic in (STATE_TOPIC, *FLAG_TOPICS)
         }
         self._marker_pub = self.create_publisher(MarkerArray, "evgrid/objects", 10)
+        self._track_pub = self.create_publisher(MarkerArray, "evgrid/tracks", 10)
         self._status_pub = self.create_publisher(String, "evgrid/status", 10)
 
         self._warm_up()
@@ -312,6 +315,7 @@ class EvgridNode(Node):
             state, flags, geometry = out.state, out.recently_occupied, out.geometry
         convert.grid_messages(1.0, geometry, state, flags, flags)
         convert.object_markers(1.0, geometry.frame_id, [])
+        convert.track_markers(1.0, geometry.frame_id, [])
         self.get_logger().debug(f"warm-up took {time.monotonic() - started:.3f} s")
 
     # -- callbacks (executor thread) -------------------------------------------------------
@@ -638,6 +642,9 @@ class EvgridNode(Node):
             self._grid_pubs[topic].publish(msg)
         self._marker_pub.publish(convert.object_markers(
             stamp, out.geometry.frame_id, out.objects, lifetime=self.marker_lifetime,
+        ))
+        self._track_pub.publish(convert.track_markers(
+            stamp, out.geometry.frame_id, out.tracks, lifetime=self.marker_lifetime,
         ))
 
     def _publish_status(self) -> None:
