@@ -133,13 +133,21 @@ def read_detections(path: Path, *, kinds=None) -> dict[float, np.ndarray]:
 
 
 def score_file(path: Path, annotations: Annotations, *, kinds=None,
-               radius: float = 0.75) -> DetectionScore:
-    """Score one detection file on the annotated scans (see the module docstring)."""
+               radius: float = 0.75, sector=None) -> DetectionScore:
+    """Score one detection file on the annotated scans (see the module docstring).
+
+    ``sector``: ``(min, max)`` degrees; only detections whose bearing in the laser frame lies
+    within it are scored (the annotations of the shared bag all lie within -48..23 degrees).
+    """
     found = read_detections(path, kinds=kinds)
     detections, people, walking = [], [], []
     for stamp in annotations.scans():
         sel = annotations.stamps == stamp
-        detections.append(found.get(round(stamp, 6), np.zeros((0, 2))))
+        here = found.get(round(stamp, 6), np.zeros((0, 2)))
+        if sector is not None:
+            bearing = np.degrees(np.arctan2(here[:, 1], here[:, 0]))
+            here = here[(bearing >= sector[0]) & (bearing <= sector[1])]
+        detections.append(here)
         people.append(annotations.laser_xy[sel])
         walking.append(annotations.walking[sel])
     return score_detections(detections, people, walking, radius=radius)
@@ -151,17 +159,22 @@ def main(argv=None) -> int:
     parser.add_argument("--bag", default=str(BAG), help="the annotated recording")
     parser.add_argument("--kinds", default=",".join(KINDS),
                         help="objects.csv kinds to score (default both)")
+    parser.add_argument("--sector", metavar="MIN,MAX", default=None,
+                        help="score only detections at bearings MIN..MAX degrees in the laser "
+                        "frame (where the annotators looked)")
     parser.add_argument("--json", action="store_true", help="print the scores as JSON")
     args = parser.parse_args(argv)
     run_dir = Path(args.run_dir)
     kinds = tuple(k for k in args.kinds.split(",") if k)
+    sector = None if args.sector is None else tuple(float(v) for v in args.sector.split(","))
     if not (run_dir / "objects.csv").is_file():
         print(f"error: {run_dir}/objects.csv does not exist", file=sys.stderr)
         return 2
     annotations = read_annotations(Path(args.bag))
-    scores = {"objects.csv": score_file(run_dir / "objects.csv", annotations, kinds=kinds)}
+    scores = {"objects.csv": score_file(run_dir / "objects.csv", annotations, kinds=kinds,
+                                        sector=sector)}
     if (run_dir / "tracks.csv").is_file():
-        scores["tracks.csv"] = score_file(run_dir / "tracks.csv", annotations)
+        scores["tracks.csv"] = score_file(run_dir / "tracks.csv", annotations, sector=sector)
     if args.json:
         print(json.dumps({k: v.as_dict() for k, v in scores.items()}, indent=2))
         return 0

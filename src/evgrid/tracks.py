@@ -11,11 +11,9 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    (``w <- track_static_decay * w + occupied``, every step). A cell with
    ``w >= track_static_weight`` is **long occupied**: static structure. The default (2, with
    decay 0.95: occupied in three steps out of the last few dozen) is short on purpose: walls come
-   into view all the time on a moving robot and must become structure quickly. It has a price:
-   on the moving leg_tracker bag 6 of the 55 walking annotations have a long-occupied cell within
-   0.2 m (a leg that stands for a stride, smeared by the sensor grid's hit/miss memory); with
-   ``track_static_weight=8`` none has, but recall falls from 0.71 to 0.49 and precision from
-   0.44 to 0.27 (walls seen for the first time make tracks, and people walk past them).
+   into view all the time on a moving robot and must become structure quickly. Its price is the
+   leg that stands for a stride (smeared over more steps by the sensor grid's hit/miss memory),
+   which may become structure too; the README measures a longer memory.
 2. **Measurements.** The occupied cells of the decided state (under the categorical decision,
    READING.md convention 4, the posterior's decided element has mass 1, so the state *is* the
    posterior) are linked within ``track_link_distance`` (a person's two legs) and labelled into
@@ -53,13 +51,10 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    ``track_min_speed`` for ``track_stop_steps`` updates has stopped and ends; a tentative track
    not confirmed within ``track_max_tentative_steps`` steps ends.
 
-What each mechanism is worth, measured with ``touching="cut"`` (the free-space evidence only
-matters where the long-occupied blobs are not dropped whole): on the simulated moving robot of
-:mod:`evgrid.sim` (368 scans) the entered and vacated free space take the false tracks per scan
-from 3.92 to 3.39 at the same recall (0.87); on the moving leg_tracker bag from 3.53 to 2.49
-(recall 0.73 to 0.69). Dropping blobs joined to long-occupied cells takes the bag's false tracks
-to 1.16 per scan at recall 0.71, but costs recall in the simulated corridors, where people walk
-within 0.2 m of furniture: 0.87 to 0.34.
+What each mechanism is worth on the moving leg_tracker bag, through ``evgrid run`` and
+``docs/score_moving.py``, is in the README ("Moving objects as tracks"): dropping blobs joined to
+long-occupied cells is the one that matters there; the free-space evidence of the confirmation
+(entered, left behind) removes some of the false tracks that remain.
 
 Why not norfair, stonesoup or motpy: here the association and the confirmation read per-cell
 evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes,
