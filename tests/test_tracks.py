@@ -388,6 +388,10 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
     assert tracks.recall >= 0.6
     assert tracks.precision >= 0.35
     assert tracks.false_per_scan <= 1.6
+    # inside the sector the annotators covered (-48..23 degrees): precision 0.76, 0.28 false
+    ahead = scorer.score_file(out / "tracks.csv", annotations, sector=(-50.0, 25.0))
+    assert ahead.recall == tracks.recall
+    assert ahead.precision >= 0.6 and ahead.false_per_scan <= 0.5
     # against the flag clusters of objects.csv: recall 1.0, precision 0.15, 14.8 false per scan
     assert tracks.precision > 2 * objects.precision
     assert tracks.false_per_scan < objects.false_per_scan / 5
