@@ -3,6 +3,7 @@ on simulated corridors, and on the CARMEN log (raw odometry against SLAM-correct
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from reference import align_points_reference
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.registration import (
     LocalMap,
+    PoseCorrector,
     ScanMatcher,
     ScanMatchParams,
     align_points,
@@ -39,7 +41,7 @@ def corridor(length=60.0, period=3.0):
 
 
 def cast(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0, noise=0.0,
-         rng=None):
+         rng=None, ranges_only=False):
     """Ray-cast a laser at ``pose`` against wall segments: returns (sensor frame), no-returns
     dropped, as :func:`evgrid.sensors.scan_to_points` gives them."""
     pose = np.asarray(pose, dtype=np.float64)
@@ -55,8 +57,19 @@ def cast(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0, noise=
     if noise:
         r = r + rng.normal(0.0, noise, r.shape)
     keep = r < range_max
+    if ranges_only:
+        return np.where(keep, r, np.inf)
     local = angles[keep] - pose[2]
     return np.column_stack((r[keep] * np.cos(local), r[keep] * np.sin(local)))
+
+
+def cast_scan(segments, pose, *, beams=768, fov=1.5 * math.pi, range_max=11.0):
+    """The same laser as an :class:`evgrid.sensors.Scan` (+inf: no return)."""
+    from evgrid.sensors import Scan
+
+    ranges = cast(segments, pose, beams=beams, fov=fov, range_max=range_max, ranges_only=True)
+    return Scan(ranges, angle_min=-fov / 2, angle_increment=fov / (beams - 1), range_min=0.05,
+                range_max=range_max)
 
 
 def room_map(voxel=0.02):
@@ -298,6 +311,92 @@ def test_matcher_max_range_drops_far_returns():
     assert np.hypot(*(matcher.map.points - [2.0, 0.0]).T).max() <= 3.0 + 0.05
 
 
+# --- the pose stage of the front ends ------------------------------------------------------
+
+def test_pose_corrector_moves_every_sensor_rigidly_and_reports_the_drift():
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=40)
+    rear = (-0.5, 0.0, 3.0)  # a second sensor, 0.5 m behind the first, turned nearly around
+    corrector = PoseCorrector()
+    refined, given = [], []
+    for t, o in zip(truth, odom):
+        poses = [o, compose(o, rear)]
+        out = corrector.correct([cast_scan(walls, t), None], [poses[0], None])
+        assert out[1] is None
+        refined.append(out[0])
+        given.append(o)
+    # A fresh corrector on the same scans gives the same first-sensor poses, and the second
+    # sensor keeps its place on the robot.
+    again = PoseCorrector()
+    for k, (t, o) in enumerate(zip(truth, odom)):
+        out = again.correct([cast_scan(walls, t), cast_scan(walls, compose(t, rear))],
+                            [o, compose(o, rear)])
+        assert np.array_equal(out[0], refined[k])
+        assert np.allclose(compose(inverse(out[0]), out[1]), rear)
+        assert np.allclose(compose(again.correction, compose(o, rear)), out[1])
+    summary = corrector.summary()
+    expected = drift_summary(np.array(refined), np.array(given))
+    assert summary["mode"] == "refined odometry" and summary["scans"] == 40
+    assert summary["matched"] == 39  # the first scan starts the map
+    for key in ("final_translation_m", "final_rotation_rad", "max_translation_m",
+                "max_rotation_rad", "path_length_m", "translation_per_metre"):
+        assert summary[key] == pytest.approx(expected[key], abs=1e-12), key
+    # the odometry ran 3 % long and turned 0.1 degree too many per scan; the drift says so
+    assert summary["final_rotation_rad"] == pytest.approx(math.radians(0.1) * 39, rel=0.1)
+
+
+def test_pose_corrector_alone_is_laser_odometry_from_the_static_places():
+    walls = corridor(length=20.0)
+    truth, _ = _walk(n=30)
+    place = (0.3, 0.1, 0.2)  # the sensor on a robot that stands at the origin, as far as it knows
+    corrector = PoseCorrector(laser_odometry=True)
+    out = np.array([corrector.correct([cast_scan(walls, compose(t, place))], [place])[0]
+                    for t in truth])
+    assert out[0].tolist() == pytest.approx(list(place))
+    moved = compose(inverse(out[0]), out)
+    expected = compose(inverse(compose(truth[0], place)), compose(truth, place))
+    assert np.abs(moved - expected)[:, :2].max() < 0.03
+    summary = corrector.summary()
+    assert summary["mode"] == "laser odometry"
+    # against the static place: how far the robot went (29 steps of about 0.13 m along x)
+    went = compose(inverse(compose(truth[0], place)), compose(truth[-1], place))
+    assert summary["final_translation_m"] == pytest.approx(math.hypot(*went[:2]), abs=0.03)
+    with pytest.raises(InputFormatError, match="first sensor"):
+        corrector.correct([None], [place])
+
+
+def test_pose_corrector_deskews_the_first_sensors_returns():
+    from evgrid.sensors import Scan
+
+    walls = corridor(length=20.0)
+    beams, fov = 768, 1.5 * math.pi
+    angles = np.linspace(-fov / 2, fov / 2, beams)
+
+    def swept(start, end):
+        """A scan taken while the sensor moves from start (beam 0) to end (the last beam)."""
+        motion = compose(inverse(start), end)
+        ranges = np.full(beams, np.inf)
+        for i, a in enumerate(angles):
+            f = i / (beams - 1)
+            pose = compose(start, f * motion)
+            ray = cast(walls, compose(pose, (0.0, 0.0, a)), beams=1, fov=0.0, ranges_only=True)
+            ranges[i] = ray[0]
+        return Scan(ranges, angle_min=-fov / 2, angle_increment=fov / (beams - 1),
+                    range_min=0.05, range_max=11.0, time_increment=0.1 / beams)
+
+    poses = [np.array([2.0 + 0.3 * k, 0.0, 0.4 * k]) for k in range(4)]  # 0.3 m and 23° a sweep
+    ends = [compose(p, (0.3, 0.0, 0.4)) for p in poses]
+    scans = [swept(p, e) for p, e in zip(poses, ends)]
+    with_ends, without = PoseCorrector(), PoseCorrector()
+    for scan, pose, end in zip(scans, poses, ends):
+        fixed = with_ends.correct([scan], [pose], end_poses=[end])[0]
+        skewed = without.correct([scan], [pose])[0]
+    # Exact poses stay where they are (to the 5 cm map squares' millimetres); matching the
+    # skewed returns moves them by about 10 cm and 5 degrees.
+    assert np.abs(fixed - poses[-1])[:2].max() < 0.005 and abs(fixed[2] - poses[-1][2]) < 1e-3
+    assert np.abs(skewed - poses[-1])[:2].max() > 0.05 and abs(skewed[2] - poses[-1][2]) > 0.05
+
+
 # --- summaries -----------------------------------------------------------------------------
 
 def test_relative_pose_errors_ignore_the_frame():
@@ -381,3 +480,112 @@ def test_moving_bag_laser_odometry_follows_the_odometry():
     est = np.array([matcher.match(scan_to_points(s)).pose for s in scans])
     t, r = relative_pose_errors(est, sensor)
     assert np.median(t) < 0.02 and np.median(r) < math.radians(0.3)
+
+
+# --- the front ends: evgrid run --scan-matching (the node: tests/test_ros.py) ----------------
+
+def test_scan_match_corrects_the_steps_of_every_sensor():
+    from evgrid.streams import scan_match
+
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=20)
+    rear = (-0.5, 0.0, 3.0)
+    front_scans = [cast_scan(walls, t) for t in truth]
+    rear_scans = [cast_scan(walls, compose(t, rear)) for t in truth[::2]]  # at half the rate
+    poses = [odom.copy(), compose(odom[::2], rear)]
+    poses[1][3] = np.nan  # a rear scan without a pose: not used, not changed
+    steps = np.column_stack((np.arange(20), np.where(np.arange(20) % 2 == 0,
+                                                     np.arange(20) // 2, -1)))
+    corrected, ends, summary = scan_match([front_scans, rear_scans], poses, steps,
+                                          laser_odometry=False)
+    assert ends is None
+    assert corrected[0] is not poses[0] and np.isnan(corrected[1][3]).all()
+    expected = np.array([PoseCorrector().correct([s], [o])[0] for s, o in
+                         zip(front_scans[:1], odom[:1])])
+    assert np.array_equal(corrected[0][:1], expected)
+    for k in (0, 2, 4, 8):  # the rear sensor keeps its place on the robot
+        assert np.allclose(compose(inverse(corrected[0][2 * k // 2]), corrected[1][k // 2]),
+                           rear)
+    assert summary["mode"] == "refined odometry" and summary["scans"] == 20
+    assert drift_summary(corrected[0], truth)["final_translation_m"] < 0.02
+    # the poses at the scans' ends move with their scans
+    end_poses = [compose(p, (0.01, 0.0, 0.002)) for p in poses]
+    moved, ends, _ = scan_match([front_scans, rear_scans], poses, steps, end_poses=end_poses,
+                                laser_odometry=False)
+    for k in (0, 1):
+        ok = np.isfinite(moved[k]).all(axis=1)
+        assert np.allclose(compose(inverse(moved[k][ok]), ends[k][ok]), (0.01, 0.0, 0.002))
+    with pytest.raises(InputFormatError, match="first sensor"):
+        scan_match([front_scans, rear_scans], poses, np.array([[-1, 0]]), laser_odometry=False)
+
+
+def test_evgrid_run_scan_matching_on_a_synthetic_robot(tmp_path):
+    from rosbag_factory import moving_robot_messages, write_recording
+
+    from evgrid.cli import main
+    from evgrid.io import STATE_TOPIC, Recording
+
+    path = tmp_path / "moving.bag"
+    messages, _ = moving_robot_messages(path, steps=30)
+    write_recording(path, messages)
+    runs = {}
+    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+        out = tmp_path / name
+        assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--resolution",
+                     "0.1", "--size", "8", *extra, "--out", str(out)]) == 0
+        runs[name] = json.loads((out / "run.json").read_text())
+    matched = runs["matched"]
+    assert "scan_matching" not in runs["plain"]
+    assert matched["pose_source"] == ("odometry /odom, corrected by scan matching "
+                                      "(refined odometry)")
+    drift = matched["scan_matching"]
+    assert drift["mode"] == "refined odometry" and drift["scans"] == 30
+    assert drift["matched"] == 29
+    # The factory's corridor is the same everywhere along x: the crossing person is the only
+    # feature along it, and the match follows her (a limit of scan matching the README states).
+    # Across the corridor and in heading the walls hold the exact odometry.
+    assert drift["final_rotation_rad"] < 0.005
+    with Recording(tmp_path / "matched" / "evgrid.bag") as rec:
+        origins = np.array([s.geometry.origin for s in rec.read(STATE_TOPIC)])
+    assert np.all(origins[:, 1] == origins[0, 1]) and origins[-1, 0] > origins[0, 0]
+
+
+@pytest.mark.realdata
+def test_evgrid_run_laser_odometry_on_a_robot_standing_still(tmp_path):
+    """The two-laser recording: no odometry, no tf (a static robot): scan matching is laser
+    odometry, and the robot stays where it stands."""
+    from evgrid.cli import main
+
+    two_lasers = DATA / "obstacle_detector" / "scans_demo.bag"
+    if not two_lasers.is_file():
+        pytest.skip("../shared/data is absent")
+    out = tmp_path / "two"
+    assert main(["run", str(two_lasers), "--sensor", "/front_scan=0.23565,-0.0005,0",
+                 "--sensor", "/rear_scan=-0.23832,0.00542,3.141592", "--fixed-frame", "robot",
+                 "--scan-matching", "--max-steps", "40", "--out", str(out)]) == 0
+    drift = json.loads((out / "run.json").read_text())["scan_matching"]
+    assert drift["mode"] == "laser odometry" and drift["scans"] == 40
+    assert drift["matched"] == 39
+    # a person walks past; the robot does not move (the path sums a millimetre of jitter a step)
+    assert drift["final_translation_m"] < 0.02 and drift["max_translation_m"] < 0.05
+    assert drift["path_length_m"] < 0.15
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_evgrid_run_scan_matching_flags_less_on_the_moving_bag(tmp_path):
+    """The wheelchair: scan-matched odometry flags fewer objects than /odom alone (measured:
+    401 against 595 recently occupied objects in the first 100 steps)."""
+    from evgrid.cli import main
+
+    if not MOVING_BAG.is_file():
+        pytest.skip("../shared/data/leg_tracker_benchmarks is absent")
+    objects = {}
+    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+        out = tmp_path / name
+        assert main(["run", str(MOVING_BAG), "--sensor", "/scan", "--odom", "/odom",
+                     "--max-steps", "60", *extra, "--out", str(out)]) == 0
+        summary = json.loads((out / "run.json").read_text())
+        objects[name] = summary["objects"]["recently_occupied"]
+    assert objects["matched"] < 0.85 * objects["plain"]
+    assert summary["scan_matching"]["max_translation_m"] < 0.3
