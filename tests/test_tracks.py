@@ -383,15 +383,15 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
     tracks = scorer.score_file(out / "tracks.csv", annotations)
     objects = scorer.score_file(out / "objects.csv", annotations)
     assert tracks.walking == 55 and tracks.scans == 43  # issue 14
-    # measured: recall 0.69 (38 of 55), precision 0.40, 1.33 false detections per scan, most of
+    # measured: recall 0.69 (38 of 55), precision 0.44, 1.26 false detections per scan, most of
     # them outside the sector that the annotations cover (see the README)
     assert tracks.recall >= 0.6
     assert tracks.precision >= 0.35
     assert tracks.false_per_scan <= 1.6
-    # inside the sector the annotators covered (-48..23 degrees): precision 0.76, 0.28 false
+    # inside the sector the annotators covered (-48..23 degrees): precision 0.78, 0.28 false
     ahead = scorer.score_file(out / "tracks.csv", annotations, sector=(-50.0, 25.0))
     assert ahead.recall == tracks.recall
     assert ahead.precision >= 0.6 and ahead.false_per_scan <= 0.5
-    # against the flag clusters of objects.csv: recall 1.0, precision 0.15, 14.8 false per scan
+    # against the flag clusters of objects.csv: recall 0.98, precision 0.18, 10.5 false per scan
     assert tracks.precision > 2 * objects.precision
     assert tracks.false_per_scan < objects.false_per_scan / 5
