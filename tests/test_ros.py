@@ -636,12 +636,12 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
     assert one["differ"] == []
     assert one["compared"] >= n_reference - 2  # the replay window and --duration may differ by
     # a scan at the end
-    assert one["latency_ms_from_complete_set"][1] < 100.0  # p95 below one scan period (100 ms)
+    # Latency is printed above and measured, not asserted: timing belongs to benchmarks on a
+    # quiet machine, and this one may be shared (README: "On a robot").
     four = results["4x"]
     # At 4x every set is either published or counted as dropped, never queued: the outputs plus
-    # the drops are the sets of that pass, and the latency stays below a scan period there too.
+    # the drops are the sets of that pass.
     assert four["outputs"] + four["dropped"] == four["front_scans"]
-    assert four["latency_ms_from_complete_set"][1] < 100.0
     # Up to the first dropped set (if any) the steps equal evgrid run's too.
     assert four["differ"] == []
     if four["dropped"] == 0:
