@@ -39,7 +39,7 @@ DEFAULT_SCENARIO = "paper"
 
 
 def register(subparsers) -> None:
-    from evgrid.sim import SCENARIOS
+    from evgrid.sim import MOVING_SCENARIOS, SCENARIOS
 
     p = subparsers.add_parser(
         "demo",
@@ -54,7 +54,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--scenario",
-        choices=SCENARIOS,
+        choices=SCENARIOS + MOVING_SCENARIOS,
         default=DEFAULT_SCENARIO,
         help=f"scene to simulate (default: {DEFAULT_SCENARIO})",
     )
@@ -151,8 +151,12 @@ def run_demo(
     from evgrid import viz
     from evgrid.errors import ParameterError
     from evgrid.evaluation import evaluate
-    from evgrid.sim import scenario
+    from evgrid.sim import MOVING_SCENARIOS, scenario
 
+    if scenario_name in MOVING_SCENARIOS:  # a moving robot: raw scans and odometry, scored apart
+        from evgrid.cli.demo_moving import run_moving_demo
+
+        return run_moving_demo(out, steps=steps, seed=seed, stream=stream)
     if steps is not None and steps < 1:
         raise ParameterError(f"--steps must be >= 1, got {steps}")
     stream = sys.stderr if stream is None else stream
@@ -253,6 +257,11 @@ def run_demo(
 
 def run(args: argparse.Namespace) -> int:
     metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode)
+    if "configs" in metrics:  # the moving robot
+        print(f"scenario {metrics['scenario']}, {metrics['steps']} scans, seed {metrics['seed']}")
+        print(metrics["table"])
+        print(f"wrote {args.out}/summary.png, {args.out}/run.gif, {args.out}/metrics.json")
+        return 0
     print(
         f"scenario {metrics['scenario']} ({metrics['mode']} mode), {metrics['steps']} steps, "
         f"seed {metrics['seed']}; scored: {metrics['n_scored_cells']} cells in both sensors' view"

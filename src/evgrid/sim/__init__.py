@@ -9,7 +9,10 @@
   through :func:`evgrid.sensors.scan_to_grid`) and ground truth;
 * :mod:`evgrid.sim.classifier`: a camera's classifier (a confusion matrix) and its label grids;
 * :mod:`evgrid.sim.scenarios`: the built-in ``paper``, ``crossing``, ``door``, ``random`` and
-  ``classes``.
+  ``classes``;
+* :mod:`evgrid.sim.moving`: the ``moving`` scenario, a robot driving a corridor loop among people,
+  simulated as raw laser scans and odometry with their truth; :mod:`evgrid.sim.moving_eval` runs
+  evgrid's pipeline on it and scores configurations side by side.
 """
 
 from evgrid.sim.classifier import DEFAULT_CLASSES, DEFAULT_CONFUSION, Classifier, label_grid
@@ -23,6 +26,17 @@ from evgrid.sim.rangefinder import (
     laser,
     rgbd_camera,
     simulate_scan,
+)
+from evgrid.sim.moving import (
+    MOVING_SCENARIOS,
+    MovingLaser,
+    MovingRun,
+    MovingScenario,
+    OdometryModel,
+    PeopleTruth,
+    Person,
+    moving_scenario,
+    simulate_moving,
 )
 from evgrid.sim.run import GridMode, Scenario, SimStep, accumulate_map, sensor_inputs, simulate
 from evgrid.sim.scenarios import CLASS_FRAME, PAPER_GEOMETRY, SCENARIOS, scenario
@@ -43,12 +57,19 @@ __all__ = [
     "CLASS_FRAME",
     "DEFAULT_CLASSES",
     "DEFAULT_CONFUSION",
+    "MOVING_SCENARIOS",
     "PAPER_GEOMETRY",
     "SCENARIOS",
     "Agent",
     "Classifier",
     "GridMode",
     "GroundTruth",
+    "MovingLaser",
+    "MovingRun",
+    "MovingScenario",
+    "OdometryModel",
+    "PeopleTruth",
+    "Person",
     "RangeSensor",
     "Scenario",
     "Scene",
@@ -66,11 +87,13 @@ __all__ = [
     "ground_truth",
     "label_grid",
     "laser",
+    "moving_scenario",
     "polygon_mask",
     "rectangle",
     "rgbd_camera",
     "scenario",
     "sensor_inputs",
     "simulate",
+    "simulate_moving",
     "simulate_scan",
 ]

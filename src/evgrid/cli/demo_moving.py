@@ -1,0 +1,114 @@
+"""``evgrid demo --scenario moving``: the simulated moving robot, run through the pipeline and scored.
+
+Writes, under ``--out``:
+
+* ``metrics.json``: per configuration of :data:`DEMO_CONFIGS`, the people scores (walking people
+  found, detections true / near standing / false) and the objects per step on static structure
+  (:class:`evgrid.sim.moving_eval.MovingScore`);
+* ``summary.png``: the true floor plan, where the paper's recently occupied cells fell (taken to
+  their true place), its detections and the laser's path;
+* ``run.gif``: the paper's grid window step by step.
+
+``docs/evaluate_scenarios.py`` runs every configuration of :data:`evgrid.sim.moving_eval.CONFIGS`;
+the demo runs the paper's method and the two pose sources that show what pose error costs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+#: The configurations the demo runs (all of them: ``python docs/evaluate_scenarios.py``).
+DEMO_CONFIGS = ("paper", "odometry lag undone", "true poses")
+
+
+def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> dict:
+    """Simulate, run and score the moving robot into ``out``; returns the metrics dict."""
+    from evgrid import viz
+    from evgrid.cli.demo import _move_into_place, _umask
+    from evgrid.errors import ParameterError
+    from evgrid.grid import GridGeometry
+    from evgrid.sim.moving import moving_scenario, simulate_moving
+    from evgrid.sim.moving_eval import config, format_table, run_configs
+    from evgrid.transforms import compose, inverse, transform_points
+
+    if steps is not None and steps < 1:
+        raise ParameterError(f"--steps must be >= 1, got {steps}")
+    stream = sys.stderr if stream is None else stream
+    base = moving_scenario(seed=seed)
+    duration = None if steps is None else steps * base.laser.scan_period
+    scenario = base if duration is None else moving_scenario(seed=seed, duration=duration)
+    print(f"demo moving: simulating {scenario.n_scans} scans ({scenario.duration:.1f} s)",
+          file=stream)
+    run = simulate_moving(scenario, seed=seed)
+    x0, x1, y0, y1 = scenario.bounds
+    canvas = GridGeometry(0.05, (int(math.ceil((y1 - y0 + 2) / 0.05)),
+                                 int(math.ceil((x1 - x0 + 2) / 0.05))), (x0 - 1.0, y0 - 1.0),
+                          "world")
+    flags = np.zeros(canvas.shape, dtype=np.int32)
+    objects_xy: list[np.ndarray] = []
+    frames: list[np.ndarray] = []
+    occupied_counts: list[int] = []
+    free_counts: list[int] = []
+    gif_every = max(1, len(run.scans) // 80)
+
+    def on_step(name, k, step, recently_occupied, pose) -> None:
+        if name != "paper":
+            return
+        to_world = compose(run.laser_poses[k], inverse(pose))
+        rows, cols = np.nonzero(recently_occupied)
+        x, y = step.geometry.cell_to_world(rows, cols)
+        world = transform_points(to_world, np.column_stack((x, y)))
+        r, c = canvas.world_to_cell(world[:, 0], world[:, 1])
+        inside = (r >= 0) & (r < canvas.shape[0]) & (c >= 0) & (c < canvas.shape[1])
+        np.add.at(flags, (r[inside], c[inside]), 1)
+        objects_xy.append(transform_points(to_world, [[o.x, o.y] for o in step.objects
+                                                       if o.kind == "recently_occupied"]))
+        occupied_counts.append(int(recently_occupied.sum()))
+        free_counts.append(int(step.recently_free.sum()))
+        if k % gif_every == 0:
+            frames.append(viz.run_frame(step.state, recently_occupied, step.recently_free))
+
+    print(f"demo moving: running {', '.join(DEMO_CONFIGS)}", file=stream)
+    scores = run_configs(run, [config(name) for name in DEMO_CONFIGS], on_step=on_step)
+    metrics = {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "seed": seed,
+        "steps": len(run.scans),
+        "duration": scenario.duration,
+        "configs": {s.config: s.as_dict() for s in scores},
+        "table": format_table(scores),
+    }
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        truth = run.static_cells(canvas)
+        state = np.where(truth, 1, 0).astype(np.int8)
+        paper = scores[0]
+        viz.save_run_summary(
+            tmp / "summary.png", canvas_state=state, flag_counts=flags, extent=canvas.extent,
+            stamps=run.stamps[: len(occupied_counts)], occupied_flags=np.array(occupied_counts),
+            free_flags=np.array(free_counts),
+            objects_xy=np.concatenate(objects_xy).reshape(-1, 2) if objects_xy else np.zeros((0, 2)),
+            trajectory_xy=run.laser_poses[:, :2], frame_id="world, true",
+            title=(f"moving robot, the paper's method on odometry: {paper.people.found} of "
+                   f"{paper.people.walking} walking people found, "
+                   f"{paper.static_per_step:.1f} objects per step on walls and furniture"),
+        )
+        viz.save_gif(tmp / "run.gif", frames, fps=7.5 / gif_every)
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+        _move_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return metrics

@@ -1,0 +1,367 @@
+"""Run evgrid on the simulated moving robot as on a recording, and score it against the truth.
+
+The scans and odometry of a :class:`~evgrid.sim.moving.MovingRun` go through
+:class:`evgrid.pipeline.Pipeline` exactly as ``evgrid run`` feeds a bag: each scan's pose is the
+odometry interpolated at the scan's stamp (:func:`evgrid.transforms.interpolate_poses`, the
+tolerance ``evgrid run`` uses) composed with the laser's extrinsic, in the odometry's frame; the
+pipeline casts the raw scan into its rolling window, keeps its hit/miss memory and runs the
+detector. Nothing is handed over from the simulator but the scans and the odometry (the ``truth``
+poses, a configuration of their own, replace the odometry by the true laser poses).
+
+**Configurations.** A row of the evaluation is a :class:`MovingConfig`: a method of
+:mod:`evgrid.baselines` read on the pipeline's own sensor grids, :class:`~evgrid.pipeline.PipelineParams`
+overrides (laser-model options, sensor grids), and the pose source (odometry as recorded, odometry
+read ``odometry_delay`` seconds later to undo its lag, or the true poses). :data:`CONFIGS` lists
+them; adding one is one line.
+
+**Scores** (:class:`MovingScore`), on every step:
+
+- people: :func:`evgrid.scoring.score_detections` with the recently occupied objects' centroids as
+  detections and the people that at least ``min_beams`` beams hit as annotations, both in the
+  laser frame at the scan's stamp (the detection through the pose the pipeline used, the people
+  through the true pose, as annotations of a recording are); walking is >= 0.3 m/s;
+- static structure: the recently occupied objects with a cell within one cell of a wall or piece of
+  furniture (its true position: the cell taken into the laser frame with the pose the pipeline
+  used, then into the world with the true pose), per step; and the same for recently free objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy import ndimage
+
+from evgrid.baselines import METHODS, MethodRunner
+from evgrid.errors import InputFormatError, ParameterError
+from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+from evgrid.scoring import DetectionScore, score_detections
+from evgrid.sim.moving import MovingRun
+from evgrid.transforms import compose, interpolate_poses, inverse, transform_points
+
+__all__ = [
+    "CONFIGS",
+    "MovingConfig",
+    "MovingScore",
+    "config",
+    "format_table",
+    "run_config",
+    "run_configs",
+    "scan_poses",
+]
+
+PoseSource = Literal["odometry", "truth"]
+_EIGHT = ndimage.generate_binary_structure(2, 2)
+
+
+@dataclass(frozen=True)
+class MovingConfig:
+    """One way of running evgrid on the moving robot.
+
+    Attributes
+    ----------
+    name : str
+    summary : str
+        One line for the tables.
+    method : str
+        A method of :data:`evgrid.baselines.METHODS`, read on the pipeline's sensor grids
+        (``conflict_pair``: the pipeline's own detector).
+    pipeline : mapping of str to object
+        :class:`~evgrid.pipeline.PipelineParams` fields to override.
+    poses : {"odometry", "truth"}
+        Where the scans' poses come from.
+    odometry_delay : float
+        Read the odometry this many seconds after each scan's stamp (its lag, undone).
+    """
+
+    name: str
+    summary: str
+    method: str = "conflict_pair"
+    pipeline: Mapping[str, object] = field(default_factory=dict)
+    poses: PoseSource = "odometry"
+    odometry_delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ParameterError(
+                f"config {self.name!r}: method must be one of {', '.join(METHODS)}, "
+                f"got {self.method!r}"
+            )
+        if self.poses not in ("odometry", "truth"):
+            raise ParameterError(
+                f"config {self.name!r}: poses must be 'odometry' or 'truth', got {self.poses!r}"
+            )
+        known = {f.name for f in dataclasses.fields(PipelineParams)} - {"sensors", "fixed_frame"}
+        unknown = sorted(set(self.pipeline) - known)
+        if unknown:
+            raise ParameterError(
+                f"config {self.name!r}: {', '.join(unknown)} not PipelineParams fields "
+                f"({', '.join(sorted(known))})"
+            )
+
+
+#: The evaluated configurations, the paper's method on odometry first.
+CONFIGS: tuple[MovingConfig, ...] = (
+    MovingConfig("paper", "the paper's method on raw scans and odometry (evgrid run's defaults)"),
+    MovingConfig("empty_set_only", "Moras-style m(empty) alone", method="empty_set_only"),
+    MovingConfig("two_conditions", "Section IV-D's two conditions", method="two_conditions"),
+    MovingConfig("liu", "step 3 read as Liu (2006)", method="liu"),
+    MovingConfig("derived_thresholds", "derived thresholds", method="derived_thresholds"),
+    MovingConfig("scan grids", "raw scan grids, no hit/miss memory",
+                 pipeline={"sensor_grid": "scan"}),
+    MovingConfig("no-return ignored", "beams without a return clear nothing",
+                 pipeline={"no_return": "ignore"}),
+    MovingConfig("max range 5 m", "beams used only up to 5 m", pipeline={"max_range": 5.0}),
+    MovingConfig("odometry lag undone", "odometry read 0.15 s later (its lag)",
+                 odometry_delay=0.15),
+    MovingConfig("true poses", "the true laser poses instead of odometry", poses="truth"),
+)
+
+
+def config(name: str) -> MovingConfig:
+    """The configuration of :data:`CONFIGS` called ``name``."""
+    for c in CONFIGS:
+        if c.name == name:
+            return c
+    raise ParameterError(f"unknown configuration {name!r}; choose from "
+                         + ", ".join(c.name for c in CONFIGS))
+
+
+@dataclass(frozen=True)
+class MovingScore:
+    """The scores of one configuration on one run.
+
+    Attributes
+    ----------
+    config : str
+    people : DetectionScore
+        Walking people found, detections true / near standing people / false.
+    steps : int
+    objects_per_step : float
+        Recently occupied objects per step.
+    static_per_step : float
+        Recently occupied objects touching the static structure, per step.
+    static_free_per_step : float
+        Recently free objects touching the static structure, per step.
+    seconds : float
+        Wall time of the pipeline and the scoring (not of the simulation); configurations that
+        share a pass share its time equally.
+    """
+
+    config: str
+    people: DetectionScore
+    steps: int
+    objects_per_step: float
+    static_per_step: float
+    static_free_per_step: float
+    seconds: float
+
+    def as_dict(self) -> dict:
+        return {
+            "config": self.config,
+            "people": self.people.as_dict(),
+            "steps": self.steps,
+            "objects_per_step": self.objects_per_step,
+            "static_per_step": self.static_per_step,
+            "static_free_per_step": self.static_free_per_step,
+            "seconds": self.seconds,
+        }
+
+
+def scan_poses(run: MovingRun, cfg: MovingConfig) -> np.ndarray:
+    """(K, 3) each scan's laser pose in the fixed frame, as ``evgrid run --odom`` computes it.
+
+    ``odometry``: the odometry interpolated at the scan's stamp (plus ``odometry_delay``) within
+    0.1 s, composed with the extrinsic, in ``odom``; ``truth``: the true laser poses, in the world.
+    A scan outside the odometry's span gets NaN (``evgrid run`` skips it).
+    """
+    if cfg.poses == "truth":
+        return run.laser_poses.copy()
+    out = np.full((len(run.scans), 3), np.nan)
+    for k, scan in enumerate(run.scans):
+        try:
+            robot = interpolate_poses(run.odometry_stamps, run.odometry_poses,
+                                      scan.stamp + cfg.odometry_delay, tolerance=0.1,
+                                      what="odometry")
+        except InputFormatError:
+            continue
+        out[k] = compose(robot, run.extrinsic)
+    return out
+
+
+def _components(mask: np.ndarray, min_cells: int) -> list[np.ndarray]:
+    """Cells (rows, cols) of each 8-connected component of at least ``min_cells`` cells: the
+    objects :func:`evgrid.objects.find_objects` reports, with their cells."""
+    labels, count = ndimage.label(mask, structure=_EIGHT)
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        rows, cols = np.nonzero(labels[sl] == k)
+        if rows.size >= min_cells:
+            out.append(np.column_stack((rows + sl[0].start, cols + sl[1].start)))
+    return out
+
+
+def _centroids(components, geometry) -> np.ndarray:
+    """(n, 2) centroids of the components' cell centres in the grid's frame (find_objects's)."""
+    means = np.array([c.mean(axis=0) for c in components]).reshape(-1, 2)
+    x, y = geometry.cell_to_world(means[:, 0], means[:, 1])
+    return np.column_stack((x, y)).reshape(-1, 2)
+
+
+def _on_static(run: MovingRun, components, geometry, to_world: np.ndarray) -> int:
+    """How many components have a cell within one cell of the static structure (true world)."""
+    if not components:
+        return 0
+    cells = np.concatenate(components)
+    owner = np.repeat(np.arange(len(components)), [len(c) for c in components])
+    x, y = geometry.cell_to_world(cells[:, 0], cells[:, 1])
+    world = transform_points(to_world, np.column_stack((x, y)))
+    near = run.static_distance(world) <= 1.5 * geometry.resolution
+    return int(np.unique(owner[near]).size)
+
+
+class _Tally:
+    """One configuration's counts while a run goes."""
+
+    def __init__(self) -> None:
+        self.detections: list[np.ndarray] = []
+        self.people: list[np.ndarray] = []
+        self.walking: list[np.ndarray] = []
+        self.objects = self.static = self.static_free = self.steps = 0
+
+    def add(self, run: MovingRun, k: int, ro, rf, geometry, pose, min_cells: int,
+            min_beams: int) -> None:
+        objects = _components(ro, min_cells)
+        to_sensor = inverse(pose)
+        self.detections.append(transform_points(to_sensor, _centroids(objects, geometry)))
+        truth = run.people[k]
+        seen = truth.visible(min_beams)
+        self.people.append(truth.sensor[seen])
+        self.walking.append(truth.walking[seen])
+        to_world = compose(run.laser_poses[k], to_sensor)
+        self.objects += len(objects)
+        self.static += _on_static(run, objects, geometry, to_world)
+        self.static_free += _on_static(run, _components(rf, min_cells), geometry, to_world)
+        self.steps += 1
+
+    def score(self, name: str, seconds: float) -> MovingScore:
+        per = 1.0 / max(self.steps, 1)
+        return MovingScore(name, score_detections(self.detections, self.people, self.walking),
+                           self.steps, self.objects * per, self.static * per,
+                           self.static_free * per, seconds)
+
+
+def run_configs(
+    run: MovingRun,
+    configs: Sequence[MovingConfig] = CONFIGS,
+    *,
+    resolution: float = 0.05,
+    min_beams: int = 3,
+    on_step: Callable | None = None,
+) -> list[MovingScore]:
+    """Run configurations over a simulated run and score them, in the order given.
+
+    Configurations that differ only in their method share one pipeline pass: the other methods
+    run (:class:`evgrid.baselines.MethodRunner`) on that pass's sensor grids, their detectors
+    shifted with its window.
+
+    Parameters
+    ----------
+    run : MovingRun
+    configs : sequence of MovingConfig
+    resolution : float
+        Metres per cell (``evgrid run``'s default).
+    min_beams : int
+        Beams that must hit a person for the person to be annotated.
+    on_step : callable, optional
+        Called with ``(config name, scan index, StepOutput, recently occupied mask, pose used)``
+        after each step of each configuration (pictures).
+
+    Returns
+    -------
+    list of MovingScore
+    """
+    groups: dict[tuple, list[MovingConfig]] = {}
+    for c in configs:
+        key = (tuple(sorted(dict(c.pipeline).items())), c.poses, c.odometry_delay)
+        groups.setdefault(key, []).append(c)
+    laser = run.scenario.laser
+    size = min(2.0 * laser.range_max + 1.0, 30.0)  # evgrid run's default window
+    scores: dict[str, MovingScore] = {}
+    for members in groups.values():
+        start = time.perf_counter()
+        first = members[0]
+        params = PipelineParams(
+            (SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic),),
+            resolution=resolution, size=size,
+            fixed_frame="world" if first.poses == "truth" else "odom", **dict(first.pipeline),
+        )
+        pipe = Pipeline(params)
+        others = [c.method for c in members if c.method != "conflict_pair"]
+        runner = MethodRunner(others, params=params.detector) if others else None
+        tallies = {c.name: _Tally() for c in members}
+        poses = scan_poses(run, first)
+        previous = None
+        for k, scan in enumerate(run.scans):
+            pose = poses[k]
+            if not np.isfinite(pose).all():
+                continue  # no odometry at this stamp: evgrid run skips the scan too
+            out = pipe.step(scan.stamp, [scan], [pose])
+            geometry = out.geometry
+            detections = {}
+            if runner is not None:
+                if previous is not None and previous != geometry:
+                    drow = round((geometry.origin[1] - previous.origin[1]) / geometry.resolution)
+                    dcol = round((geometry.origin[0] - previous.origin[0]) / geometry.resolution)
+                    shared = {id(d): d for d in (runner.detector(m) for m in others)}
+                    for detector in shared.values():
+                        detector.shift(int(drow), int(dcol))
+                detections = runner.step(list(out.sensor_grids))
+            previous = geometry
+            for c in members:
+                if c.method == "conflict_pair":
+                    ro, rf = out.recently_occupied, out.recently_free
+                else:
+                    ro, rf = detections[c.method].recently_occupied, detections[c.method].recently_free
+                tallies[c.name].add(run, k, ro, rf, geometry, pose, params.min_object_cells,
+                                    min_beams)
+                if on_step is not None:
+                    on_step(c.name, k, out, ro, pose)
+        seconds = (time.perf_counter() - start) / len(members)
+        for c in members:
+            scores[c.name] = tallies[c.name].score(c.name, seconds)
+    return [scores[c.name] for c in configs]
+
+
+def run_config(run: MovingRun, cfg: MovingConfig, **kwargs) -> MovingScore:
+    """:func:`run_configs` of one configuration."""
+    return run_configs(run, [cfg], **kwargs)[0]
+
+
+def _rate(value: float) -> str:
+    return "–" if value is None or math.isnan(value) else f"{value:.2f}"
+
+
+def format_table(scores: Sequence[MovingScore], configs: Sequence[MovingConfig] = CONFIGS) -> str:
+    """A Markdown table of the scores, one row per configuration."""
+    summaries = {c.name: c.summary for c in configs}
+    lines = [
+        "| configuration | walking people found (recall) | precision | false per scan "
+        "| near standing | objects per step | on static structure per step "
+        "(recently occupied / free) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in scores:
+        p = s.people
+        name = s.config + (f" ({summaries[s.config]})" if s.config in summaries else "")
+        lines.append(
+            f"| {name} | {p.found} / {p.walking} ({_rate(p.recall)}) | {_rate(p.precision)} | "
+            f"{_rate(p.false_per_scan)} | {p.near_standing} | {s.objects_per_step:.2f} | "
+            f"{s.static_per_step:.2f} / {s.static_free_per_step:.2f} |"
+        )
+    return "\n".join(lines)

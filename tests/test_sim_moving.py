@@ -1,0 +1,262 @@
+"""The simulated moving robot (evgrid.sim.moving): its ground truth, its odometry, its laser, and
+evgrid run on it end to end through the pipeline (evgrid.sim.moving_eval)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from evgrid.errors import ParameterError
+from evgrid.sim import moving_eval
+from evgrid.sim.moving import (
+    MovingLaser,
+    OdometryModel,
+    cast_scene,
+    moving_scenario,
+    simulate_moving,
+)
+from evgrid.transforms import compose, interpolate_poses, inverse, transform_points, wrap_angle
+
+SHORT = 12.0  # seconds: the south corridor, the first corner and a standing person behind it
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return simulate_moving(moving_scenario(duration=SHORT), seed=0)
+
+
+@pytest.fixture(scope="module")
+def perfect_run():
+    """The same run with a laser that always returns, exactly (same seeds, same geometry)."""
+    sc = moving_scenario(duration=SHORT)
+    perfect = dataclasses.replace(sc.laser, never_return=(), dropout_at_max=0.0,
+                                  grazing_dropout=0.0, range_noise=0.0, nan_rate=0.0)
+    return simulate_moving(dataclasses.replace(sc, laser=perfect), seed=0)
+
+
+def test_seeded(short_run):
+    again = simulate_moving(moving_scenario(duration=SHORT), seed=0)
+    assert len(again.scans) == len(short_run.scans) == 90
+    for a, b in zip(again.scans[::10], short_run.scans[::10]):
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+    np.testing.assert_array_equal(again.odometry_poses, short_run.odometry_poses)
+    other = simulate_moving(moving_scenario(duration=SHORT), seed=1)
+    assert not np.array_equal(other.odometry_poses, short_run.odometry_poses)
+
+
+def test_cast_scene_hits_segment_and_circle():
+    # one wall edge at x = 2 (from y=-1 to 1) and a circle of radius 0.5 at (1, 3)
+    segments = (np.array([[2.0, -1.0]]), np.array([[0.0, 2.0]]), np.array([7]))
+    origins = np.zeros((3, 2))
+    directions = np.array([0.0, math.atan2(3.0, 1.0), math.pi])
+    circles = np.tile(np.array([[[1.0, 3.0]]]), (3, 1, 1))
+    ranges, hit, cos_inc = cast_scene(origins, directions, segments, circles, 0.5, 10.0)
+    np.testing.assert_allclose(ranges[:2], [2.0, math.sqrt(10.0) - 0.5])
+    assert ranges[2] == np.inf
+    assert hit.tolist() == [7, -1, -2]
+    np.testing.assert_allclose(cos_inc, [1.0, 1.0, 1.0])
+
+
+def test_a_beam_towards_a_person_returns_at_the_persons_range(short_run):
+    sc = short_run.scenario
+    laser = sc.laser
+    checked = matched = 0
+    for k in range(0, len(short_run.scans), 3):
+        scan, truth = short_run.scans[k], short_run.people[k]
+        times = scan.stamp + laser.beam_offsets()
+        sensor = compose(short_run.true_robot(times), laser.extrinsic)
+        directions = sensor[:, 2] + scan.angles
+        for i in np.flatnonzero(truth.visible()):
+            person = sc.people[i]
+            legs = person.legs(times)  # (N, 2, 2)
+            for leg in range(2):
+                rel = legs[:, leg] - sensor[:, :2]
+                distance = np.hypot(rel[:, 0], rel[:, 1])
+                off = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - directions))
+                # beams aimed within half the leg's angular radius at its centre
+                aimed = off * distance < 0.5 * person.leg_radius
+                aimed &= np.isfinite(scan.ranges)
+                for b in np.flatnonzero(aimed):
+                    chord = math.sqrt(person.leg_radius**2 - (off[b] * distance[b]) ** 2)
+                    checked += 1
+                    matched += abs(scan.ranges[b] - (distance[b] - chord)) < 0.05
+        # the annotation: the body position in the true laser frame at the scan's stamp
+        local = transform_points(inverse(short_run.laser_poses[k]), truth.world)
+        np.testing.assert_allclose(truth.sensor, local, atol=1e-9)
+    assert checked > 200
+    # misses are beams occluded by the other leg or another person
+    assert matched / checked > 0.9, (matched, checked)
+
+
+def test_walking_and_standing_truth(short_run):
+    walking = np.array([t.walking for t in short_run.people])
+    names = [p.name for p in short_run.scenario.people]
+    standing = [i for i, n in enumerate(names) if n.startswith("standing")]
+    assert not walking[:, standing].any()
+    assert walking.sum() > 0
+    seen = np.array([t.visible() for t in short_run.people])
+    # standing 1 comes into view after the first corner, not before
+    first_seen = np.flatnonzero(seen[:, standing[0]])
+    assert first_seen.size and first_seen[0] > 40
+    speeds = np.array([t.speed for t in short_run.people])
+    assert np.all(speeds[walking] >= 0.3) and np.all(speeds[~walking] < 0.3)
+
+
+def _lag(run, max_lag=0.4):
+    """Odometry lag: the shift that best aligns its heading rate with the true one."""
+    t = np.arange(1.0, run.scenario.duration - 1.0, 0.01)
+    true_yaw = np.unwrap(run.true_robot(t)[:, 2])
+    best, best_err = 0.0, np.inf
+    for lag in np.arange(0.0, max_lag, 0.01):
+        odom = interpolate_poses(run.odometry_stamps, run.odometry_poses, t + lag)
+        rate = np.gradient(np.unwrap(odom[:, 2]), t)
+        err = np.mean((rate - np.gradient(true_yaw, t)) ** 2)
+        if err < best_err:
+            best, best_err = lag, err
+    return best
+
+
+def test_odometry_lags_and_drifts(short_run):
+    assert _lag(short_run) == pytest.approx(0.15, abs=0.015)
+    # drift: the odometry (read at its lag) against the truth, both relative to their start
+    t = np.array([0.5, SHORT - 1.0])
+    odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses, t + 0.15)
+    true = short_run.true_robot(t)
+    moved_odom = compose(inverse(odom[0]), odom[1])
+    moved_true = compose(inverse(true[0]), true[1])
+    error = np.hypot(*(moved_odom[:2] - moved_true[:2]))
+    assert 0.03 < error < 0.5, error  # 10.5 m driven with a 1 % scale error and noise
+    # no drift, no lag: the odometry is the truth
+    sc = moving_scenario(duration=4.0)
+    exact = dataclasses.replace(sc, odometry=OdometryModel(lag=0.0, scale_error=(0, 0),
+                                                           noise=(0, 0)))
+    run = simulate_moving(exact)
+    t = np.arange(0.5, 3.5, 0.1)
+    got = compose(inverse(run.true_robot(0.0)), run.true_robot(t))
+    odom = interpolate_poses(run.odometry_stamps, run.odometry_poses, t)
+    np.testing.assert_allclose(odom, got, atol=1e-9)
+
+
+def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_run):
+    laser = short_run.scenario.laser
+    ranges = np.array([s.ranges for s in short_run.scans])
+    exact = np.array([s.ranges for s in perfect_run.scans])
+    sectors = laser.never_returns(short_run.scans[0].angles)
+    assert sectors.sum() > 20
+    assert not np.isfinite(ranges[:, sectors]).any()  # never a return there
+    assert np.isposinf(ranges[:, sectors]).mean() > 0.95  # +inf; the rest NaN (no measurement)
+    # beyond range_max nothing returns; within it, the farther the more no-returns
+    assert not np.any(np.isfinite(ranges) & (ranges >= laser.range_max))
+    outside = ~sectors[None, :] & np.isfinite(exact)
+    near = outside & (exact < laser.dropout_from)
+    far = outside & (exact > 0.5 * (laser.dropout_from + laser.range_max))
+    near_lost = np.isposinf(ranges[near]).mean()
+    far_lost = np.isposinf(ranges[far]).mean()
+    assert near_lost < 0.15 and far_lost > 0.3, (near_lost, far_lost)
+    assert 0.0 < np.isnan(ranges).mean() < 0.03
+    # returns carry the range noise (1 cm)
+    both = np.isfinite(ranges) & np.isfinite(exact)
+    assert np.std(ranges[both] - exact[both]) == pytest.approx(laser.range_noise, rel=0.2)
+
+
+def test_beams_are_taken_over_the_scan_period():
+    sc = moving_scenario(duration=SHORT)
+    laser = sc.laser
+    assert laser.time_increment * (laser.n_beams - 1) == pytest.approx(0.1, abs=0.001)
+    still = dataclasses.replace(sc, laser=dataclasses.replace(laser, time_increment=0.0))
+    run, skewless = simulate_moving(sc), simulate_moving(still)
+    # in the corner the robot turns by about 0.08 rad during one scan
+    k = int(10.0 / laser.scan_period)
+    yaw = run.true_robot(run.scans[k].stamp + laser.beam_offsets())[:, 2]
+    assert abs(yaw[-1] - yaw[0]) > 0.06
+    a, b = run.scans[k].ranges, skewless.scans[k].ranges
+    both = np.isfinite(a) & np.isfinite(b)
+    assert abs(a[both][0] - b[both][0]) < 0.05  # the first beam: the same pose
+    assert np.mean(np.abs(a[both] - b[both]) > 0.1) > 0.1  # later beams: another pose
+
+
+def test_static_structure(short_run):
+    # a point on a table leg (2 cm radius) and one in the middle of the corridor
+    leg = next(o for o in short_run.scenario.static if o.name == "table 0 leg 0")
+    centre = leg.footprint.mean(axis=0)
+    d = short_run.static_distance([centre, [8.0, 1.6], [10.0, 6.0]])
+    assert d[0] == 0.0 and d[2] == 0.0  # inside a leg, inside the inner block
+    assert d[1] == pytest.approx(1.6 - 0.15 - 0.0, abs=0.8)
+    from evgrid.grid import GridGeometry
+
+    geo = GridGeometry(0.05, (60, 120), (4.0, 0.0))
+    cells = short_run.static_cells(geo)
+    r, c = geo.world_to_cell(*centre)
+    assert cells[int(r), int(c)]  # the sub-cell leg holds its cell
+    assert cells[0:3, :].all()  # the south wall's rows
+
+
+def test_pipeline_finds_walking_people(short_run):
+    paper = moving_eval.run_config(short_run, moving_eval.config("paper"))
+    truth = moving_eval.run_config(short_run, moving_eval.config("true poses"))
+    assert paper.steps == len(short_run.scans)
+    # measured 0.92 (103 of 112) at seed 0, 0.94-0.96 at seeds 1-3
+    assert paper.people.walking > 100
+    assert paper.people.recall >= 0.85
+    # the drifting, late odometry puts walls where they were not: true poses flag about half as
+    # many objects on static structure (measured 2.36 against 4.89 per step)
+    assert truth.static_per_step < 0.75 * paper.static_per_step
+    assert paper.static_per_step > 1.0
+
+
+def test_scan_poses_go_through_the_odometry(short_run):
+    cfg = moving_eval.config("paper")
+    poses = moving_eval.scan_poses(short_run, cfg)
+    k = 40
+    odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses,
+                             short_run.scans[k].stamp)
+    np.testing.assert_allclose(poses[k], compose(odom, short_run.extrinsic))
+    truth = moving_eval.scan_poses(short_run, moving_eval.config("true poses"))
+    np.testing.assert_allclose(truth, short_run.laser_poses)
+
+
+def test_config_checks():
+    with pytest.raises(ParameterError, match="method"):
+        moving_eval.MovingConfig("x", "y", method="nope")
+    with pytest.raises(ParameterError, match="PipelineParams"):
+        moving_eval.MovingConfig("x", "y", pipeline={"resolutoin": 0.1})
+    with pytest.raises(ParameterError, match="unknown configuration"):
+        moving_eval.config("nope")
+    with pytest.raises(ParameterError, match="n_beams"):
+        MovingLaser(n_beams=1)
+    with pytest.raises(ParameterError, match="lag"):
+        OdometryModel(lag=-1.0)
+    names = [c.name for c in moving_eval.CONFIGS]
+    assert len(set(names)) == len(names) and names[0] == "paper"
+
+
+def test_table_lists_every_config(short_run):
+    scores = [moving_eval.run_config(short_run, moving_eval.config("paper"))]
+    table = moving_eval.format_table(scores)
+    assert table.count("\n") == 2 and "| paper (" in table
+    json.dumps(scores[0].as_dict())
+
+
+def test_demo_moving_writes_metrics_and_pictures(tmp_path, capsys):
+    from PIL import Image
+
+    from evgrid.cli import main
+    from evgrid.cli.demo_moving import DEMO_CONFIGS
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "20"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert (metrics["scenario"], metrics["steps"], metrics["seed"]) == ("moving", 20, 0)
+    assert list(metrics["configs"]) == list(DEMO_CONFIGS)
+    for scores in metrics["configs"].values():
+        assert scores["steps"] == 20 and set(scores["people"]) >= {"recall", "precision"}
+    assert (out / "summary.png").stat().st_size > 1000
+    with Image.open(out / "run.gif") as gif:
+        assert gif.n_frames == 20
+    assert "| paper (" in capsys.readouterr().out
+    assert [p.name for p in tmp_path.iterdir()] == ["demo"]
+    assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "0"]) == 2
