@@ -3,6 +3,10 @@
 Writes ``docs/EVALUATION.md``: cell-level F1 of recently occupied / recently free per scenario
 and sensor-grid mode (40 steps, seed 0), the table the README quotes. Each row is what
 ``evgrid demo --scenario S --mode M`` prints, without the pictures.
+
+Then the moving robot (``evgrid demo --scenario moving``): one lap of the corridor loop (seed 0),
+every configuration of :data:`evgrid.sim.moving_eval.CONFIGS` run through the pipeline on the same
+simulated scans and odometry and scored on people found and objects on static structure.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from pathlib import Path
 from evgrid import sim
 from evgrid.baselines import METHODS
 from evgrid.evaluation import evaluate
+from evgrid.sim import moving_eval
 
 OUT = Path(__file__).resolve().parent / "EVALUATION.md"
 SCENARIOS = ("paper", "crossing", "door", "random")
@@ -39,23 +44,49 @@ def main() -> int:
             n_entered = events["tp"] + events["fn"]
             rows.append(f"| {name} | {mode} | {n_entered} | " + " | ".join(cells) + " |")
             print(rows[-1], file=sys.stderr)
+    static_seconds = time.perf_counter() - start
+    moving = _moving()
     header = ("| scenario | mode | entered cells | " + " | ".join(METHODS) + " |\n"
               + "|---|---|---|" + "---|" * len(METHODS))
     text = (
         "# Evaluation on the simulated scenarios\n\n"
         "Produced by `python docs/evaluate_scenarios.py` "
-        f"({time.perf_counter() - start:.0f} s). Cell-level F1 of *recently occupied* / "
+        f"({time.perf_counter() - start:.0f} s in all). Cell-level F1 of *recently occupied* / "
         "*recently free* against the ground truth's \"entered\" / \"left\" masks, summed over 40 "
         "steps (seed 0), on the cells in both sensors' field of view. `map`: gmapping-like "
         "persistent sensor grids (the paper's setup); `scan`: each step's scan alone. "
         "\"entered cells\" counts the ground-truth events scored.\n\n"
         + header + "\n" + "\n".join(rows) + "\n"
+        + f"\nThe static scenarios took {static_seconds:.0f} s.\n\n" + moving
     )
     tmp = OUT.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, OUT)
     print(f"wrote {OUT}", file=sys.stderr)
     return 0
+
+
+def _moving() -> str:
+    start = time.perf_counter()
+    run = sim.simulate_moving(sim.moving_scenario(seed=0), seed=0)
+    simulated = time.perf_counter() - start
+    scores = moving_eval.run_configs(run)
+    n_walking = scores[0].people.walking
+    table = moving_eval.format_table(scores)
+    print(table, file=sys.stderr)
+    return (
+        "## The moving robot\n\n"
+        f"`evgrid.sim.moving_scenario(seed=0)`: one lap of the corridor loop, {len(run.scans)} "
+        f"scans in {run.scenario.duration:.1f} s (simulated in {simulated:.0f} s; the "
+        f"configurations ran in {time.perf_counter() - start - simulated:.0f} s). Every "
+        "configuration gets the same raw scans and odometry through `evgrid.pipeline.Pipeline`. "
+        "People: recently occupied objects' centroids against the people that at least 3 beams "
+        f"hit, in the laser frame, within 0.75 m (`evgrid.scoring.score_detections`; "
+        f"{n_walking} walking-person sightings); \"near standing\": detections near a standing "
+        "person only, which must not be there. Static structure: objects with a cell within one "
+        "cell (0.05 m) of a wall or piece of furniture, at their true place.\n\n"
+        + table + "\n"
+    )
 
 
 if __name__ == "__main__":
