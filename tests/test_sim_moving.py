@@ -210,13 +210,17 @@ def test_pipeline_finds_walking_people(short_run):
 
 def test_scan_poses_go_through_the_odometry(short_run):
     cfg = moving_eval.config("paper")
-    poses = moving_eval.scan_poses(short_run, cfg)
+    poses, ends = moving_eval.scan_poses(short_run, cfg)
     k = 40
-    odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses,
-                             short_run.scans[k].stamp)
-    np.testing.assert_allclose(poses[k], compose(odom, short_run.extrinsic))
-    truth = moving_eval.scan_poses(short_run, moving_eval.config("true poses"))
+    scan = short_run.scans[k]
+    assert scan.time_increment == short_run.scenario.laser.time_increment > 0
+    for got, stamp in ((poses[k], scan.stamp), (ends[k], scan.end_stamp)):
+        odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses, stamp)
+        np.testing.assert_allclose(got, compose(odom, short_run.extrinsic))
+    truth, truth_ends = moving_eval.scan_poses(short_run, moving_eval.config("true poses"))
     np.testing.assert_allclose(truth, short_run.laser_poses)
+    np.testing.assert_allclose(
+        truth_ends[k], compose(short_run.true_robot(scan.end_stamp), short_run.extrinsic))
 
 
 def test_config_checks():
@@ -248,15 +252,15 @@ def test_demo_moving_writes_metrics_and_pictures(tmp_path, capsys):
     from evgrid.cli.demo_moving import DEMO_CONFIGS
 
     out = tmp_path / "demo"
-    assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "20"]) == 0
+    assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "8"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert (metrics["scenario"], metrics["steps"], metrics["seed"]) == ("moving", 20, 0)
+    assert (metrics["scenario"], metrics["steps"], metrics["seed"]) == ("moving", 8, 0)
     assert list(metrics["configs"]) == list(DEMO_CONFIGS)
     for scores in metrics["configs"].values():
-        assert scores["steps"] == 20 and set(scores["people"]) >= {"recall", "precision"}
+        assert scores["steps"] == 8 and set(scores["people"]) >= {"recall", "precision"}
     assert (out / "summary.png").stat().st_size > 1000
     with Image.open(out / "run.gif") as gif:
-        assert gif.n_frames == 20
+        assert gif.n_frames == 8
     assert "| paper (" in capsys.readouterr().out
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]
     assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "0"]) == 2

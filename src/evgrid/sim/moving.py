@@ -697,7 +697,8 @@ class MovingRun:
     ----------
     scenario : MovingScenario
     scans : tuple of Scan
-        Frame ``"laser"``, stamped with their first beam's time.
+        Frame ``"laser"``, stamped with their first beam's time, with the laser's
+        ``time_increment`` (beam ``i`` taken at ``stamp + i * time_increment``).
     odometry_stamps : (M,) ndarray
         Seconds.
     odometry_poses : (M, 3) ndarray
@@ -726,6 +727,12 @@ class MovingRun:
     @property
     def stamps(self) -> np.ndarray:
         return np.array([s.stamp for s in self.scans])
+
+    @property
+    def laser_end_poses(self) -> np.ndarray:
+        """(K, 3) true laser pose in the world at each scan's last beam (``Scan.end_stamp``)."""
+        ends = np.array([s.end_stamp for s in self.scans])
+        return compose(self.true_robot(ends), self.extrinsic)
 
     def true_robot(self, times) -> np.ndarray:
         """(..., 3) the true ``base_link`` pose in the world at ``times``."""
@@ -861,7 +868,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         out = np.where(rng.random(ranges.shape) < laser.nan_rate, np.nan, out)
         scans.append(Scan(out, angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                           range_min=laser.range_min, range_max=laser.range_max, stamp=stamp,
-                          frame_id="laser"))
+                          frame_id="laser", time_increment=laser.time_increment))
         robot_poses.append(robot[0])
         laser_poses.append(sensor[0])
         # ground truth: which person each returned beam hit

@@ -42,6 +42,7 @@ from evgrid.errors import InputFormatError, ParameterError
 from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
 from evgrid.scoring import DetectionScore, score_detections
 from evgrid.sim.moving import MovingRun
+from evgrid.tracks import Tracker, TrackerParams
 from evgrid.transforms import compose, interpolate_poses, inverse, transform_points
 
 __all__ = [
@@ -56,6 +57,8 @@ __all__ = [
 ]
 
 PoseSource = Literal["odometry", "truth"]
+#: A track this near (metres) to a wall or piece of furniture, at its true place, is on it.
+TRACK_ON_STATIC = 0.15
 _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
@@ -77,6 +80,11 @@ class MovingConfig:
         Where the scans' poses come from.
     odometry_delay : float
         Read the odometry this many seconds after each scan's stamp (its lag, undone).
+    tracking : bool
+        Score the confirmed tracks of :class:`evgrid.tracks.Tracker` (run on the method's state
+        and recently occupied cells) instead of the objects.
+    tracker : mapping of str to object
+        :class:`~evgrid.tracks.TrackerParams` fields to override.
     """
 
     name: str
@@ -85,6 +93,8 @@ class MovingConfig:
     pipeline: Mapping[str, object] = field(default_factory=dict)
     poses: PoseSource = "odometry"
     odometry_delay: float = 0.0
+    tracking: bool = False
+    tracker: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -103,23 +113,45 @@ class MovingConfig:
                 f"config {self.name!r}: {', '.join(unknown)} not PipelineParams fields "
                 f"({', '.join(sorted(known))})"
             )
+        tracker_fields = {f.name for f in dataclasses.fields(TrackerParams)}
+        unknown = sorted(set(self.tracker) - tracker_fields)
+        if unknown:
+            raise ParameterError(
+                f"config {self.name!r}: {', '.join(unknown)} not TrackerParams fields"
+            )
 
+
+#: The laser-model options of :class:`~evgrid.pipeline.PipelineParams` together.
+LASER_MODEL = {"no_return_range": 3.0, "silent_window": 10, "hit_margin": 0.075,
+               "grazing_angle": 75.0}
 
 #: The evaluated configurations, the paper's method on odometry first.
 CONFIGS: tuple[MovingConfig, ...] = (
-    MovingConfig("paper", "the paper's method on raw scans and odometry (evgrid run's defaults)"),
+    MovingConfig("paper", "the paper's method on raw scans and odometry, the pipeline's defaults"),
     MovingConfig("empty_set_only", "Moras-style m(empty) alone", method="empty_set_only"),
     MovingConfig("two_conditions", "Section IV-D's two conditions", method="two_conditions"),
     MovingConfig("liu", "step 3 read as Liu (2006)", method="liu"),
     MovingConfig("derived_thresholds", "derived thresholds", method="derived_thresholds"),
     MovingConfig("scan grids", "raw scan grids, no hit/miss memory",
                  pipeline={"sensor_grid": "scan"}),
+    MovingConfig("no deskew", "every beam cast from the scan's first pose",
+                 pipeline={"deskew": False}),
     MovingConfig("no-return ignored", "beams without a return clear nothing",
                  pipeline={"no_return": "ignore"}),
-    MovingConfig("max range 5 m", "beams used only up to 5 m", pipeline={"max_range": 5.0}),
+    MovingConfig("no-return 3 m", "beams without a return clear 3 m",
+                 pipeline={"no_return_range": 3.0}),
+    MovingConfig("silent sectors", "beams silent for 10 scans clear nothing",
+                 pipeline={"silent_window": 10}),
+    MovingConfig("hit margin", "nothing freed within 0.075 m of a return",
+                 pipeline={"hit_margin": 0.075}),
+    MovingConfig("grazing", "grazing returns (> 75 deg) free less", pipeline={"grazing_angle": 75.0}),
+    MovingConfig("laser model", "the four laser options together", pipeline=LASER_MODEL),
     MovingConfig("odometry lag undone", "odometry read 0.15 s later (its lag)",
                  odometry_delay=0.15),
     MovingConfig("true poses", "the true laser poses instead of odometry", poses="truth"),
+    MovingConfig("tracks", "confirmed tracks of evgrid.tracks instead of objects", tracking=True),
+    MovingConfig("laser model, tracks", "the four laser options, tracks", pipeline=LASER_MODEL,
+                 tracking=True),
 )
 
 
@@ -173,25 +205,32 @@ class MovingScore:
         }
 
 
-def scan_poses(run: MovingRun, cfg: MovingConfig) -> np.ndarray:
-    """(K, 3) each scan's laser pose in the fixed frame, as ``evgrid run --odom`` computes it.
+def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Each scan's laser pose in the fixed frame at its first and at its last beam.
 
-    ``odometry``: the odometry interpolated at the scan's stamp (plus ``odometry_delay``) within
-    0.1 s, composed with the extrinsic, in ``odom``; ``truth``: the true laser poses, in the world.
-    A scan outside the odometry's span gets NaN (``evgrid run`` skips it).
+    As ``evgrid run --odom`` computes them: ``odometry``, the odometry interpolated at the stamp
+    (plus ``odometry_delay``) within 0.1 s and composed with the extrinsic, in ``odom``;
+    ``truth``, the true laser poses, in the world. A scan outside the odometry's span gets NaN
+    (``evgrid run`` skips it).
+
+    Returns
+    -------
+    start, end : (K, 3) ndarray
+        At ``Scan.stamp`` and at ``Scan.end_stamp`` (the pipeline deskews between the two).
     """
     if cfg.poses == "truth":
-        return run.laser_poses.copy()
-    out = np.full((len(run.scans), 3), np.nan)
+        return run.laser_poses.copy(), run.laser_end_poses
+    out = np.full((2, len(run.scans), 3), np.nan)
     for k, scan in enumerate(run.scans):
-        try:
-            robot = interpolate_poses(run.odometry_stamps, run.odometry_poses,
-                                      scan.stamp + cfg.odometry_delay, tolerance=0.1,
-                                      what="odometry")
-        except InputFormatError:
-            continue
-        out[k] = compose(robot, run.extrinsic)
-    return out
+        for i, stamp in enumerate((scan.stamp, scan.end_stamp)):
+            try:
+                robot = interpolate_poses(run.odometry_stamps, run.odometry_poses,
+                                          stamp + cfg.odometry_delay, tolerance=0.1,
+                                          what="odometry")
+            except InputFormatError:
+                continue
+            out[i, k] = compose(robot, run.extrinsic)
+    return out[0], out[1]
 
 
 def _components(mask: np.ndarray, min_cells: int) -> list[np.ndarray]:
@@ -228,25 +267,40 @@ def _on_static(run: MovingRun, components, geometry, to_world: np.ndarray) -> in
 class _Tally:
     """One configuration's counts while a run goes."""
 
-    def __init__(self) -> None:
+    def __init__(self, min_beams: int) -> None:
+        self.min_beams = min_beams
         self.detections: list[np.ndarray] = []
         self.people: list[np.ndarray] = []
         self.walking: list[np.ndarray] = []
         self.objects = self.static = self.static_free = self.steps = 0
 
-    def add(self, run: MovingRun, k: int, ro, rf, geometry, pose, min_cells: int,
-            min_beams: int) -> None:
+    def add(self, run: MovingRun, k: int, ro, rf, geometry, pose, min_cells: int) -> None:
         objects = _components(ro, min_cells)
         to_sensor = inverse(pose)
         self.detections.append(transform_points(to_sensor, _centroids(objects, geometry)))
         truth = run.people[k]
-        seen = truth.visible(min_beams)
+        seen = truth.visible(self.min_beams)
         self.people.append(truth.sensor[seen])
         self.walking.append(truth.walking[seen])
         to_world = compose(run.laser_poses[k], to_sensor)
         self.objects += len(objects)
         self.static += _on_static(run, objects, geometry, to_world)
         self.static_free += _on_static(run, _components(rf, min_cells), geometry, to_world)
+        self.steps += 1
+
+    def add_tracks(self, run: MovingRun, k: int, tracks, pose) -> None:
+        """A step's confirmed tracks as detections (positions in the fixed frame)."""
+        points = np.array([[t.x, t.y] for t in tracks]).reshape(-1, 2)
+        to_sensor = inverse(pose)
+        self.detections.append(transform_points(to_sensor, points))
+        truth = run.people[k]
+        seen = truth.visible(self.min_beams)
+        self.people.append(truth.sensor[seen])
+        self.walking.append(truth.walking[seen])
+        world = transform_points(compose(run.laser_poses[k], to_sensor), points)
+        self.objects += len(points)
+        self.static += int((run.static_distance(world) <= TRACK_ON_STATIC).sum())
+        self.static_free = math.nan
         self.steps += 1
 
     def score(self, name: str, seconds: float) -> MovingScore:
@@ -304,14 +358,16 @@ def run_configs(
         pipe = Pipeline(params)
         others = [c.method for c in members if c.method != "conflict_pair"]
         runner = MethodRunner(others, params=params.detector) if others else None
-        tallies = {c.name: _Tally() for c in members}
-        poses = scan_poses(run, first)
+        tallies = {c.name: _Tally(min_beams) for c in members}
+        trackers = {c.name: Tracker(TrackerParams(**dict(c.tracker))) for c in members
+                    if c.tracking}
+        poses, end_poses = scan_poses(run, first)
         previous = None
         for k, scan in enumerate(run.scans):
-            pose = poses[k]
-            if not np.isfinite(pose).all():
+            pose, end_pose = poses[k], end_poses[k]
+            if not (np.isfinite(pose).all() and np.isfinite(end_pose).all()):
                 continue  # no odometry at this stamp: evgrid run skips the scan too
-            out = pipe.step(scan.stamp, [scan], [pose])
+            out = pipe.step(scan.stamp, [scan], [pose], scan_end_poses=[end_pose])
             geometry = out.geometry
             detections = {}
             if runner is not None:
@@ -325,11 +381,16 @@ def run_configs(
             previous = geometry
             for c in members:
                 if c.method == "conflict_pair":
-                    ro, rf = out.recently_occupied, out.recently_free
+                    state, ro, rf = out.state, out.recently_occupied, out.recently_free
                 else:
-                    ro, rf = detections[c.method].recently_occupied, detections[c.method].recently_free
-                tallies[c.name].add(run, k, ro, rf, geometry, pose, params.min_object_cells,
-                                    min_beams)
+                    d = detections[c.method]
+                    state, ro, rf = d.state, d.recently_occupied, d.recently_free
+                if c.tracking:
+                    tracks = trackers[c.name].update(scan.stamp, geometry, state, ro,
+                                                     sensor_pose=pose)
+                    tallies[c.name].add_tracks(run, k, tracks, pose)
+                else:
+                    tallies[c.name].add(run, k, ro, rf, geometry, pose, params.min_object_cells)
                 if on_step is not None:
                     on_step(c.name, k, out, ro, pose)
         seconds = (time.perf_counter() - start) / len(members)
