@@ -1,4 +1,4 @@
-"""``evgrid demo --scenario moving``: the simulated moving robot, run through the pipeline and scored.
+"""``evgrid demo --scenario moving``: the simulated moving robot, run through the pipeline, scored.
 
 Writes, under ``--out``:
 
@@ -99,7 +99,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
             tmp / "summary.png", canvas_state=state, flag_counts=flags, extent=canvas.extent,
             stamps=run.stamps[: len(occupied_counts)], occupied_flags=np.array(occupied_counts),
             free_flags=np.array(free_counts),
-            objects_xy=np.concatenate(objects_xy).reshape(-1, 2) if objects_xy else np.zeros((0, 2)),
+            objects_xy=np.concatenate(objects_xy + [np.zeros((0, 2))]),
             trajectory_xy=run.laser_poses[:, :2], frame_id="world, true",
             title=(f"moving robot, the paper's method on odometry: {paper.people.found} of "
                    f"{paper.people.walking} walking people found, "

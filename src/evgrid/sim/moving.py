@@ -1,4 +1,4 @@
-"""A simulated moving robot with ground truth: raw laser scans and odometry, as a recording has them.
+"""A simulated moving robot with ground truth: raw laser scans and odometry, as recordings have.
 
 The ``moving`` scenario is the simulated twin of a laser on a wheelchair driving corridors among
 people (``../shared/data/leg_tracker_benchmarks``, issue 14). Its outputs are what a recording
@@ -474,7 +474,7 @@ def _person(points, speed, start, name) -> Person:
 
 
 def _pacing(a, b, speed: float, start: float, legs: int, name: str, *, turn: float = 0.5) -> Person:
-    """Walk from ``a`` to ``b`` and back, ``legs`` times, stopping ``turn`` seconds to turn round."""
+    """Walk from ``a`` to ``b`` and back, ``legs`` times, stopping ``turn`` seconds to turn."""
     ends = (np.asarray(a, dtype=float), np.asarray(b, dtype=float))
     length = float(np.hypot(*(ends[1] - ends[0])))
     times, poses, t = [], [], float(start)
@@ -602,9 +602,8 @@ def cast_scene(
     ranges : (N,) ndarray
         Distance to the first hit, ``inf`` where none within ``max_range``.
     hit : (N,) ndarray of int64
-        What was hit: ``owner`` of the edge (>= 0), ``-1 - c`` for circle ``c``, ``-(C + 1)``
-        for nothing... precisely: ``hit >= 0`` a static object, ``-C <= hit <= -1`` circle
-        ``-1 - hit``, and ``hit == -(C + 1)`` nothing.
+        What was hit: the ``owner`` of the edge (``>= 0``), ``-1 - c`` for circle ``c``
+        (``-C <= hit <= -1``), ``-(C + 1)`` for nothing.
     cos_incidence : (N,) ndarray
         ``|cos|`` of the angle between the beam and the surface normal at the hit (1 head-on,
         0 grazing); 1 where nothing was hit.
@@ -810,9 +809,12 @@ def _odometry(scenario: MovingScenario, rng: np.random.Generator) -> tuple[np.nd
     turn = wrap_angle(np.diff(true[:, 2]))
     distance = np.hypot(forward, lateral)
     sigma = np.sqrt(distance)
-    forward = forward * (1.0 + model.scale_error[0]) + rng.normal(0.0, 1.0, n - 1) * model.noise[0] * sigma
-    lateral = lateral + rng.normal(0.0, 1.0, n - 1) * model.noise[0] * sigma
-    turn = turn * (1.0 + model.scale_error[1]) + rng.normal(0.0, 1.0, n - 1) * model.noise[1] * sigma
+    forward_noise = rng.normal(0.0, 1.0, n - 1) * model.noise[0] * sigma
+    lateral_noise = rng.normal(0.0, 1.0, n - 1) * model.noise[0] * sigma
+    turn_noise = rng.normal(0.0, 1.0, n - 1) * model.noise[1] * sigma
+    forward = forward * (1.0 + model.scale_error[0]) + forward_noise
+    lateral = lateral + lateral_noise
+    turn = turn * (1.0 + model.scale_error[1]) + turn_noise
     poses = np.zeros((n, 3))
     for k in range(n - 1):
         poses[k + 1] = compose(poses[k], (forward[k], lateral[k], turn[k]))
@@ -873,7 +875,8 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         laser_poses.append(sensor[0])
         # ground truth: which person each returned beam hit
         returned = np.isfinite(out)
-        person_of_beam = np.where(returned & (hit < 0) & (hit >= -2 * n_people), (-1 - hit) // 2, -1)
+        on_leg = returned & (hit < 0) & (hit >= -2 * n_people)
+        person_of_beam = np.where(on_leg, (-1 - hit) // 2, -1)  # two legs per person
         beams = np.bincount(person_of_beam[person_of_beam >= 0], minlength=n_people)
         seen_at = np.full(n_people, stamp)
         for i in np.flatnonzero(beams):

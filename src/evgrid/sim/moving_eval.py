@@ -9,20 +9,23 @@ detector. Nothing is handed over from the simulator but the scans and the odomet
 poses, a configuration of their own, replace the odometry by the true laser poses).
 
 **Configurations.** A row of the evaluation is a :class:`MovingConfig`: a method of
-:mod:`evgrid.baselines` read on the pipeline's own sensor grids, :class:`~evgrid.pipeline.PipelineParams`
-overrides (laser-model options, sensor grids), and the pose source (odometry as recorded, odometry
-read ``odometry_delay`` seconds later to undo its lag, or the true poses). :data:`CONFIGS` lists
-them; adding one is one line.
+:mod:`evgrid.baselines` read on the pipeline's own sensor grids,
+:class:`~evgrid.pipeline.PipelineParams` overrides (laser-model options, sensor grids), the pose
+source (odometry as recorded, odometry read ``odometry_delay`` seconds later to undo its lag, or
+the true poses), and whether the confirmed tracks of :class:`evgrid.tracks.Tracker` are scored
+instead of the objects. :data:`CONFIGS` lists them; adding one is one line.
 
 **Scores** (:class:`MovingScore`), on every step:
 
-- people: :func:`evgrid.scoring.score_detections` with the recently occupied objects' centroids as
-  detections and the people that at least ``min_beams`` beams hit as annotations, both in the
-  laser frame at the scan's stamp (the detection through the pose the pipeline used, the people
-  through the true pose, as annotations of a recording are); walking is >= 0.3 m/s;
+- people: :func:`evgrid.scoring.score_detections` with the recently occupied objects' centroids (or
+  the tracks' positions) as detections and the people that at least ``min_beams`` beams hit as
+  annotations, both in the laser frame at the scan's stamp (a detection through the pose the
+  pipeline used, a person through the true pose, as a recording's annotations are); walking is
+  >= 0.3 m/s;
 - static structure: the recently occupied objects with a cell within one cell of a wall or piece of
-  furniture (its true position: the cell taken into the laser frame with the pose the pipeline
-  used, then into the world with the true pose), per step; and the same for recently free objects.
+  furniture at its true place (the cell taken into the laser frame with the pose the pipeline
+  used, then into the world with the true pose), per step, and the same for recently free
+  objects; for tracks, those within :data:`TRACK_ON_STATIC` of the structure.
 """
 
 from __future__ import annotations
@@ -144,7 +147,8 @@ CONFIGS: tuple[MovingConfig, ...] = (
                  pipeline={"silent_window": 10}),
     MovingConfig("hit margin", "nothing freed within 0.075 m of a return",
                  pipeline={"hit_margin": 0.075}),
-    MovingConfig("grazing", "grazing returns (> 75 deg) free less", pipeline={"grazing_angle": 75.0}),
+    MovingConfig("grazing", "grazing returns (> 75 deg) free less",
+                 pipeline={"grazing_angle": 75.0}),
     MovingConfig("laser model", "the four laser options together", pipeline=LASER_MODEL),
     MovingConfig("odometry lag undone", "odometry read 0.15 s later (its lag)",
                  odometry_delay=0.15),
@@ -413,7 +417,7 @@ def format_table(scores: Sequence[MovingScore], configs: Sequence[MovingConfig] 
     summaries = {c.name: c.summary for c in configs}
     lines = [
         "| configuration | walking people found (recall) | precision | false per scan "
-        "| near standing | objects per step | on static structure per step "
+        "| near standing | objects (tracks) per step | on static structure per step "
         "(recently occupied / free) |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -423,6 +427,6 @@ def format_table(scores: Sequence[MovingScore], configs: Sequence[MovingConfig] 
         lines.append(
             f"| {name} | {p.found} / {p.walking} ({_rate(p.recall)}) | {_rate(p.precision)} | "
             f"{_rate(p.false_per_scan)} | {p.near_standing} | {s.objects_per_step:.2f} | "
-            f"{s.static_per_step:.2f} / {s.static_free_per_step:.2f} |"
+            f"{s.static_per_step:.2f} / {_rate(s.static_free_per_step)} |"
         )
     return "\n".join(lines)
