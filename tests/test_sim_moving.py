@@ -264,3 +264,21 @@ def test_demo_moving_writes_metrics_and_pictures(tmp_path, capsys):
     assert "| paper (" in capsys.readouterr().out
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]
     assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "0"]) == 2
+
+
+def _relative_errors(poses, truth):
+    from evgrid.transforms import compose, inverse
+
+    err = np.array([compose(inverse(poses[k]), poses[k + 1])
+                    - compose(inverse(truth[k]), truth[k + 1]) for k in range(len(poses) - 1)])
+    return np.hypot(err[:, 0], err[:, 1]).mean(), np.abs(wrap_angle(err[:, 2])).mean()
+
+
+def test_scan_matching_corrects_the_odometry_between_scans(short_run):
+    truth = short_run.laser_poses
+    odom_xy, odom_yaw = _relative_errors(moving_eval.scan_poses(
+        short_run, moving_eval.config("paper"))[0], truth)
+    matched_xy, matched_yaw = _relative_errors(moving_eval.scan_poses(
+        short_run, moving_eval.config("scan matching"))[0], truth)
+    # measured: odometry 5.5 mm and 0.22 deg per scan, scan matching 4.2 mm and 0.11 deg
+    assert matched_yaw < 0.75 * odom_yaw and matched_xy < odom_xy

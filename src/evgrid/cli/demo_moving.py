@@ -32,7 +32,8 @@ DEMO_CONFIGS = ("paper", "odometry lag undone", "true poses")
 def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> dict:
     """Simulate, run and score the moving robot into ``out``; returns the metrics dict."""
     from evgrid import viz
-    from evgrid.cli.demo import _move_into_place, _umask
+    from evgrid.cli.demo import _move_into_place
+    from evgrid.io.files import current_umask
     from evgrid.errors import ParameterError
     from evgrid.grid import GridGeometry
     from evgrid.sim.moving import moving_scenario, simulate_moving
@@ -91,7 +92,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, 0o777 & ~current_umask())
         truth = run.static_cells(canvas)
         state = np.where(truth, 1, 0).astype(np.int8)
         paper = scores[0]
@@ -100,7 +101,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
             stamps=run.stamps[: len(occupied_counts)], occupied_flags=np.array(occupied_counts),
             free_flags=np.array(free_counts),
             objects_xy=np.concatenate(objects_xy + [np.zeros((0, 2))]),
-            trajectory_xy=run.laser_poses[:, :2], frame_id="world, true",
+            trajectory=run.laser_poses[: len(occupied_counts)], frame_id="world, true",
             title=(f"moving robot, the paper's method on odometry: {paper.people.found} of "
                    f"{paper.people.walking} walking people found, "
                    f"{paper.static_per_step:.1f} objects per step on walls and furniture"),

@@ -41,12 +41,23 @@ import numpy as np
 from scipy import ndimage
 
 from evgrid.baselines import METHODS, MethodRunner
-from evgrid.errors import InputFormatError, ParameterError
-from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+from evgrid.errors import ParameterError
+from evgrid._params import check_choices
+from evgrid.pipeline import Pipeline, PipelineParams
+from evgrid.registration import ScanMatcher, ScanMatchParams
+from evgrid.sensors import scan_to_points
 from evgrid.scoring import DetectionScore, score_detections
 from evgrid.sim.moving import MovingRun
+from evgrid.streams import (
+    Odometry,
+    OdometryPoses,
+    SensorSpec,
+    StreamParams,
+    place_scans,
+    window_size,
+)
 from evgrid.tracks import Tracker, TrackerParams
-from evgrid.transforms import compose, interpolate_poses, inverse, transform_points
+from evgrid.transforms import compose, inverse, transform_points
 
 __all__ = [
     "CONFIGS",
@@ -59,7 +70,7 @@ __all__ = [
     "scan_poses",
 ]
 
-PoseSource = Literal["odometry", "truth"]
+PoseSource = Literal["odometry", "scan matching", "laser odometry", "truth"]
 #: A track this near (metres) to a wall or piece of furniture, at its true place, is on it.
 TRACK_ON_STATIC = 0.15
 _EIGHT = ndimage.generate_binary_structure(2, 2)
@@ -79,8 +90,8 @@ class MovingConfig:
         (``conflict_pair``: the pipeline's own detector).
     pipeline : mapping of str to object
         :class:`~evgrid.pipeline.PipelineParams` fields to override.
-    poses : {"odometry", "truth"}
-        Where the scans' poses come from.
+    poses : {"odometry", "scan matching", "laser odometry", "truth"}
+        Where the scans' poses come from (:func:`scan_poses`).
     odometry_delay : float
         Read the odometry this many seconds after each scan's stamp (its lag, undone).
     tracking : bool
@@ -88,6 +99,8 @@ class MovingConfig:
         and recently occupied cells) instead of the objects.
     tracker : mapping of str to object
         :class:`~evgrid.tracks.TrackerParams` fields to override.
+    scan_matching : mapping of str to object
+        :class:`~evgrid.registration.ScanMatchParams` fields to override.
     """
 
     name: str
@@ -98,6 +111,7 @@ class MovingConfig:
     odometry_delay: float = 0.0
     tracking: bool = False
     tracker: Mapping[str, object] = field(default_factory=dict)
+    scan_matching: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -105,10 +119,7 @@ class MovingConfig:
                 f"config {self.name!r}: method must be one of {', '.join(METHODS)}, "
                 f"got {self.method!r}"
             )
-        if self.poses not in ("odometry", "truth"):
-            raise ParameterError(
-                f"config {self.name!r}: poses must be 'odometry' or 'truth', got {self.poses!r}"
-            )
+        check_choices(self)
         known = {f.name for f in dataclasses.fields(PipelineParams)} - {"sensors", "fixed_frame"}
         unknown = sorted(set(self.pipeline) - known)
         if unknown:
@@ -116,12 +127,13 @@ class MovingConfig:
                 f"config {self.name!r}: {', '.join(unknown)} not PipelineParams fields "
                 f"({', '.join(sorted(known))})"
             )
-        tracker_fields = {f.name for f in dataclasses.fields(TrackerParams)}
-        unknown = sorted(set(self.tracker) - tracker_fields)
-        if unknown:
-            raise ParameterError(
-                f"config {self.name!r}: {', '.join(unknown)} not TrackerParams fields"
-            )
+        for record, overrides in ((TrackerParams, self.tracker),
+                                  (ScanMatchParams, self.scan_matching)):
+            unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(record)})
+            if unknown:
+                raise ParameterError(
+                    f"config {self.name!r}: {', '.join(unknown)} not {record.__name__} fields"
+                )
 
 
 #: The laser-model options of :class:`~evgrid.pipeline.PipelineParams` together.
@@ -153,9 +165,13 @@ CONFIGS: tuple[MovingConfig, ...] = (
     MovingConfig("odometry lag undone", "odometry read 0.15 s later (its lag)",
                  odometry_delay=0.15),
     MovingConfig("true poses", "the true laser poses instead of odometry", poses="truth"),
+    MovingConfig("scan matching", "odometry refined by evgrid.registration", poses="scan matching"),
+    MovingConfig("laser odometry", "scan matching alone, no odometry", poses="laser odometry"),
     MovingConfig("tracks", "confirmed tracks of evgrid.tracks instead of objects", tracking=True),
     MovingConfig("laser model, tracks", "the four laser options, tracks", pipeline=LASER_MODEL,
                  tracking=True),
+    MovingConfig("laser model, scan matching, tracks", "all of it", pipeline=LASER_MODEL,
+                 poses="scan matching", tracking=True),
 )
 
 
@@ -209,13 +225,24 @@ class MovingScore:
         }
 
 
+def _odometry_source(run: MovingRun) -> tuple[OdometryPoses, SensorSpec]:
+    """The simulated odometry as ``evgrid run --odom /odom`` makes it a pose source."""
+    odometry = Odometry("/odom", run.odometry_stamps, run.odometry_poses, "odom", "base_link")
+    return OdometryPoses(odometry, tolerance=StreamParams().pose_tolerance), SensorSpec(
+        "/scan", frame="laser", extrinsic=run.extrinsic)
+
+
 def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarray]:
     """Each scan's laser pose in the fixed frame at its first and at its last beam.
 
-    As ``evgrid run --odom`` computes them: ``odometry``, the odometry interpolated at the stamp
-    (plus ``odometry_delay``) within 0.1 s and composed with the extrinsic, in ``odom``;
-    ``truth``, the true laser poses, in the world. A scan outside the odometry's span gets NaN
-    (``evgrid run`` skips it).
+    ``odometry`` and ``scan matching``: the poses :func:`evgrid.streams.place_scans` gives
+    ``evgrid run --odom`` (:class:`evgrid.streams.OdometryPoses`: the odometry interpolated at
+    the stamp plus ``odometry_delay``, the time offset, composed with the extrinsic, in
+    ``odom``); scan matching then refines them scan by scan (:class:`evgrid.registration.ScanMatcher`
+    with the odometry as its prior). ``laser odometry``: scan matching alone, from the origin.
+    ``truth``: the true laser poses, in the world. A scan with no pose gets NaN (``evgrid run``
+    skips it). The end pose of a matched scan is its refined start moved as the odometry moved
+    over the sweep (laser odometry: as the previous scan's refined motion).
 
     Returns
     -------
@@ -224,17 +251,34 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
     """
     if cfg.poses == "truth":
         return run.laser_poses.copy(), run.laser_end_poses
-    out = np.full((2, len(run.scans), 3), np.nan)
+    source, spec = _odometry_source(run)
+    starts, ends = (
+        place_scans(source, [spec], ["laser"], [[getattr(s, field) for s in run.scans]],
+                    offsets=[cfg.odometry_delay]).poses[0]
+        for field in ("stamp", "end_stamp")
+    )
+    if cfg.poses == "odometry":
+        return starts, ends
+    matcher = ScanMatcher(ScanMatchParams(**dict(cfg.scan_matching)))
+    refined = np.full_like(starts, np.nan)
+    refined_ends = np.full_like(ends, np.nan)
+    previous = None
     for k, scan in enumerate(run.scans):
-        for i, stamp in enumerate((scan.stamp, scan.end_stamp)):
-            try:
-                robot = interpolate_poses(run.odometry_stamps, run.odometry_poses,
-                                          stamp + cfg.odometry_delay, tolerance=0.1,
-                                          what="odometry")
-            except InputFormatError:
-                continue
-            out[i, k] = compose(robot, run.extrinsic)
-    return out[0], out[1]
+        if not (np.isfinite(starts[k]).all() and np.isfinite(ends[k]).all()):
+            continue
+        prior = starts[k] if cfg.poses == "scan matching" else None
+        refined[k] = matcher.match(scan_to_points(scan), prior).pose
+        if cfg.poses == "scan matching":
+            sweep = compose(inverse(starts[k]), ends[k])
+        elif previous is not None:  # laser odometry: the last motion, scaled to the sweep
+            dt = scan.stamp - run.scans[previous].stamp
+            motion = compose(inverse(refined[previous]), refined[k])
+            sweep = motion * ((scan.end_stamp - scan.stamp) / dt)
+        else:
+            sweep = np.zeros(3)
+        refined_ends[k] = compose(refined[k], sweep)
+        previous = k
+    return refined, refined_ends
 
 
 def _components(mask: np.ndarray, min_cells: int) -> list[np.ndarray]:
@@ -346,17 +390,17 @@ def run_configs(
     """
     groups: dict[tuple, list[MovingConfig]] = {}
     for c in configs:
-        key = (tuple(sorted(dict(c.pipeline).items())), c.poses, c.odometry_delay)
+        key = (tuple(sorted(dict(c.pipeline).items())), c.poses, c.odometry_delay,
+               tuple(sorted(dict(c.scan_matching).items())))
         groups.setdefault(key, []).append(c)
-    laser = run.scenario.laser
-    size = min(2.0 * laser.range_max + 1.0, 30.0)  # evgrid run's default window
     scores: dict[str, MovingScore] = {}
     for members in groups.values():
         start = time.perf_counter()
         first = members[0]
         params = PipelineParams(
             (SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic),),
-            resolution=resolution, size=size,
+            resolution=resolution,
+            size=window_size(run.scenario.laser.range_max, first.pipeline.get("max_range")),
             fixed_frame="world" if first.poses == "truth" else "odom", **dict(first.pipeline),
         )
         pipe = Pipeline(params)
