@@ -28,3 +28,8 @@ class PoseUnavailableError(InputFormatError):
     """A stamp has no pose (yet): the odometry or a tf link has not started, or the stamp lies
     in a gap beyond the tolerance. A front end skips such a scan and counts it, as ROS's tf
     message filter does, instead of stopping."""
+
+
+class OutputError(EvgridError):
+    """An output folder cannot be used: it holds files evgrid did not write, it is a file, or it
+    cannot be written (permissions, a read-only or full disk)."""

@@ -17,24 +17,28 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+#: What the moving demo writes into its output folder.
+MOVING_OUTPUTS = ("summary.png", "run.gif", "metrics.json")
 
 #: The configurations the demo runs (all of them: ``python docs/evaluate_scenarios.py``).
 DEMO_CONFIGS = ("paper", "odometry lag undone", "true poses")
 
 
-def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> dict:
-    """Simulate, run and score the moving robot into ``out``; returns the metrics dict."""
+def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
+                    force: bool = False) -> dict:
+    """Simulate, run and score the moving robot into ``out``; returns the metrics dict.
+
+    The outputs go through :class:`evgrid.io.outputs.OutputFolder`, as every demo's do.
+    """
     from evgrid import viz
-    from evgrid.cli.demo import _move_into_place
-    from evgrid.io.files import current_umask
     from evgrid.errors import ParameterError
+    from evgrid.io.files import atomic_write
+    from evgrid.io.outputs import OutputFolder
     from evgrid.grid import GridGeometry
     from evgrid.sim.moving import moving_scenario, simulate_moving
     from evgrid.sim.moving_eval import config, format_table, run_configs
@@ -42,7 +46,11 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
 
     if steps is not None and steps < 1:
         raise ParameterError(f"--steps must be >= 1, got {steps}")
+    if seed < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
     stream = sys.stderr if stream is None else stream
+    folder = OutputFolder(out, MOVING_OUTPUTS, force=force, command="evgrid demo")
+    folder.check()  # refuse an occupied folder before simulating anything
     base = moving_scenario(seed=seed)
     duration = None if steps is None else steps * base.laser.scan_period
     scenario = base if duration is None else moving_scenario(seed=seed, duration=duration)
@@ -88,11 +96,8 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
         "configs": {s.config: s.as_dict() for s in scores},
         "table": format_table(scores),
     }
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        os.chmod(tmp, 0o777 & ~current_umask())
+    with folder:
+        tmp = folder.staging
         truth = run.static_cells(canvas)
         state = np.where(truth, 1, 0).astype(np.int8)
         paper = scores[0]
@@ -107,9 +112,5 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None) -> 
                    f"{paper.static_per_step:.1f} objects per step on walls and furniture"),
         )
         viz.save_gif(tmp / "run.gif", frames, fps=7.5 / gif_every)
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-        _move_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        atomic_write(tmp / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
     return metrics
