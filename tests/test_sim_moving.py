@@ -121,7 +121,12 @@ def _lag(run, max_lag=0.4):
 
 
 def test_odometry_lags_and_drifts(short_run):
+    from evgrid.streams import Odometry, estimate_pose_lag
+
     assert _lag(short_run) == pytest.approx(0.15, abs=0.015)
+    # evgrid run's estimate, from the scans and the odometry alone: measured 0.14 s
+    odometry = Odometry("/odom", short_run.odometry_stamps, short_run.odometry_poses)
+    assert estimate_pose_lag(short_run.scans, odometry)["lag"] == pytest.approx(0.15, abs=0.02)
     # drift: the odometry (read at its lag) against the truth, both relative to their start
     t = np.array([0.5, SHORT - 1.0])
     odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses, t + 0.15)

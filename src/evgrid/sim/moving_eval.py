@@ -252,11 +252,10 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
     if cfg.poses == "truth":
         return run.laser_poses.copy(), run.laser_end_poses
     source, spec = _odometry_source(run)
-    starts, ends = (
-        place_scans(source, [spec], ["laser"], [[getattr(s, field) for s in run.scans]],
-                    offsets=[cfg.odometry_delay]).poses[0]
-        for field in ("stamp", "end_stamp")
-    )
+    placement = place_scans(source, [spec], ["laser"], [[s.stamp for s in run.scans]],
+                            offsets=[cfg.odometry_delay],
+                            end_stamps=[[s.end_stamp for s in run.scans]])
+    starts, ends = placement.poses[0], placement.end_poses[0]
     if cfg.poses == "odometry":
         return starts, ends
     matcher = ScanMatcher(ScanMatchParams(**dict(cfg.scan_matching)))
