@@ -201,20 +201,22 @@ def test_static_structure(short_run):
 
 
 def test_pipeline_finds_walking_people(short_run):
-    paper = moving_eval.run_config(short_run, moving_eval.config("paper"))
-    truth = moving_eval.run_config(short_run, moving_eval.config("true poses"))
-    assert paper.steps == len(short_run.scans)
-    # measured 0.92 (103 of 112) at seed 0, 0.94-0.96 at seeds 1-3
-    assert paper.people.walking > 100
-    assert paper.people.recall >= 0.85
-    # the drifting, late odometry puts walls where they were not: true poses flag about half as
-    # many objects on static structure (measured 2.36 against 4.89 per step)
-    assert truth.static_per_step < 0.75 * paper.static_per_step
-    assert paper.static_per_step > 1.0
+    plain, defaults, truth = moving_eval.run_configs(
+        short_run, [moving_eval.config(n) for n in ("paper, plain", "defaults",
+                                                     "defaults, true poses")])
+    assert plain.steps == defaults.steps == len(short_run.scans)
+    # measured 0.92 (103 of 112) plain, 0.91 with the defaults, at seed 0
+    assert plain.people.walking > 100
+    assert plain.people.recall >= 0.85 and defaults.people.recall >= 0.85
+    # the laser model keeps walls from being flagged: measured 4.89 -> 2.00 objects per step
+    assert plain.static_per_step > 1.0
+    assert defaults.static_per_step < 0.6 * plain.static_per_step
+    # the drifting, late odometry puts walls where they were not: measured 2.00 -> 1.09
+    assert truth.static_per_step < 0.75 * defaults.static_per_step
 
 
 def test_scan_poses_go_through_the_odometry(short_run):
-    cfg = moving_eval.config("paper")
+    cfg = moving_eval.config("defaults")
     poses, ends = moving_eval.scan_poses(short_run, cfg)
     k = 40
     scan = short_run.scans[k]
@@ -222,7 +224,8 @@ def test_scan_poses_go_through_the_odometry(short_run):
     for got, stamp in ((poses[k], scan.stamp), (ends[k], scan.end_stamp)):
         odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses, stamp)
         np.testing.assert_allclose(got, compose(odom, short_run.extrinsic))
-    truth, truth_ends = moving_eval.scan_poses(short_run, moving_eval.config("true poses"))
+    truth, truth_ends = moving_eval.scan_poses(short_run,
+                                               moving_eval.config("defaults, true poses"))
     np.testing.assert_allclose(truth, short_run.laser_poses)
     np.testing.assert_allclose(
         truth_ends[k], compose(short_run.true_robot(scan.end_stamp), short_run.extrinsic))
@@ -240,13 +243,13 @@ def test_config_checks():
     with pytest.raises(ParameterError, match="lag"):
         OdometryModel(lag=-1.0)
     names = [c.name for c in moving_eval.CONFIGS]
-    assert len(set(names)) == len(names) and names[0] == "paper"
+    assert len(set(names)) == len(names) and names[0] == "paper, plain"
 
 
 def test_table_lists_every_config(short_run):
-    scores = [moving_eval.run_config(short_run, moving_eval.config("paper"))]
+    scores = [moving_eval.run_config(short_run, moving_eval.config("paper, plain"))]
     table = moving_eval.format_table(scores)
-    assert table.count("\n") == 2 and "| paper (" in table
+    assert table.count("\n") == 2 and "| paper, plain (" in table
     json.dumps(scores[0].as_dict())
 
 
@@ -266,7 +269,7 @@ def test_demo_moving_writes_metrics_and_pictures(tmp_path, capsys):
     assert (out / "summary.png").stat().st_size > 1000
     with Image.open(out / "run.gif") as gif:
         assert gif.n_frames == 8
-    assert "| paper (" in capsys.readouterr().out
+    assert "| paper, plain (" in capsys.readouterr().out
     assert [p.name for p in tmp_path.iterdir()] == ["demo"]
     assert main(["demo", "--scenario", "moving", "--out", str(out), "--steps", "0"]) == 2
 
@@ -281,9 +284,15 @@ def _relative_errors(poses, truth):
 
 def test_scan_matching_corrects_the_odometry_between_scans(short_run):
     truth = short_run.laser_poses
-    odom_xy, odom_yaw = _relative_errors(moving_eval.scan_poses(
-        short_run, moving_eval.config("paper"))[0], truth)
-    matched_xy, matched_yaw = _relative_errors(moving_eval.scan_poses(
-        short_run, moving_eval.config("scan matching"))[0], truth)
-    # measured: odometry 5.5 mm and 0.22 deg per scan, scan matching 4.2 mm and 0.11 deg
-    assert matched_yaw < 0.75 * odom_yaw and matched_xy < odom_xy
+
+    def errors(name):
+        return _relative_errors(moving_eval.scan_poses(short_run, moving_eval.config(name))[0],
+                                truth)
+
+    odom_xy, odom_yaw = errors("defaults")
+    matched_xy, matched_yaw = errors("defaults + scan matching")
+    laser_xy, laser_yaw = errors("defaults, laser odometry")
+    # measured per scan: odometry 5.5 mm and 0.22 deg, --scan-matching 5.4 mm and 0.18 deg,
+    # laser odometry 3.9 mm and 0.12 deg
+    assert matched_yaw < 0.9 * odom_yaw and matched_xy < odom_xy
+    assert laser_yaw < 0.75 * odom_yaw and laser_xy < 0.8 * odom_xy

@@ -5,12 +5,13 @@ Writes, under ``--out``:
 * ``metrics.json``: per configuration of :data:`DEMO_CONFIGS`, the people scores (walking people
   found, detections true / near standing / false) and the objects per step on static structure
   (:class:`evgrid.sim.moving_eval.MovingScore`);
-* ``summary.png``: the true floor plan, where the paper's recently occupied cells fell (taken to
-  their true place), its detections and the laser's path;
-* ``run.gif``: the paper's grid window step by step.
+* ``summary.png``: the true floor plan, where the recently occupied cells of evgrid run's
+  defaults fell (taken to their true place), its detections and the laser's path;
+* ``run.gif``: that run's grid window step by step.
 
 ``docs/evaluate_scenarios.py`` runs every configuration of :data:`evgrid.sim.moving_eval.CONFIGS`;
-the demo runs the paper's method and the two pose sources that show what pose error costs.
+the demo runs the plain paper method, evgrid run's defaults (the laser model), and those on the
+true poses (what pose error costs).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 MOVING_OUTPUTS = ("summary.png", "run.gif", "metrics.json")
 
 #: The configurations the demo runs (all of them: ``python docs/evaluate_scenarios.py``).
-DEMO_CONFIGS = ("paper", "odometry lag undone", "true poses")
+DEMO_CONFIGS = ("paper, plain", "defaults", "defaults, true poses")
 
 
 def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
@@ -69,7 +70,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
     gif_every = max(1, len(run.scans) // 80)
 
     def on_step(name, k, step, recently_occupied, pose) -> None:
-        if name != "paper":
+        if name != "defaults":
             return
         to_world = compose(run.laser_poses[k], inverse(pose))
         rows, cols = np.nonzero(recently_occupied)
@@ -100,16 +101,16 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
         tmp = folder.staging
         truth = run.static_cells(canvas)
         state = np.where(truth, 1, 0).astype(np.int8)
-        paper = scores[0]
+        drawn = scores[DEMO_CONFIGS.index("defaults")]
         viz.save_run_summary(
             tmp / "summary.png", canvas_state=state, flag_counts=flags, extent=canvas.extent,
             stamps=run.stamps[: len(occupied_counts)], occupied_flags=np.array(occupied_counts),
             free_flags=np.array(free_counts),
             objects_xy=np.concatenate(objects_xy + [np.zeros((0, 2))]),
             trajectory=run.laser_poses[: len(occupied_counts)], frame_id="world, true",
-            title=(f"moving robot, the paper's method on odometry: {paper.people.found} of "
-                   f"{paper.people.walking} walking people found, "
-                   f"{paper.static_per_step:.1f} objects per step on walls and furniture"),
+            title=(f"moving robot, evgrid run's defaults on odometry: {drawn.people.found} of "
+                   f"{drawn.people.walking} walking people found, "
+                   f"{drawn.static_per_step:.1f} objects per step on walls and furniture"),
         )
         viz.save_gif(tmp / "run.gif", frames, fps=7.5 / gif_every)
         atomic_write(tmp / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())

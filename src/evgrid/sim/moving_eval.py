@@ -44,8 +44,7 @@ from evgrid.baselines import METHODS, MethodRunner
 from evgrid.errors import ParameterError
 from evgrid._params import check_choices
 from evgrid.pipeline import Pipeline, PipelineParams
-from evgrid.registration import ScanMatcher, ScanMatchParams
-from evgrid.sensors import scan_to_points
+from evgrid.registration import ScanMatchParams
 from evgrid.scoring import DetectionScore, score_detections
 from evgrid.sim.moving import MovingRun
 from evgrid.streams import (
@@ -54,6 +53,7 @@ from evgrid.streams import (
     SensorSpec,
     StreamParams,
     place_scans,
+    scan_match,
     window_size,
 )
 from evgrid.tracks import Tracker, TrackerParams
@@ -136,41 +136,55 @@ class MovingConfig:
                 )
 
 
-#: The laser-model options of :class:`~evgrid.pipeline.PipelineParams` together.
-LASER_MODEL = {"no_return_range": 3.0, "silent_window": 10, "hit_margin": 0.075,
-               "grazing_angle": 75.0}
+#: The paper's inverse sensor model, none of the laser model's options
+#: (:class:`~evgrid.pipeline.PipelineParams`' defaults turn them on).
+PLAIN = {"no_return_range": math.inf, "hit_margin": 0.0, "grazing_angle": 90.0, "deskew": False}
 
-#: The evaluated configurations, the paper's method on odometry first.
+
+def _plain(**changes) -> dict:
+    return {**PLAIN, **changes}
+
+
+#: The evaluated configurations: the plain paper method first, then evgrid run's defaults.
 CONFIGS: tuple[MovingConfig, ...] = (
-    MovingConfig("paper", "the paper's method on raw scans and odometry, the pipeline's defaults"),
-    MovingConfig("empty_set_only", "Moras-style m(empty) alone", method="empty_set_only"),
-    MovingConfig("two_conditions", "Section IV-D's two conditions", method="two_conditions"),
-    MovingConfig("liu", "step 3 read as Liu (2006)", method="liu"),
-    MovingConfig("derived_thresholds", "derived thresholds", method="derived_thresholds"),
-    MovingConfig("scan grids", "raw scan grids, no hit/miss memory",
-                 pipeline={"sensor_grid": "scan"}),
-    MovingConfig("no deskew", "every beam cast from the scan's first pose",
-                 pipeline={"deskew": False}),
-    MovingConfig("no-return ignored", "beams without a return clear nothing",
-                 pipeline={"no_return": "ignore"}),
-    MovingConfig("no-return 3 m", "beams without a return clear 3 m",
-                 pipeline={"no_return_range": 3.0}),
-    MovingConfig("silent sectors", "beams silent for 10 scans clear nothing",
+    MovingConfig("paper, plain", "the paper's method, raw scans and odometry, no laser model",
+                 pipeline=PLAIN),
+    MovingConfig("defaults", "evgrid run's defaults: the laser model (no-return 8 m, hit margin "
+                 "0.075 m, grazing 75 deg, deskew)"),
+    MovingConfig("empty_set_only", "defaults, Moras-style m(empty) alone",
+                 method="empty_set_only"),
+    MovingConfig("two_conditions", "defaults, Section IV-D's two conditions",
+                 method="two_conditions"),
+    MovingConfig("liu", "defaults, step 3 read as Liu (2006)", method="liu"),
+    MovingConfig("derived_thresholds", "defaults, derived thresholds",
+                 method="derived_thresholds"),
+    MovingConfig("plain + deskew", "plain, each beam cast from its own pose",
+                 pipeline=_plain(deskew=True)),
+    MovingConfig("plain + hit margin", "plain, nothing freed within 0.075 m of a return",
+                 pipeline=_plain(hit_margin=0.075)),
+    MovingConfig("plain + grazing", "plain, grazing returns (> 75 deg) free less",
+                 pipeline=_plain(grazing_angle=75.0)),
+    MovingConfig("plain + no-return 8 m", "plain, beams without a return clear 8 m",
+                 pipeline=_plain(no_return_range=8.0)),
+    MovingConfig("plain + no-return 3 m", "plain, beams without a return clear 3 m",
+                 pipeline=_plain(no_return_range=3.0)),
+    MovingConfig("plain + no-return ignored", "plain, beams without a return clear nothing",
+                 pipeline=_plain(no_return="ignore")),
+    MovingConfig("defaults + silent sectors", "defaults, beams silent for 10 scans clear nothing",
                  pipeline={"silent_window": 10}),
-    MovingConfig("hit margin", "nothing freed within 0.075 m of a return",
-                 pipeline={"hit_margin": 0.075}),
-    MovingConfig("grazing", "grazing returns (> 75 deg) free less",
-                 pipeline={"grazing_angle": 75.0}),
-    MovingConfig("laser model", "the four laser options together", pipeline=LASER_MODEL),
-    MovingConfig("odometry lag undone", "odometry read 0.15 s later (its lag)",
+    MovingConfig("defaults, no deskew", "defaults, every beam cast from the scan's first pose",
+                 pipeline={"deskew": False}),
+    MovingConfig("defaults + lag undone", "defaults, odometry read 0.15 s later (--time-offset)",
                  odometry_delay=0.15),
-    MovingConfig("true poses", "the true laser poses instead of odometry", poses="truth"),
-    MovingConfig("scan matching", "odometry refined by evgrid.registration", poses="scan matching"),
-    MovingConfig("laser odometry", "scan matching alone, no odometry", poses="laser odometry"),
-    MovingConfig("tracks", "confirmed tracks of evgrid.tracks instead of objects", tracking=True),
-    MovingConfig("laser model, tracks", "the four laser options, tracks", pipeline=LASER_MODEL,
+    MovingConfig("defaults + scan matching", "defaults, --scan-matching (odometry prior)",
+                 poses="scan matching"),
+    MovingConfig("defaults, laser odometry", "defaults, scan matching and no odometry",
+                 poses="laser odometry"),
+    MovingConfig("defaults, true poses", "defaults, the true laser poses instead of odometry",
+                 poses="truth"),
+    MovingConfig("defaults, tracks", "defaults, confirmed tracks of evgrid.tracks",
                  tracking=True),
-    MovingConfig("laser model, scan matching, tracks", "all of it", pipeline=LASER_MODEL,
+    MovingConfig("defaults + scan matching, tracks", "defaults, --scan-matching, tracks",
                  poses="scan matching", tracking=True),
 )
 
@@ -238,11 +252,11 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
     ``odometry`` and ``scan matching``: the poses :func:`evgrid.streams.place_scans` gives
     ``evgrid run --odom`` (:class:`evgrid.streams.OdometryPoses`: the odometry interpolated at
     the stamp plus ``odometry_delay``, the time offset, composed with the extrinsic, in
-    ``odom``); scan matching then refines them scan by scan (:class:`evgrid.registration.ScanMatcher`
-    with the odometry as its prior). ``laser odometry``: scan matching alone, from the origin.
+    ``odom``); scan matching then corrects them as ``--scan-matching`` does
+    (:func:`evgrid.streams.scan_match`, the odometry as the prior). ``laser odometry``: scan
+    matching from a static robot's poses (``--scan-matching`` without odometry or tf).
     ``truth``: the true laser poses, in the world. A scan with no pose gets NaN (``evgrid run``
-    skips it). The end pose of a matched scan is its refined start moved as the odometry moved
-    over the sweep (laser odometry: as the previous scan's refined motion).
+    skips it).
 
     Returns
     -------
@@ -258,26 +272,18 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
     starts, ends = placement.poses[0], placement.end_poses[0]
     if cfg.poses == "odometry":
         return starts, ends
-    matcher = ScanMatcher(ScanMatchParams(**dict(cfg.scan_matching)))
-    refined = np.full_like(starts, np.nan)
-    refined_ends = np.full_like(ends, np.nan)
-    previous = None
-    for k, scan in enumerate(run.scans):
-        if not (np.isfinite(starts[k]).all() and np.isfinite(ends[k]).all()):
-            continue
-        prior = starts[k] if cfg.poses == "scan matching" else None
-        refined[k] = matcher.match(scan_to_points(scan), prior).pose
-        if cfg.poses == "scan matching":
-            sweep = compose(inverse(starts[k]), ends[k])
-        elif previous is not None:  # laser odometry: the last motion, scaled to the sweep
-            dt = scan.stamp - run.scans[previous].stamp
-            motion = compose(inverse(refined[previous]), refined[k])
-            sweep = motion * ((scan.end_stamp - scan.stamp) / dt)
-        else:
-            sweep = np.zeros(3)
-        refined_ends[k] = compose(refined[k], sweep)
-        previous = k
-    return refined, refined_ends
+    # scan matching as evgrid run --scan-matching does it (evgrid.streams.scan_match); laser
+    # odometry: the static pose source's poses (the extrinsic) and the scans alone
+    laser_odometry = cfg.poses == "laser odometry"
+    if laser_odometry:
+        starts = np.tile(np.asarray(run.extrinsic, dtype=np.float64), (len(run.scans), 1))
+        ends = starts.copy()
+    valid = np.flatnonzero(np.isfinite(starts).all(axis=1))
+    poses, end_poses, _ = scan_match(
+        [run.scans], [starts], valid[:, None], laser_odometry=laser_odometry, end_poses=[ends],
+        max_range=cfg.pipeline.get("max_range"), params=ScanMatchParams(**dict(cfg.scan_matching)),
+    )
+    return poses[0], end_poses[0]
 
 
 def _components(mask: np.ndarray, min_cells: int) -> list[np.ndarray]:
