@@ -233,7 +233,15 @@ def categorical_assembly() -> dict:
     """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly."""
     import re
 
-    kernel = kernels.categorical_2
+    from numba import njit
+
+    # A fresh, uncached compilation of the same function: numba shows no assembly for code it
+    # loaded from its cache.
+    kernel = njit(cache=False, nogil=True)(kernels.categorical_2.py_func)
+    det = DynamicGridDetector()
+    tables = det._packed_tables()
+    x = np.zeros(64, np.uint8)
+    kernel(x, x, x, tables.rows, tables.ranges, x.copy(), x.copy(), 0, 64)
     asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
     lines = [line.strip() for line in asm.splitlines()]
     instructions = [line.split()[0] for line in lines if line and not line.startswith((".", "#"))
