@@ -8,6 +8,8 @@ and publishes
 - ``evgrid/state``, ``evgrid/recently_occupied``, ``evgrid/recently_free``: nav_msgs/OccupancyGrid
   (reliable, transient local, depth 2; values as in ``evgrid run``'s output bag);
 - ``evgrid/objects``: visualization_msgs/MarkerArray, one cylinder per moving object;
+- ``evgrid/tracks``: visualization_msgs/MarkerArray, per confirmed track an arrow of its
+  velocity (1 s) and its id as text (:func:`evgrid.ros.convert.track_markers`);
 - ``evgrid/status``: std_msgs/String, a JSON line of counters and latencies.
 
 **Synchronisation** is ``evgrid run``'s (:func:`evgrid.pipeline.synchronise`): the first sensor is
@@ -176,6 +178,7 @@ class EvgridNode(Node):
         self._tf_dirty = False
         self._warned: dict[str, float] = {}
         self._lag_scans: deque = deque(maxlen=300)  # the clock laser's recent scans
+        self._set_source = None  # the pose source of the set being placed
         self._newest: dict[int, float] = {}
 
         latched = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -190,6 +193,7 @@ class EvgridNode(Node):
             for topic in (STATE_TOPIC, *FLAG_TOPICS)
         }
         self._marker_pub = self.create_publisher(MarkerArray, "evgrid/objects", 10)
+        self._track_pub = self.create_publisher(MarkerArray, "evgrid/tracks", 10)
         self._status_pub = self.create_publisher(String, "evgrid/status", 10)
 
         self._warm_up()
@@ -317,6 +321,7 @@ class EvgridNode(Node):
             state, flags, geometry = out.state, out.recently_occupied, out.geometry
         convert.grid_messages(1.0, geometry, state, flags, flags)
         convert.object_markers(1.0, geometry.frame_id, [])
+        convert.track_markers(1.0, geometry.frame_id, [])
         self.get_logger().debug(f"warm-up took {time.monotonic() - started:.3f} s")
 
     # -- callbacks (executor thread) -------------------------------------------------------
@@ -471,13 +476,14 @@ class EvgridNode(Node):
         except EvgridError:
             self.stats.no_pose += 1  # counted and logged per sensor by _poses
             return
+        end_poses = self._end_poses(members, poses)
         complete = max(m.arrival for m in members if m is not None)
         with self._ready:
             self.stats.sets += 1
             while len(self._queue) >= self.queue_size:
                 self._queue.popleft()
                 self.stats.dropped += 1
-            self._queue.append((members, poses, self._end_poses(members, poses), complete))
+            self._queue.append((members, poses, end_poses, complete))
             self._ready.notify()
 
     # -- poses -----------------------------------------------------------------------------
@@ -530,6 +536,7 @@ class EvgridNode(Node):
         except PoseUnavailableError as err:
             self._no_pose(self.specs[0].topic, err)
             raise
+        self._set_source = source  # for _end_poses of the same set
         poses = []
         for k, member in enumerate(members):
             if member is None:
@@ -553,9 +560,8 @@ class EvgridNode(Node):
             return None
         frames = [spec.frame or (m.record.frame_id if m is not None else "")
                   for spec, m in zip(self.specs, members)]
-        try:
-            source = self._pose_source(frames)
-        except EvgridError:
+        source = self._set_source
+        if source is None:
             return None
         ends: list = []
         for k, (member, pose) in enumerate(zip(members, poses)):
@@ -696,6 +702,9 @@ class EvgridNode(Node):
             self._grid_pubs[topic].publish(msg)
         self._marker_pub.publish(convert.object_markers(
             stamp, out.geometry.frame_id, out.objects, lifetime=self.marker_lifetime,
+        ))
+        self._track_pub.publish(convert.track_markers(
+            stamp, out.geometry.frame_id, out.tracks, lifetime=self.marker_lifetime,
         ))
 
     def _publish_status(self) -> None:
