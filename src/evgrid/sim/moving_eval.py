@@ -412,8 +412,10 @@ def run_configs(
         others = [c.method for c in members if c.method != "conflict_pair"]
         runner = MethodRunner(others, params=params.detector) if others else None
         tallies = {c.name: _Tally(min_beams) for c in members}
+        # the pipeline tracks its own detections; another method's, or other tracker settings,
+        # get a tracker of their own
         trackers = {c.name: Tracker(TrackerParams(**dict(c.tracker))) for c in members
-                    if c.tracking}
+                    if c.tracking and (c.method != "conflict_pair" or c.tracker)}
         poses, end_poses = scan_poses(run, first)
         previous = None
         for k, scan in enumerate(run.scans):
@@ -438,7 +440,10 @@ def run_configs(
                 else:
                     d = detections[c.method]
                     state, ro, rf = d.state, d.recently_occupied, d.recently_free
-                if c.tracking:
+                if c.tracking and c.method == "conflict_pair" and not c.tracker:
+                    tracks = out.tracks  # the pipeline's own tracker, as evgrid run's
+                    tallies[c.name].add_tracks(run, k, tracks, pose)
+                elif c.tracking:
                     tracks = trackers[c.name].update(scan.stamp, geometry, state, ro,
                                                      sensor_pose=pose)
                     tallies[c.name].add_tracks(run, k, tracks, pose)
