@@ -230,7 +230,21 @@ def measure_categorical(rng, sides, repeats):
 
 
 def categorical_assembly() -> dict:
-    """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly."""
+    """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly.
+
+    In a fresh interpreter with an empty numba cache: numba shows no assembly for code it loaded
+    from its cache.
+    """
+    code = ("import json, sys; sys.path.insert(0, %r); import run; "
+            "print(json.dumps(run._categorical_assembly()))" % str(HERE))
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                              check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _categorical_assembly() -> dict:
     import re
 
     from numba import njit
