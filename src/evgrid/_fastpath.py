@@ -16,7 +16,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -156,7 +156,9 @@ def packed_tables(state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.nd
     """
     n_sensors = state_table.ndim - 1
     packed = (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
-    general = np.full(state_table.shape[:1] + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8)
+    general: np.ndarray = np.full(
+        state_table.shape[:1] + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8
+    )
     general[(slice(None),) + (slice(0, 3),) * n_sensors] = packed
     general = np.ascontiguousarray(general).ravel()
     ranges = _code_ranges(lut)
@@ -191,7 +193,8 @@ def _code_ranges(lut: np.ndarray) -> tuple | None:
 def threads_in_use(threads: int | None) -> int:
     """The number of threads the kernels run on: ``threads``, or numba's thread count
     (``NUMBA_NUM_THREADS``, by default the machine's cores) when None; capped at numba's."""
-    available = numba.config.NUMBA_NUM_THREADS
+    # numba.config creates its settings at import time, so they are not in numba's types
+    available = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
     return available if threads is None else max(1, min(int(threads), available))
 
 
@@ -254,6 +257,8 @@ def apply_table(
     flat = [np.ascontiguousarray(g).reshape(-1).view(np.uint8) for g in grids]
     prev_flat = np.ascontiguousarray(prev).reshape(-1).view(np.uint8)
     outputs = (state.reshape(-1).view(np.uint8), dynamic.reshape(-1).view(np.uint8))
+    kernel: Any  # numba dispatchers with different signatures
+    args: tuple[Any, ...]
     if tables.rows is not None and len(flat) == 2:
         kernel = _kernels.categorical_2
         args = (flat[0], flat[1], prev_flat, tables.rows, tables.ranges, *outputs)
@@ -328,6 +333,7 @@ def fused_float_step(
     posterior = pool.take(shape + (size,), dtype) if graded else None
     out_posterior = posterior.reshape(cells, size) if posterior is not None else no_masses
     out = (state.reshape(-1), dynamic.reshape(-1), out_posterior, graded)
+    args: tuple[Any, ...]  # the chosen kernel's arguments
     if n == 2 and len(sensors) == 2:
         args = (sensors[0], sensors[1], masses_in, state_in, mode, constants, *out)
         n_bad = sum(_run("binary", _kernels.binary_2, args, shape, threads))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -141,7 +141,7 @@ class DetectorParams:
         try:
             alphas = tuple(self.alpha_sensors)
         except TypeError:
-            alphas = (self.alpha_sensors,)
+            alphas = (cast(float, self.alpha_sensors),)  # one number given for one sensor
         if not alphas:
             raise ParameterError("alpha_sensors needs one discount rate per sensor, got none")
         alphas = tuple(check_alpha(a, f"alpha_sensors[{i}]") for i, a in enumerate(alphas))
@@ -349,7 +349,8 @@ class DynamicGridDetector:
         if self._shape is None:
             return None
         if self.params.decision == "categorical":
-            return categorical_posterior(self._prev_state, self.frame.n)
+            # a categorical detector stores its state from the first step on
+            return categorical_posterior(cast(np.ndarray, self._prev_state), self.frame.n)
         return self._prev_posterior
 
     def _prior_masses(self, prior: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
@@ -608,7 +609,8 @@ class DynamicGridDetector:
         first = self._shape is None
         if inputs.categories is not None:
             shape = inputs.categories[0].shape
-            prev = np.full(shape, -1, np.int8) if first else self._prev_state
+            # after the first step the categorical state is stored
+            prev = np.full(shape, -1, np.int8) if first else cast(np.ndarray, self._prev_state)
             raw = inputs.categories
             state, dynamic = self._apply_table(prev, raw)
 
@@ -619,8 +621,8 @@ class DynamicGridDetector:
             result = StepResult(state, dynamic, self.frame, heavy)
             self._prev_state = state
         else:
-            shape = inputs.masses[0].shape[:2]
-            masses = inputs.masses
+            masses = cast("list[np.ndarray]", inputs.masses)  # _convert: masses or categories
+            shape = masses[0].shape[:2]
             if first:
                 prior = None
             elif p.decision == "categorical":

@@ -189,8 +189,8 @@ class PipelineParams:
                 f"silent_window must be an integer >= 1 scans or None, got {self.silent_window!r}"
             )
         # the laser model's own checks, at construction rather than at the first scan
-        scan_to_grid(Scan([1.0], 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)), (0, 0, 0),
-                     no_return_range=self.no_return_range, hit_margin=self.hit_margin,
+        scan_to_grid(Scan(np.array([1.0]), 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)),
+                     (0, 0, 0), no_return_range=self.no_return_range, hit_margin=self.hit_margin,
                      grazing_angle=self.grazing_angle)
 
     @property
@@ -394,7 +394,7 @@ class Pipeline:
                     f"sensor {spec.topic}: pose at {stamp:.6f} s must be finite (x, y, yaw), "
                     f"got {pose!r}"
                 )
-            poses.append(values)  # type: ignore[arg-type]
+            poses.append(values)
         if robot_xy is None:
             first = next((q for q in poses if q is not None), None)
             if first is None:
@@ -426,11 +426,14 @@ class Pipeline:
         grids = []
         ends = list(scan_end_poses) if scan_end_poses is not None and p.deskew else [None] * n
         if len(ends) != n:
-            raise InputFormatError(f"step needs one scan end pose per sensor ({n}), got {len(ends)}")
+            raise InputFormatError(
+                f"step needs one scan end pose per sensor ({n}), got {len(ends)}"
+            )
         for i, (scan, pose) in enumerate(zip(scans, poses)):
             if scan is None:
                 grid = np.full(geometry.shape, -1, dtype=np.int8)
             else:
+                assert pose is not None  # step() refuses a scan without a pose
                 silent = self._silent[i].update(scan) if self._silent is not None else None
                 grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
                                     no_return=p.no_return, no_return_range=p.no_return_range,
@@ -537,7 +540,9 @@ def run_still(
     for row in pairs[:max_steps]:
         scans = [streams[k][i] if i >= 0 else None for k, i in enumerate(row)]
         poses = [p if s is not None else None for p, s in zip(sensor_poses, scans)]
-        outs.append(pipe.step(scans[0].stamp, scans, poses))
+        first = scans[0]
+        assert first is not None  # synchronise's column 0 is every scan of the first stream
+        outs.append(pipe.step(first.stamp, scans, poses))
     return outs
 
 
@@ -550,7 +555,9 @@ FRONT_END_RECORDS = (StreamParams, PipelineParams, DetectorParams)
 
 
 def run_options() -> list[FrontEndOption]:
-    """Every front-end option of :data:`FRONT_END_RECORDS` (:func:`evgrid._params.front_end_options`).
+    """Every front-end option of :data:`FRONT_END_RECORDS`.
+
+    Built by :func:`evgrid._params.front_end_options`.
 
     Raises
     ------

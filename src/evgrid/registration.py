@@ -82,7 +82,8 @@ class ScanMatchParams:
     keyframe_distance, keyframe_angle : float
         Motion (m, rad) since the last key scan that makes a scan a key scan (>= 0).
     map_voxel, scan_voxel : float
-        Side (m) of the squares the map and the matched scan are thinned to (the centroid of each square).
+        Side (m) of the squares the map and the matched scan are thinned to (the centroid of each
+        square).
     normal_radius : float
         Radius (m) of the neighbourhood a map point's line is fitted to.
     max_correspondence : float
@@ -108,7 +109,9 @@ class ScanMatchParams:
     keyframe_angle: float = option(0.1, help="turn (rad) after which a scan joins the local map")
     map_voxel: float = option(0.05, help="side (m) of the squares the local map is thinned to")
     scan_voxel: float = option(0.05, help="side (m) of the squares a matched scan is thinned to")
-    normal_radius: float = option(0.2, help="radius (m) of the map neighbourhood a line is fitted to")
+    normal_radius: float = option(
+        0.2, help="radius (m) of the map neighbourhood a line is fitted to"
+    )
     max_correspondence: float = option(0.5, help="largest distance (m) of a scan point to the map")
     point_sigma: float = option(0.02, help="noise (m) of a return along the wall's normal")
     huber: float = option(2.0, help="Huber threshold of the ICP residuals, in point_sigma")
@@ -402,7 +405,7 @@ def align_points(
     threshold = huber * point_sigma
     matches, rms, converged, iterations = 0, math.nan, False, 0
     hessian = info.copy()
-    for iterations in range(1, int(max_iterations) + 1):
+    for iterations in range(1, int(max_iterations) + 1):  # noqa: B007 -- returned after the loop
         cos_t, sin_t = math.cos(pose[2]), math.sin(pose[2])
         rotated = np.column_stack((cos_t * pts[:, 0] - sin_t * pts[:, 1],
                                    sin_t * pts[:, 0] + cos_t * pts[:, 1]))
@@ -434,7 +437,10 @@ def align_points(
         distance[j_line.size:] = np.tile(point_distance, 2)
         weight = np.where(distance <= threshold, 1.0, threshold / np.maximum(distance, 1e-300))
         matches = int(found.sum())
-        rms = float(np.sqrt(np.mean(distance[: j_line.size + j_point.size] ** 2))) if matches else math.nan
+        rms = (
+            float(np.sqrt(np.mean(distance[: j_line.size + j_point.size] ** 2))) if matches
+            else math.nan
+        )
         error = pose - prior_pose
         error[2] = float(wrap_angle(error[2]))
         hessian = (jac.T * (weight * inv_var)) @ jac + info
@@ -495,7 +501,9 @@ class LocalMap:
 
     def clear(self) -> None:
         """Forget every key scan."""
-        self.__init__(self.max_scans, voxel=self.voxel, normal_radius=self.normal_radius)
+        type(self).__init__(
+            self, self.max_scans, voxel=self.voxel, normal_radius=self.normal_radius
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -742,6 +750,7 @@ class PoseCorrector:
         if self._first is None:
             self._first = (refined.copy(), given.copy())
         else:
+            assert self._last_refined is not None  # set with _first, at the first scan
             self._path += float(np.hypot(*(refined[:2] - self._last_refined[:2])))
         self._last_refined = refined.copy()
         # drift_summary's offset, one scan at a time

@@ -1,4 +1,4 @@
-"""From a recording's streams to placed sensor inputs: the core ``evgrid run`` and ``evgrid-ros`` share.
+"""From recorded streams to placed sensor inputs: the core ``evgrid run`` and ``evgrid-ros`` share.
 
 A front end reads messages (from a bag, or from callbacks); this module decides everything else
 about them, once for both:
@@ -37,7 +37,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, TypedDict
 
 import numpy as np
 
@@ -74,12 +74,25 @@ _SENSOR_RE = re.compile(r"^(?P<topic>[^@=]+)(?:@(?P<frame>[^=]+))?(?:=(?P<extrin
 MAX_WINDOW = 30.0
 
 #: The virtual scan a PointCloud2 becomes (``pointcloud_to_laserscan``'s settings, 0.5 degrees).
-CLOUD_SCAN = {
+class _CloudScan(TypedDict):
+    angle_min: float
+    angle_max: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+
+
+class _DepthScan(TypedDict):
+    range_min: float
+    range_max: float
+
+
+CLOUD_SCAN: _CloudScan = {
     "angle_min": -math.pi, "angle_max": math.pi - math.radians(0.5),
     "angle_increment": math.radians(0.5), "range_min": 0.05, "range_max": 10.0,
 }
 #: The virtual scan a depth image becomes (``depthimage_to_laserscan``'s range limits).
-DEPTH_SCAN = {"range_min": 0.3, "range_max": 8.0}
+DEPTH_SCAN: _DepthScan = {"range_min": 0.3, "range_max": 8.0}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,7 +148,7 @@ def parse_sensor(text: str) -> SensorSpec:
     extrinsic = match["extrinsic"]
     return SensorSpec(
         topic=match["topic"], frame=match["frame"],
-        extrinsic=None if extrinsic is None else tuple(extrinsic.split(",")),  # type: ignore[arg-type]
+        extrinsic=None if extrinsic is None else tuple(extrinsic.split(",")),
     )
 
 
@@ -853,6 +866,6 @@ def scan_match(
                                       end_poses=first_end)
         for (k, i), pose in zip(members, corrected):
             out[k][i] = pose
-            if ends is not None and np.isfinite(end_poses[k][i]).all():
+            if ends is not None and end_poses is not None and np.isfinite(end_poses[k][i]).all():
                 ends[k][i] = compose(corrector.correction, end_poses[k][i])
     return out, ends, corrector.summary()

@@ -317,6 +317,7 @@ class Tracker:
     def _measure(self, geometry, occupied, dynamic, was_free, sensor_pose) -> list[Measurement]:
         p = self.params
         res = geometry.resolution
+        assert self._occupied_weight is not None  # step() has called _follow()
         static = self._occupied_weight >= p.static_weight
         candidate = occupied.copy()
         near = np.zeros_like(static)
@@ -345,7 +346,8 @@ class Tracker:
             rows, cols = np.nonzero(mask)
             if rows.size == 0:
                 continue
-            if (rows.max() - rows.min() + 1) > max_cells or (cols.max() - cols.min() + 1) > max_cells:
+            if ((rows.max() - rows.min() + 1) > max_cells
+                    or (cols.max() - cols.min() + 1) > max_cells):
                 continue
             x, y = geometry.cell_to_world(rows.mean() + box[0].start, cols.mean() + box[1].start)
             if sensor_pose is not None and p.max_range is not None:
@@ -421,6 +423,7 @@ class Tracker:
         dt = 0.0 if self._stamp is None else stamp - self._stamp
         self._stamp = stamp
         self._follow(geometry)
+        assert self._free_run is not None and self._occupied_weight is not None  # _follow set them
         occupied = state == occupied_index
         free = state == free_index
         observed = state >= 0

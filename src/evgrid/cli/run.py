@@ -34,10 +34,15 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from evgrid.errors import InputFormatError, ParameterError
+
+if TYPE_CHECKING:
+    from evgrid.io.bag_writer import OutputFormat
+    from evgrid.pipeline import PipelineParams, StepOutput
 
 _FORMAT_NAMES = {"bag": "evgrid.bag", "mcap": "evgrid.mcap", "rosbag2": "evgrid"}
 
@@ -208,7 +213,7 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     )
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
-    lag = [None] * len(specs)
+    lag: list[dict[str, float] | None] = [None] * len(specs)
     if odometry is not None and not grid_inputs:
         lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
     return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
@@ -295,7 +300,7 @@ class _Run:
 
     path: Path
     loaded: _Loaded
-    params: object  # PipelineParams
+    params: PipelineParams
     pairs: np.ndarray  # (steps, sensors) scan index per sensor (-1: none)
     offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
     unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
@@ -336,7 +341,7 @@ def _prepare(args: argparse.Namespace) -> _Run:
 
 @dataclass
 class _Step:
-    output: object  # StepOutput
+    output: StepOutput
     clock_pose: np.ndarray  # the first sensor's pose (x, y, yaw)
 
 
@@ -350,11 +355,13 @@ def _steps(run: _Run):
     pipeline = Pipeline(run.params)
     grid_mode = _is_grid(loaded.scans[0])
     for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
-        scans, poses, ends = [], [], []
+        scans: list[Any] = []  # Scan or OccupancyGridRecord; None: no scan of that sensor
+        poses: list[np.ndarray | None] = []
+        ends: list[np.ndarray | None] = []
         for k in range(len(loaded.specs)):
             index = int(row[k])
             pose = loaded.poses[k][index] if index >= 0 else None
-            if index < 0 or not np.isfinite(pose).all():
+            if pose is None or not np.isfinite(pose).all():  # pose is None: index < 0
                 run.unpaired[k] += 1
                 scans.append(None)
                 poses.append(None)
@@ -369,7 +376,9 @@ def _steps(run: _Run):
             output = pipeline.step_grids(stamp, scans)
         else:
             output = pipeline.step(stamp, scans, poses, scan_end_poses=ends)
-        yield _Step(output, poses[0])
+        clock_pose = poses[0]
+        assert clock_pose is not None  # the first sensor is in every step (its stamp, above)
+        yield _Step(output, clock_pose)
 
 
 def _canvas(run: _Run):
@@ -380,6 +389,7 @@ def _canvas(run: _Run):
     loaded, params = run.loaded, run.params
     if _is_grid(loaded.scans[0]):
         return loaded.scans[0][int(run.pairs[0, 0])].geometry
+    assert params.size is not None  # _prepare() sized the window
     return GridGeometry.around(loaded.poses[0][run.pairs[:, 0], :2],
                                margin=params.size / 2.0 + params.resolution,
                                resolution=params.resolution, frame_id=loaded.fixed_frame)
@@ -405,6 +415,8 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
     from evgrid.viz import RUN_MAX_CELLS
 
     params = run.params
+    # _prepare() sized the window; PipelineParams fills in the default detector
+    assert params.size is not None and params.detector is not None
     estimate = estimate_run_memory(
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
         decision=params.detector.decision, gif_frames=gif_frames,
@@ -460,7 +472,10 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
         objects_stamp: list[float] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
         bag_path = tmp / _FORMAT_NAMES[fmt]
-        bag_format = {"bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"}[fmt]
+        bag_formats: dict[str, OutputFormat] = {
+            "bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"
+        }
+        bag_format = bag_formats[fmt]
         with open(tmp / "objects.csv", "w", newline="") as handle, \
                 GridBagWriter(bag_path, format=bag_format) as bag:
             writer = csv.writer(handle)

@@ -47,7 +47,8 @@ the previous set resets the detector and the window (``resets``).
 Parameters (all read once at start-up; see ``examples/ros/evgrid.params.yaml``) are generated
 from the fields of :class:`~evgrid.streams.StreamParams`, :class:`~evgrid.pipeline.PipelineParams`
 and :class:`evgrid.DetectorParams`, as ``evgrid run``'s options are
-(:mod:`evgrid.ros.parameters`), plus the node's own (:data:`~evgrid.ros.parameters.NODE_PARAMETERS`).
+(:mod:`evgrid.ros.parameters`), plus the node's own
+(:data:`~evgrid.ros.parameters.NODE_PARAMETERS`).
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rclpy
@@ -77,6 +79,9 @@ from std_msgs.msg import String
 from evgrid.errors import EvgridError, InputFormatError, ParameterError, PoseUnavailableError
 from evgrid.ros import convert
 from evgrid.ros.parameters import from_ros, parameter_table
+
+if TYPE_CHECKING:
+    from evgrid.pipeline import Pipeline
 
 __all__ = ["EvgridNode", "NodeStats", "main"]
 
@@ -150,6 +155,10 @@ class EvgridNode(Node):
         odometry for several sensors).
     """
 
+    # set from the parameters of the same names by _read_parameters (seconds)
+    sync_timeout: float
+    marker_lifetime: float
+
     def __init__(self, *, node_name: str = "evgrid", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         for name, (default, description, _) in PARAMETERS.items():
@@ -163,7 +172,7 @@ class EvgridNode(Node):
         self._ready = threading.Condition(self._lock)
         self._queue: deque = deque()
         self._stopping = False
-        self._pipeline = None
+        self._pipeline: Pipeline | None = None
         self._corrector = None
         self._last_stamp: float | None = None
         self._clock_pending: deque[_Input] = deque(maxlen=64)
@@ -182,9 +191,10 @@ class EvgridNode(Node):
         latched = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              history=HistoryPolicy.KEEP_LAST)
-        from evgrid.io.bag_writer import FLAG_TOPICS, STATE_TOPIC
         from nav_msgs.msg import OccupancyGrid
         from visualization_msgs.msg import MarkerArray
+
+        from evgrid.io.bag_writer import FLAG_TOPICS, STATE_TOPIC
 
         self._grid_pubs = {
             topic: self.create_publisher(OccupancyGrid, topic.lstrip("/"), latched)
@@ -224,7 +234,9 @@ class EvgridNode(Node):
         self.create_timer(0.02, self._on_timer)
         self.create_timer(1.0, self._publish_status)
         if self.odom_topic and self.sensor_kinds[0] == "LaserScan":
-            self.create_timer(10.0, self.estimate_lag)
+            # rclpy types a timer callback as returning None; it drops what estimate_lag returns
+            # (unused-ignore: without the ros extra rclpy is untyped)
+            self.create_timer(10.0, self.estimate_lag)  # type: ignore[arg-type, unused-ignore]
         self._worker = threading.Thread(target=self._work, name="evgrid-worker", daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -533,7 +545,7 @@ class EvgridNode(Node):
             self._no_pose(self.specs[0].topic, err)
             raise
         self._set_source = source  # for _end_poses of the same set
-        poses = []
+        poses: list[tuple[float, ...] | None] = []
         for k, member in enumerate(members):
             if member is None:
                 poses.append(None)

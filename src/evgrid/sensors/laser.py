@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 
@@ -188,6 +188,15 @@ def _check_scan(scan) -> Scan:
     if not isinstance(scan, Scan):
         raise InputFormatError(f"scan must be an evgrid.sensors.Scan, got {type(scan).__name__}")
     return scan
+
+
+@overload
+def _non_negative(name: str, value, *, allow_none: Literal[False] = ...,
+                  allow_inf: bool = ...) -> float: ...
+
+
+@overload
+def _non_negative(name: str, value, *, allow_none: bool, allow_inf: bool = ...) -> float | None: ...
 
 
 def _non_negative(name: str, value, *, allow_none: bool = False,

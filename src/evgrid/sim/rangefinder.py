@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 
@@ -383,6 +384,30 @@ def cast_ranges(
     hit_rows = np.where(any_hit, row[beams, first], -1)
     hit_cols = np.where(any_hit, col[beams, first], -1)
     return ranges, hit_rows, hit_cols
+
+
+@overload
+def simulate_scan(
+    sensor: RangeSensor,
+    blocked: np.ndarray,
+    geometry: GridGeometry,
+    *,
+    stamp: float = ...,
+    rng: np.random.Generator | None = ...,
+    return_cells: Literal[False] = ...,
+) -> Scan: ...
+
+
+@overload
+def simulate_scan(
+    sensor: RangeSensor,
+    blocked: np.ndarray,
+    geometry: GridGeometry,
+    *,
+    stamp: float = ...,
+    rng: np.random.Generator | None = ...,
+    return_cells: Literal[True],
+) -> tuple[Scan, np.ndarray, np.ndarray]: ...
 
 
 def simulate_scan(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -240,14 +240,18 @@ def simulate(
     for k in range(n_steps):
         time = k * scenario.dt
         agent_layers = scene.agent_layers(time)
-        scans, scan_grids, scan_labels = [], [], []
+        scans: list[Scan] = []
+        scan_grids: list[np.ndarray] = []
+        scan_labels: list[np.ndarray | None] = []
         for s, sensor in enumerate(scenario.sensors):
             classifier = classifiers[s]
             if classifier is None:
                 blocked = static_blocked[s] | blocked_cells(sensor, geometry, agent_layers)
                 scan = simulate_scan(sensor, blocked, geometry, stamp=time, rng=rng)
             else:
-                index = static_index[s].copy()
+                own = static_index[s]
+                assert own is not None  # computed for every classifying sensor
+                index = own.copy()
                 agents = blocking_objects(sensor, geometry, agent_layers)
                 index[agents >= 0] = n_static + agents[agents >= 0]
                 scan, rows, cols = simulate_scan(
@@ -260,6 +264,7 @@ def simulate(
             if classifier is None:
                 scan_labels.append(None)
                 continue
+            assert frame is not None  # Scenario refuses classifiers without a frame
             reported = classifier.report(object_kinds, classify_rng)
             element = np.array(
                 [frame.index(classifier.classes[r]) for r in reported] + [-1], dtype=np.int64
@@ -280,11 +285,17 @@ def simulate(
         masks = [m for m, _ in agent_layers]
         truth = ground_truth(static_occ, masks, previous_masks, kinds=scene.kinds)
         previous_masks = masks
-        grids = tuple(scan_grids) if mode == "scan" else tuple(m.copy() for m in maps)
+        # every sensor has added its scan to its map by now
+        filled = cast("list[np.ndarray]", maps)
+        grids = tuple(scan_grids) if mode == "scan" else tuple(m.copy() for m in filled)
         labels_out: tuple[np.ndarray | None, ...] = ()
         if frame is not None:
             labels_out = tuple(
-                None if c is None else (scan_labels[s] if mode == "scan" else label_maps[s].copy())
+                None if c is None else (
+                    scan_labels[s] if mode == "scan"
+                    # every classifying sensor has a label map by now
+                    else cast("np.ndarray", label_maps[s]).copy()
+                )
                 for s, c in enumerate(classifiers)
             )
         yield SimStep(

@@ -115,15 +115,15 @@ def _paper(rng: np.random.Generator) -> Scenario:
     )
     # The panel: 0.3 m long, carried 0.8 m up on the person's trailing side (cells 2 and 3 at t);
     # at t + 1 lowered to the floor and swung left (towards the robot): cells 3 and 4.
-    panel_pose = []
+    panel_keys: list[tuple[float, float, float, float]] = []
     for k in steps:
         if k <= t:
             x, y = _centre(rows[k] - 1.5, person_col)
-            panel_pose.append((x, y, math.pi / 2, 0.8))
+            panel_keys.append((x, y, math.pi / 2, 0.8))
         else:
             x, y = _centre(person_row - 1.5, person_col - 0.5)
-            panel_pose.append((x + (cols[k] - person_col) * _RES, y, 3 * math.pi / 4, 0.0))
-    panel_pose = np.array(panel_pose)
+            panel_keys.append((x + (cols[k] - person_col) * _RES, y, 3 * math.pi / 4, 0.0))
+    panel_pose = np.array(panel_keys)
     panel = Agent(
         rectangle(0.3, 0.06),
         (0.0, 0.5),
@@ -202,8 +202,8 @@ def _door(rng: np.random.Generator) -> Scenario:
         rectangle(0.08, 1.2),
         (0.0, 2.1),
         Track(
-            [0.0, open_at, open_at + 1.2],
-            [[door_x, door_y, 0.0], [door_x, door_y, 0.0], [door_x, door_y + 1.2, 0.0]],
+            np.array([0.0, open_at, open_at + 1.2]),
+            np.array([[door_x, door_y, 0.0], [door_x, door_y, 0.0], [door_x, door_y + 1.2, 0.0]]),
         ),
         kind="other",
         name="door",
@@ -215,8 +215,10 @@ def _door(rng: np.random.Generator) -> Scenario:
         rectangle(0.6, 0.4),
         (0.0, 0.9),
         Track(
-            [0.0, push_at, push_at + 3.0],
-            [[*cart_xy, 0.0], [*cart_xy, 0.0], [cart_xy[0] + 0.6, cart_xy[1] - 2.4, 0.0]],
+            np.array([0.0, push_at, push_at + 3.0]),
+            np.array(
+                [[*cart_xy, 0.0], [*cart_xy, 0.0], [cart_xy[0] + 0.6, cart_xy[1] - 2.4, 0.0]]
+            ),
         ),
         kind="other",
         name="cart",

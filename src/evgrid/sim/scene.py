@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from evgrid.errors import GeometryError, ParameterError
 from evgrid.grid import GridGeometry
@@ -209,12 +210,12 @@ class Track:
     @classmethod
     def still(cls, x: float, y: float, yaw: float = 0.0, *, lift: float = 0.0) -> Track:
         """An agent that never moves (until it is given a longer track)."""
-        return cls([0.0], [[x, y, yaw]], [lift])
+        return cls(np.array([0.0]), np.array([[x, y, yaw]]), np.array([lift]))
 
     @classmethod
     def from_path(
         cls,
-        waypoints: Sequence[Sequence[float]],
+        waypoints: ArrayLike,
         speed: float,
         *,
         start_time: float = 0.0,
@@ -254,6 +255,7 @@ class Track:
         x = float(np.interp(t, self.times, self.poses[:, 0]))
         y = float(np.interp(t, self.times, self.poses[:, 1]))
         yaw = float(np.interp(t, self.times, self.poses[:, 2]))
+        assert self.lifts is not None  # __post_init__ replaces None with zeros
         lift = float(np.interp(t, self.times, self.lifts))
         return x, y, yaw, lift
 
