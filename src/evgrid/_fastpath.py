@@ -69,7 +69,10 @@ def kernel_constants(
     """The thresholds with the tolerance folded in, exactly as :func:`algorithm1` forms them."""
     t, tol = thresholds, tolerance
     liu = temporal_conflict == "liu"
-    eps = (t.epsilon[0] + tol, t.epsilon[1] + tol) if liu else (t.epsilon[0] - tol, t.epsilon[1] - tol)
+    eps = (
+        (t.epsilon[0] + tol, t.epsilon[1] + tol) if liu
+        else (t.epsilon[0] - tol, t.epsilon[1] - tol)
+    )
     return KernelConstants(
         alpha_pred=float(alpha_pred), eps0=eps[0], eps1=eps[1], eta0=t.eta[0] + tol,
         eta1=t.eta[1] + tol, delta0=t.delta[0] + tol, delta1=t.delta[1] + tol, half_tol=0.5 + tol,
@@ -122,8 +125,12 @@ def category_lut(*, occupied_thresh: float, free_thresh: float) -> np.ndarray:
     """
     lut = np.full(256, INVALID, dtype=np.uint8)
     values = np.arange(-1, 101)
-    categories = categorise_occupancy(values, occupied_thresh=occupied_thresh, free_thresh=free_thresh)
-    lut[values.astype(np.int8).view(np.uint8)] = _VALUE_CODE[categories.astype(np.int8).view(np.uint8)]
+    categories = categorise_occupancy(
+        values, occupied_thresh=occupied_thresh, free_thresh=free_thresh
+    )
+    lut[values.astype(np.int8).view(np.uint8)] = (
+        _VALUE_CODE[categories.astype(np.int8).view(np.uint8)]
+    )
     lut.setflags(write=False)
     return lut
 
@@ -140,7 +147,9 @@ class CategoricalTables(NamedTuple):
     ranges: tuple | None
 
 
-def packed_tables(state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.ndarray) -> CategoricalTables:
+def packed_tables(
+    state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.ndarray
+) -> CategoricalTables:
     """The transition table in the kernels' packed layout (see :mod:`evgrid._kernels.detector`).
 
     Parameters
@@ -155,7 +164,10 @@ def packed_tables(state_table: np.ndarray, dynamic_table: np.ndarray, lut: np.nd
     CategoricalTables
     """
     n_sensors = state_table.ndim - 1
-    packed = (state_table + 1).astype(np.uint8) | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
+    packed = (
+        (state_table + 1).astype(np.uint8)
+        | (dynamic_table.astype(np.uint8) << _kernels.DYNAMIC_SHIFT)
+    )
     general: np.ndarray = np.full(
         state_table.shape[:1] + (4,) * n_sensors, _kernels.INVALID_BIT, np.uint8
     )

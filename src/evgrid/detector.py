@@ -135,7 +135,8 @@ class DetectorParams:
     dtype: MassDtype = option("float64", help="float dtype of the masses the compiled kernels "
                               "read and store: float64, or float32 (half the memory traffic)")
     threads: int | None = option(None, help="threads the compiled kernels run on (default: "
-                                 "NUMBA_NUM_THREADS, the machine's cores); results do not depend on it")
+                                 "NUMBA_NUM_THREADS, the machine's cores); results do not depend "
+                                 "on it")
 
     def __post_init__(self) -> None:
         try:
@@ -153,7 +154,8 @@ class DetectorParams:
             object.__setattr__(self, "alpha_pred", check_alpha(self.alpha_pred, "alpha_pred"))
             if not isinstance(self.thresholds, Thresholds):
                 raise ParameterError(
-                    f"thresholds must be an evgrid.Thresholds or None, got {type(self.thresholds).__name__}"
+                    "thresholds must be an evgrid.Thresholds or None, got "
+                    f"{type(self.thresholds).__name__}"
                 )
         check_choices(self)
         if not 0.0 <= self.free_thresh <= self.occupied_thresh <= 1.0:
@@ -270,7 +272,8 @@ class StepResult:
 @dataclass
 class _Inputs:
     masses: list[np.ndarray] | None  # float inputs, converted (validated unless in `unchecked`)
-    categories: list[np.ndarray] | None  # categorical inputs: OccupancyGrid int8, checked by the kernel
+    # categorical inputs: OccupancyGrid int8, checked by the kernel
+    categories: list[np.ndarray] | None
     unchecked: tuple[int, ...] = ()  # float64 mass inputs whose checks the fused kernel does
 
 
@@ -307,7 +310,9 @@ class DynamicGridDetector:
     ) -> None:
         self.params = DetectorParams() if params is None else params
         if not isinstance(self.params, DetectorParams):
-            raise ParameterError(f"params must be a DetectorParams, got {type(self.params).__name__}")
+            raise ParameterError(
+                f"params must be a DetectorParams, got {type(self.params).__name__}"
+            )
         if not isinstance(frame, Frame):
             frame = Frame(tuple(frame))
         self.frame = frame
@@ -403,7 +408,8 @@ class DynamicGridDetector:
             else:
                 raise InputFormatError(
                     f"sensor {i}: expected an (H, W) integer OccupancyGrid array or an "
-                    f"(H, W, {self.frame.size}) float mass array, got dtype {a.dtype} shape {a.shape}"
+                    f"(H, W, {self.frame.size}) float mass array, got dtype {a.dtype} "
+                    f"shape {a.shape}"
                 )
         if len(set(shapes)) != 1:
             raise GeometryError(f"sensor grids must share one shape, got {shapes}")
@@ -479,7 +485,8 @@ class DynamicGridDetector:
         """Eq. (5) masses of category codes (0 unknown, 1 free, 2 occupied)."""
         p = self.params
         return [
-            occupancy_to_masses(_fastpath.CODE_VALUE[c], p.alpha_sensors[i], frame=self.frame, occupied=self.occupied)
+            occupancy_to_masses(_fastpath.CODE_VALUE[c], p.alpha_sensors[i], frame=self.frame,
+                                occupied=self.occupied)
             for i, c in enumerate(codes)
         ]
 
@@ -502,7 +509,8 @@ class DynamicGridDetector:
             if (c == _fastpath.INVALID).any():
                 bad = np.unique(grids[i][c == _fastpath.INVALID])
                 raise InputFormatError(
-                    f"sensor {i}: occupancy values must be -1 (unknown) or 0..100, found {bad[:5].tolist()}"
+                    f"sensor {i}: occupancy values must be -1 (unknown) or 0..100, found "
+                    f"{bad[:5].tolist()}"
                 )
         return codes
 

@@ -255,9 +255,9 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     prior_mode : int
         PRIOR_VACUOUS, PRIOR_STATE or PRIOR_MASSES.
     const : evgrid._fastpath.KernelConstants
-        The thresholds with the tolerance folded in (``const.eps0``, ``const.eta1``, ...), ``const.liu``
-        (step 3's reading), ``const.observed`` (``coverage="observed"``) and ``const.atol`` (the mass
-        checks' tolerance).
+        The thresholds with the tolerance folded in (``const.eps0``, ``const.eta1``, ...),
+        ``const.liu`` (step 3's reading), ``const.observed`` (``coverage="observed"``) and
+        ``const.atol`` (the mass checks' tolerance).
     state : (N,) int8
     dynamic : (N,) bool
     posterior : (N, 4) float64
@@ -291,9 +291,11 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
             a = sensors[s]
             for t in range(s + 1, n_sensors):
                 b = sensors[t]
-                if const.observed and not (a[i, 3] < const.observe_below and b[i, 3] < const.observe_below):
+                if const.observed and not (a[i, 3] < const.observe_below
+                                           and b[i, 3] < const.observe_below):
                     continue
-                d = _difbetp2(a[i, 0], a[i, 1], a[i, 2], a[i, 3], b[i, 0], b[i, 1], b[i, 2], b[i, 3])
+                d = _difbetp2(a[i, 0], a[i, 1], a[i, 2], a[i, 3],
+                              b[i, 0], b[i, 1], b[i, 2], b[i, 3])
                 if d > dif_perc:
                     dif_perc = d
         # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
@@ -329,7 +331,8 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
         else:
             cell = -1
         state[i] = cell
-        dynamic[i] = cell >= 0 and k_perc - t0 <= const.delta0 and dif_perc - dif_apost <= const.delta1
+        dynamic[i] = (cell >= 0 and k_perc - t0 <= const.delta0
+                      and dif_perc - dif_apost <= const.delta1)
         if write_posterior:
             posterior[i, 0] = g0
             posterior[i, 1] = g1
@@ -568,8 +571,8 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
     re-enter the compiler on every call from Python). Combination goes
     through commonality products (O(n 2**n) per cell), DifBetP through the pignistic vectors.
     Arguments as :func:`binary_2`, with sensor masses ``(N, 2**n)`` in a tuple (any number of
-    sensors), plus ``elements`` (the frame size, as above), ``weight`` ``(2**n,)``: ``1 / |A|`` per subset (0 for
-    the empty set), and ``coarse``: measure the perception pair on the coarsening
+    sensors), plus ``elements`` (the frame size, as above), ``weight`` ``(2**n,)``: ``1 / |A|``
+    per subset (0 for the empty set), and ``coarse``: measure the perception pair on the coarsening
     ``{free, obstacle}`` (``agreement="coarse"``), whose binary-layout index per subset is
     ``coarse_target`` ``(2**n,)``.
 
@@ -616,7 +619,8 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
         if coarse:
             for s in range(n_sensors):
                 _coarsen(sensors[s][i], coarse_target, gather, coarse_masses[s])
-            e, f, o, u = coarse_masses[0, 0], coarse_masses[0, 1], coarse_masses[0, 2], coarse_masses[0, 3]
+            e, f = coarse_masses[0, 0], coarse_masses[0, 1]
+            o, u = coarse_masses[0, 2], coarse_masses[0, 3]
             for s in range(1, n_sensors):
                 c = coarse_masses[s]
                 e, f, o, u = _conjunctive2(e, f, o, u, c[0], c[1], c[2], c[3])
@@ -625,7 +629,8 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
                 a = coarse_masses[s]
                 for t in range(s + 1, n_sensors):
                     b = coarse_masses[t]
-                    if const.observed and not (a[3] < const.observe_below and b[3] < const.observe_below):
+                    if const.observed and not (a[3] < const.observe_below
+                                               and b[3] < const.observe_below):
                         continue
                     d = _difbetp2(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
                     if d > dif_perc:
@@ -682,7 +687,8 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
                 cell = x
                 break
         state[i] = cell
-        dynamic[i] = cell >= 0 and k_perc - t0 <= const.delta0 and dif_perc - dif_apost <= const.delta1
+        dynamic[i] = (cell >= 0 and k_perc - t0 <= const.delta0
+                      and dif_perc - dif_apost <= const.delta1)
         if write_posterior:
             for k in range(size):
                 posterior[i, k] = fused[k]
