@@ -230,10 +230,32 @@ def measure_categorical(rng, sides, repeats):
 
 
 def categorical_assembly() -> dict:
-    """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly."""
+    """What LLVM made of the two-sensor categorical kernel: vector instructions in its assembly.
+
+    In a fresh interpreter with an empty numba cache: numba shows no assembly for code it loaded
+    from its cache.
+    """
+    code = ("import json, sys; sys.path.insert(0, %r); import run; "
+            "print(json.dumps(run._categorical_assembly()))" % str(HERE))
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                              check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _categorical_assembly() -> dict:
     import re
 
-    kernel = kernels.categorical_2
+    from numba import njit
+
+    # A fresh, uncached compilation of the same function: numba shows no assembly for code it
+    # loaded from its cache.
+    kernel = njit(cache=False, nogil=True)(kernels.categorical_2.py_func)
+    det = DynamicGridDetector()
+    tables = det._packed_tables()
+    x = np.zeros(64, np.uint8)
+    kernel(x, x, x, tables.rows, tables.ranges, x.copy(), x.copy(), 0, 64)
     asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
     lines = [line.strip() for line in asm.splitlines()]
     instructions = [line.split()[0] for line in lines if line and not line.startswith((".", "#"))

@@ -44,7 +44,7 @@ OUTPUTS = ("frames", "run.gif", "conflict_pairs.png", "metrics.json")
 
 
 def register(subparsers) -> None:
-    from evgrid.sim import SCENARIOS
+    from evgrid.sim import MOVING_SCENARIOS, SCENARIOS
 
     p = subparsers.add_parser(
         "demo",
@@ -59,7 +59,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--scenario",
-        choices=SCENARIOS,
+        choices=SCENARIOS + MOVING_SCENARIOS,
         default=DEFAULT_SCENARIO,
         help=f"scene to simulate (default: {DEFAULT_SCENARIO})",
     )
@@ -154,8 +154,12 @@ def run_demo(
     from evgrid.evaluation import evaluate
     from evgrid.io.files import atomic_write
     from evgrid.io.outputs import OutputFolder
-    from evgrid.sim import scenario
+    from evgrid.sim import MOVING_SCENARIOS, scenario
 
+    if scenario_name in MOVING_SCENARIOS:  # a moving robot: raw scans and odometry, scored apart
+        from evgrid.cli.demo_moving import run_moving_demo
+
+        return run_moving_demo(out, steps=steps, seed=seed, stream=stream, force=force)
     if steps is not None and steps < 1:
         raise ParameterError(f"--steps must be >= 1, got {steps}")
     if seed < 0:
@@ -256,6 +260,11 @@ def run(args: argparse.Namespace) -> int:
         args.out = default_out(args.scenario)
     metrics = run_demo(args.scenario, args.out, steps=args.steps, seed=args.seed, mode=args.mode,
                        force=args.force)
+    if "configs" in metrics:  # the moving robot
+        print(f"scenario {metrics['scenario']}, {metrics['steps']} scans, seed {metrics['seed']}")
+        print(metrics["table"])
+        print(f"wrote {args.out}/summary.png, {args.out}/run.gif, {args.out}/metrics.json")
+        return 0
     print(
         f"scenario {metrics['scenario']} ({metrics['mode']} mode), {metrics['steps']} steps, "
         f"seed {metrics['seed']}; scored: {metrics['n_scored_cells']} cells in both sensors' view"
