@@ -38,9 +38,9 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
     """
     from evgrid import viz
     from evgrid.errors import ParameterError
+    from evgrid.grid import GridGeometry
     from evgrid.io.files import atomic_write
     from evgrid.io.outputs import OutputFolder
-    from evgrid.grid import GridGeometry
     from evgrid.sim.moving import moving_scenario, simulate_moving
     from evgrid.sim.moving_eval import config, format_table, run_configs
     from evgrid.transforms import compose, inverse, transform_points
@@ -99,6 +99,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
     }
     with folder:
         tmp = folder.staging
+        assert tmp is not None  # entering the folder opened it
         truth = run.static_cells(canvas)
         state = np.where(truth, 1, 0).astype(np.int8)
         drawn = scores[DEMO_CONFIGS.index("defaults")]

@@ -16,17 +16,6 @@
 """
 
 from evgrid.sim.classifier import DEFAULT_CLASSES, DEFAULT_CONFUSION, Classifier, label_grid
-from evgrid.sim.rangefinder import (
-    RangeSensor,
-    blocked_cells,
-    blocking_objects,
-    cast_ranges,
-    common_field_of_view,
-    field_of_view,
-    laser,
-    rgbd_camera,
-    simulate_scan,
-)
 from evgrid.sim.moving import (
     MOVING_SCENARIOS,
     MovingLaser,
@@ -37,6 +26,17 @@ from evgrid.sim.moving import (
     Person,
     moving_scenario,
     simulate_moving,
+)
+from evgrid.sim.rangefinder import (
+    RangeSensor,
+    blocked_cells,
+    blocking_objects,
+    cast_ranges,
+    common_field_of_view,
+    field_of_view,
+    laser,
+    rgbd_camera,
+    simulate_scan,
 )
 from evgrid.sim.run import GridMode, Scenario, SimStep, accumulate_map, sensor_inputs, simulate
 from evgrid.sim.scenarios import CLASS_FRAME, PAPER_GEOMETRY, SCENARIOS, scenario

@@ -484,7 +484,7 @@ def _pacing(a, b, speed: float, start: float, legs: int, name: str, *, turn: flo
         times += [t, t + length / speed]
         poses += [(*p, yaw), (*q, yaw)]
         t += length / speed + turn
-    return Person(Track(times, poses), name=name)
+    return Person(Track(np.array(times), np.array(poses)), name=name)
 
 
 def _people(rng: np.random.Generator, duration: float) -> tuple[Person, ...]:

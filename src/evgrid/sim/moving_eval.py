@@ -35,14 +35,14 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from scipy import ndimage
 
+from evgrid._params import check_choices
 from evgrid.baselines import METHODS, MethodRunner
 from evgrid.errors import ParameterError
-from evgrid._params import check_choices
 from evgrid.pipeline import Pipeline, PipelineParams
 from evgrid.registration import ScanMatchParams
 from evgrid.scoring import DetectionScore, score_detections
@@ -106,12 +106,12 @@ class MovingConfig:
     name: str
     summary: str
     method: str = "conflict_pair"
-    pipeline: Mapping[str, object] = field(default_factory=dict)
+    pipeline: Mapping[str, Any] = field(default_factory=dict)
     poses: PoseSource = "odometry"
     odometry_delay: float = 0.0
     tracking: bool = False
-    tracker: Mapping[str, object] = field(default_factory=dict)
-    scan_matching: Mapping[str, object] = field(default_factory=dict)
+    tracker: Mapping[str, Any] = field(default_factory=dict)
+    scan_matching: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -269,7 +269,8 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
     placement = place_scans(source, [spec], ["laser"], [[s.stamp for s in run.scans]],
                             offsets=[cfg.odometry_delay],
                             end_stamps=[[s.end_stamp for s in run.scans]])
-    starts, ends = placement.poses[0], placement.end_poses[0]
+    # end_stamps given: place_scans returns the end poses too
+    starts, ends = placement.poses[0], cast("list[np.ndarray]", placement.end_poses)[0]
     if cfg.poses == "odometry":
         return starts, ends
     # scan matching as evgrid run --scan-matching does it (evgrid.streams.scan_match); laser
@@ -283,7 +284,7 @@ def scan_poses(run: MovingRun, cfg: MovingConfig) -> tuple[np.ndarray, np.ndarra
         [run.scans], [starts], valid[:, None], laser_odometry=laser_odometry, end_poses=[ends],
         max_range=cfg.pipeline.get("max_range"), params=ScanMatchParams(**dict(cfg.scan_matching)),
     )
-    return poses[0], end_poses[0]
+    return poses[0], cast("list[np.ndarray]", end_poses)[0]  # end_poses given: returned
 
 
 def _components(mask: np.ndarray, min_cells: int) -> list[np.ndarray]:
@@ -325,7 +326,8 @@ class _Tally:
         self.detections: list[np.ndarray] = []
         self.people: list[np.ndarray] = []
         self.walking: list[np.ndarray] = []
-        self.objects = self.static = self.static_free = self.steps = 0
+        self.objects = self.static = self.steps = 0
+        self.static_free: float = 0  # NaN where it is not measured
 
     def add(self, run: MovingRun, k: int, ro, rf, geometry, pose, min_cells: int) -> None:
         objects = _components(ro, min_cells)
