@@ -367,6 +367,7 @@ class Tracker:
         cells = np.argwhere(occupied)  # (N, 2) rows, cols
         if len(cells) == 0:
             return []
+        assert self._occupied_weight is not None  # step() has called _follow()
         static = np.argwhere(self._occupied_weight >= p.track_static_weight)
         near = np.zeros(len(cells), bool)
         if len(static):
@@ -481,9 +482,9 @@ class Tracker:
         dt = 0.0 if self._stamp is None else max(stamp - self._stamp, 0.0)
         self._stamp = stamp if self._stamp is None else max(stamp, self._stamp)
         self._follow(geometry)
+        assert self._free_run is not None and self._occupied_weight is not None  # _follow set them
         occupied = state == occupied_index
         free = state == free_index
-        observed = state >= 0
         was_free = self._free_run >= max(p.track_free_steps, 1)
         measurements = self._measure(geometry, occupied, dynamic, was_free, sensor_pose)
         self.measurements = measurements
