@@ -255,9 +255,12 @@ def _kind_of(annotation: Any) -> tuple[Kind, tuple[Any, ...] | None, bool]:
         if items and items[-1] is Ellipsis:
             return ("strs" if items[0] is str else "floats"), None, optional
         return "pair", None, optional
-    for kind, python in (("bool", bool), ("int", int), ("float", float), ("str", str)):
+    scalars: tuple[tuple[Kind, type], ...] = (
+        ("bool", bool), ("int", int), ("float", float), ("str", str)
+    )
+    for kind, python in scalars:
         if annotation is python:
-            return kind, None, optional  # type: ignore[return-value]
+            return kind, None, optional
     raise TypeError(f"no front-end kind for annotation {annotation!r}")
 
 

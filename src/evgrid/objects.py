@@ -102,7 +102,10 @@ def find_objects(
     shape = tuple(int(v) for v in geometry.shape)
     resolution = float(geometry.resolution)
     objects: list[DynamicObject] = []
-    for kind, mask in (("recently_occupied", recently_occupied), ("recently_free", recently_free)):
+    layers: tuple[tuple[ObjectKind, np.ndarray], ...] = (
+        ("recently_occupied", recently_occupied), ("recently_free", recently_free)
+    )
+    for kind, mask in layers:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != shape:
             raise GeometryError(f"{kind} mask has shape {mask.shape}, the grid has {shape}")
@@ -118,7 +121,7 @@ def find_objects(
                 continue
             x, y = geometry.cell_to_world(col=col, row=row)
             found.append(DynamicObject(
-                kind=kind,  # type: ignore[arg-type]
+                kind=kind,
                 x=float(x), y=float(y),
                 row=float(row), col=float(col), cells=int(size),
                 area=float(size) * resolution * resolution,
