@@ -24,11 +24,11 @@ import numpy as np
 
 from evgrid.belief import (
     BINARY,
-    TOTAL_CONFLICT_TOL,
     Frame,
     combine_conjunctive,
     difbetp,
     discount,
+    normalise_conjunctive,
     vacuous,
 )
 from evgrid.thresholds import Thresholds
@@ -149,7 +149,7 @@ def _temporal_step(
     # check=False: the masses are valid by construction (the detector checked its inputs)
     prediction = discount(prior, alpha_pred, check=False)
     conj_temp = combine_conjunctive(perception, prediction, check=False)
-    apost = normalise(conj_temp)
+    apost = normalise_conjunctive(conj_temp)[0]
     temporal_pair = np.stack(
         (conj_temp[..., 0], difbetp(perception, prediction, check=False)), axis=-1
     )
@@ -204,7 +204,7 @@ def _perception(
     conj = sensor_masses[0]
     for m in sensor_masses[1:]:
         conj = combine_conjunctive(conj, m, check=False)
-    perception = normalise(conj)
+    perception = normalise_conjunctive(conj)[0]
     dif = np.zeros(sensor_masses[0].shape[:-1])
     if coverage == "observed":
         observes = [m[..., -1] < 1.0 - tolerance for m in sensor_masses]
@@ -218,32 +218,6 @@ def _perception(
         conj = conj.copy()
         conj[..., 0] = 0.0
     return conj, perception, dif
-
-
-def normalise(conj: np.ndarray) -> np.ndarray:
-    """Dempster's normalisation of a conjunctive combination (eq. 1's ``1 / (1 - K)``).
-
-    Total conflict (``1 - K <= TOTAL_CONFLICT_TOL``) gives the vacuous mass, as
-    :func:`evgrid.belief.combine_dempster` does; one reciprocal per cell, then products.
-
-    Parameters
-    ----------
-    conj : (..., 2**n) ndarray of float64
-
-    Returns
-    -------
-    (..., 2**n) ndarray of float64
-        With ``m(empty) = 0``.
-    """
-    denom = 1.0 - conj[..., 0]
-    total = denom <= TOTAL_CONFLICT_TOL
-    inverse = 1.0 / np.where(total, 1.0, denom)
-    out = conj * inverse[..., None]
-    out[..., 0] = 0.0
-    if np.any(total):
-        out[total] = 0.0
-        out[total, -1] = 1.0
-    return out
 
 
 def coarsen(m: np.ndarray, free_mask: int = 1) -> np.ndarray:

@@ -42,6 +42,7 @@ __all__ = [
     "difbetp",
     "discount",
     "frame_size",
+    "normalise_conjunctive",
     "pignistic",
     "validate_masses",
     "vacuous",
@@ -346,8 +347,23 @@ def combine_conjunctive(m1, m2, *, check: bool = True) -> np.ndarray:
     return _mass_from_commonality(q, n)
 
 
-def _normalise(conj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Dempster's normalisation of a conjunctive result; total conflict gives the vacuous mass."""
+def normalise_conjunctive(conj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dempster's normalisation of a conjunctive result, eq. (1)'s ``1 / (1 - K)``.
+
+    Total conflict (``1 - K <= TOTAL_CONFLICT_TOL``) gives the vacuous mass. No input check: the
+    input is the output of :func:`combine_conjunctive`.
+
+    Parameters
+    ----------
+    conj : (..., 2**n) ndarray of float64
+
+    Returns
+    -------
+    masses : (..., 2**n) ndarray of float64
+        With ``m(empty) = 0``.
+    conflict : (...) ndarray of float64
+        ``K``, the conjunctive result's ``m(empty)``.
+    """
     conflict = conj[..., 0].copy()
     denom = 1.0 - conflict
     total = denom <= TOTAL_CONFLICT_TOL
@@ -393,7 +409,7 @@ def combine_dempster(m1, m2, *, check: bool = True) -> tuple[np.ndarray, np.ndar
     >>> m.tolist(), float(k)
     ([0.0, 0.0, 0.0, 1.0], 1.0)
     """
-    return _normalise(combine_conjunctive(m1, m2, check=check))
+    return normalise_conjunctive(combine_conjunctive(m1, m2, check=check))
 
 
 def discount(m, alpha, *, check: bool = True) -> np.ndarray:
