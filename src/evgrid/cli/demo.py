@@ -156,15 +156,15 @@ def run_demo(
     from evgrid.io.outputs import OutputFolder
     from evgrid.sim import MOVING_SCENARIOS, scenario
 
-    if scenario_name in MOVING_SCENARIOS:  # a moving robot: raw scans and odometry, scored apart
-        from evgrid.cli.demo_moving import run_moving_demo
-
-        return run_moving_demo(out, steps=steps, seed=seed, stream=stream, force=force)
     if steps is not None and steps < 1:
         raise ParameterError(f"--steps must be >= 1, got {steps}")
     if seed < 0:
         raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
     stream = sys.stderr if stream is None else stream
+    if scenario_name in MOVING_SCENARIOS:  # a moving robot: raw scans and odometry, scored apart
+        from evgrid.cli.demo_moving import run_moving_demo
+
+        return run_moving_demo(out, steps=steps, seed=seed, stream=stream, force=force)
     folder = OutputFolder(out, OUTPUTS, force=force, command="evgrid demo")
     folder.check()  # refuse an occupied folder before simulating anything
     sc = scenario(scenario_name, seed=seed)

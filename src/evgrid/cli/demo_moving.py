@@ -37,7 +37,6 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
     The outputs go through :class:`evgrid.io.outputs.OutputFolder`, as every demo's do.
     """
     from evgrid import viz
-    from evgrid.errors import ParameterError
     from evgrid.grid import GridGeometry
     from evgrid.io.files import atomic_write
     from evgrid.io.outputs import OutputFolder
@@ -45,10 +44,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
     from evgrid.sim.moving_eval import config, format_table, run_configs
     from evgrid.transforms import compose, inverse, transform_points
 
-    if steps is not None and steps < 1:
-        raise ParameterError(f"--steps must be >= 1, got {steps}")
-    if seed < 0:
-        raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
+    # --steps and --seed are checked by run_demo, the one caller
     stream = sys.stderr if stream is None else stream
     folder = OutputFolder(out, MOVING_OUTPUTS, force=force, command="evgrid demo")
     folder.check()  # refuse an occupied folder before simulating anything
