@@ -51,6 +51,7 @@ def reference_scan_to_grid(
     no_return: str = "free",
     no_return_range: float | None = None,
     silent=None,
+    dropout_gap: int = 0,
     hit_margin: float = 0.0,
     grazing_angle: float | None = None,
     normal_gap: float = 0.5,
@@ -74,6 +75,8 @@ def reference_scan_to_grid(
     limit = scan.range_max if max_range is None else min(float(max_range), scan.range_max)
     clear = limit if no_return_range is None else min(limit, float(no_return_range))
     silent = np.zeros(n, bool) if silent is None else np.asarray(silent, bool)
+    returns = [not (math.isnan(r) or r < scan.range_min) and r < scan.range_max and r <= limit
+               for r in scan.ranges]
     starts, ends, is_hit, used = [], [], [], []
     for i, (r, angle) in enumerate(zip(scan.ranges, scan.angles)):
         f = i / (n - 1) if n > 1 else 0.0
@@ -85,6 +88,15 @@ def reference_scan_to_grid(
         if ok and not is_return and (no_return == "ignore" or silent[i] or clear <= 0):
             ok = False
         length = r if is_return else clear
+        if not is_return and dropout_gap > 0:
+            # the returns on either side of beam i, if any, and the run between them
+            left = next((j for j in range(i - 1, -1, -1) if returns[j]), None)
+            right = next((j for j in range(i + 1, n) if returns[j]), None)
+            if left is not None and right is not None and right - left - 1 <= dropout_gap:
+                stop = max(hit_margin, geometry.resolution)
+                length = min(length, max(min(scan.ranges[left], scan.ranges[right]) - stop, 0.0))
+                if length <= 0.0:
+                    ok = False
         ends.append((start[0] + length * math.cos(heading), start[1] + length * math.sin(heading))
                     if ok else (math.nan, math.nan))
         is_hit.append(ok and is_return)

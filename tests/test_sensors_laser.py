@@ -10,7 +10,7 @@ from reference_raycast import reference_scan_to_grid, segment_crosses_cells
 
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
-from evgrid.sensors import Scan, SilentBeams, scan_to_grid, scan_to_points
+from evgrid.sensors import Scan, SilentBeams, dropout_limits, scan_to_grid, scan_to_points
 
 U, F, O = -1, 0, 100  # unknown, free, occupied (nav_msgs/OccupancyGrid values)
 
@@ -398,6 +398,52 @@ def test_silent_beams_clear_nothing_but_keep_their_returns():
     np.testing.assert_array_equal(grid[0], [F, F, O, U, U, U])
 
 
+def test_dropouts_between_returns_clear_only_up_to_the_nearer_return():
+    # Beams at 0, 1e-12, ... rad: all along +x from (0.5, 1.5). Returns at 4.2 m (x = 4.7) and
+    # 3.2 m (x = 3.7) around two dropouts; with a 1 m cell and no margin they stop one cell
+    # before the nearer return: 3.2 - 1 = 2.2 m, x = 2.7, so cells 0..2 free, 3 occupied.
+    geometry = GridGeometry(1.0, (3, 7))
+    scan = Scan([4.2, np.inf, np.inf, 3.2], 0.0, 1e-12, 0.1, 20.0)
+    plain = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0))
+    np.testing.assert_array_equal(plain[1], [F, F, F, O, O, F, F])  # the dropouts free x >= 5
+    grid = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=2)
+    np.testing.assert_array_equal(grid[1], [F, F, F, O, O, U, U])
+    # a run longer than the gap is free space (a doorway, a corridor's axis)
+    np.testing.assert_array_equal(scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=1),
+                                  plain)
+    # a run at the scan's end has a return on one side only: not a dropout
+    edge = Scan([3.2, np.inf], 0.0, 1e-12, 0.1, 20.0)
+    np.testing.assert_array_equal(scan_to_grid(edge, geometry, (0.5, 1.5, 0.0), dropout_gap=5),
+                                  scan_to_grid(edge, geometry, (0.5, 1.5, 0.0)))
+    # the stop is max(hit_margin, one cell): 3.2 - 2.5 = 0.7 m reaches x = 1.2, cells 0..1;
+    # the margin keeps cells 1 and 2 (centres 2.2 and 1.2 m from x = 3.7) unknown
+    grid = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=2, hit_margin=2.5)
+    np.testing.assert_array_equal(grid[1], [F, U, U, O, O, U, U])
+
+
+def test_dropout_limits_worked_by_hand():
+    scan = Scan([np.nan, 2.0, np.inf, np.nan, 3.0, 12.0, 1.0, np.inf], 0.0, 0.01, 0.1, 10.0)
+    # beams 2-3 lie between returns 1 (2.0) and 4 (3.0): a run of 2; beam 5 (12 m, beyond
+    # range_max, no return) between 4 (3.0) and 6 (1.0): a run of 1; beams 0 and 7 are outside.
+    limits = dropout_limits(scan, 2, 0.25)
+    np.testing.assert_array_equal(limits, [np.inf, np.inf, 1.75, 1.75, np.inf, 0.75, np.inf,
+                                           np.inf])
+    np.testing.assert_array_equal(dropout_limits(scan, 1, 0.25)[[2, 3, 5]], [np.inf, np.inf,
+                                                                             0.75])
+    assert np.isinf(dropout_limits(scan, 0, 0.25)).all()
+    # max_range: the 3.0 m return counts as none, so beams 2..5 form a run of 4 between 2.0 and
+    # 1.0
+    np.testing.assert_array_equal(dropout_limits(scan, 4, 0.25, max_range=2.5)[2:6], [0.75] * 4)
+    # a stop beyond the nearer return clears nothing
+    assert dropout_limits(scan, 2, 5.0)[5] == 0.0
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, "two", None])
+def test_dropout_gap_must_be_a_whole_number_of_beams(value):
+    with pytest.raises(ParameterError, match="dropout_gap must be an integer"):
+        scan_to_grid(Scan([1.0], 0.0, 0.1, 0.1, 2.0), UNIT, (0.5, 0.5, 0.0), dropout_gap=value)
+
+
 def test_hit_margin_keeps_free_space_off_the_returns_of_the_scan():
     # The return at x = 3.7, y = 1.5.
     geometry = GridGeometry(1.0, (3, 6))
@@ -484,6 +530,8 @@ def random_laser_options(rng, scan, pose, geometry):
         options["no_return_range"] = float(rng.uniform(0.0, scan.range_max))
     if rng.random() < 0.4:
         options["silent"] = rng.random(scan.n_beams) < 0.3
+    if rng.random() < 0.4:
+        options["dropout_gap"] = int(rng.integers(0, 6))
     if rng.random() < 0.6:
         options["hit_margin"] = float(rng.uniform(0.0, 3.0 * geometry.resolution))
     if rng.random() < 0.6:
@@ -519,7 +567,7 @@ def test_real_laser_options_on_a_real_sized_scan_match_the_reference_twin():
     geometry = GridGeometry(0.05, (160, 160), origin=(-4.0, -4.0))
     pose = (0.123, -0.456, 0.789)
     options = dict(end_pose=(0.15, -0.44, 0.82), no_return_range=2.5, hit_margin=0.075,
-                   grazing_angle=75.0, normal_gap=0.3,
+                   grazing_angle=75.0, normal_gap=0.3, dropout_gap=3,
                    silent=np.arange(271) % 50 < 5)
     grid = scan_to_grid(scan, geometry, pose, **options)
     np.testing.assert_array_equal(grid, reference_scan_to_grid(scan, geometry, pose, **options))
@@ -551,7 +599,9 @@ def test_pipeline_refuses_bad_laser_options():
                             ({"grazing_angle": 95.0}, "grazing_angle"),
                             ({"no_return_range": -1.0}, "no_return_range"),
                             ({"silent_window": 0}, "silent_window"),
-                            ({"silent_window": 2.5}, "silent_window")]:
+                            ({"silent_window": 2.5}, "silent_window"),
+                            ({"dropout_gap": -1}, "dropout_gap"),
+                            ({"dropout_gap": 1.5}, "dropout_gap")]:
         with pytest.raises(ParameterError, match=message):
             PipelineParams(spec, **kwargs)
 
@@ -559,10 +609,11 @@ def test_pipeline_refuses_bad_laser_options():
 def test_pipeline_passes_the_laser_model_to_each_scan():
     from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
 
-    scan = Scan(np.r_[np.full(10, 1.5), np.full(10, np.inf)], -1.0, 0.1, 0.1, 3.0,
-                time_increment=0.01)
+    ranges = np.r_[np.full(10, 1.5), np.full(10, np.inf)]
+    ranges[4:6] = np.inf  # a dropout of two beams
+    scan = Scan(ranges, -1.0, 0.1, 0.1, 3.0, time_increment=0.01)
     pose, end = (0.0, 0.0, 0.0), (0.1, 0.0, 0.3)
-    options = dict(no_return_range=2.0, hit_margin=0.2, grazing_angle=70.0)
+    options = dict(no_return_range=2.0, hit_margin=0.2, grazing_angle=70.0, dropout_gap=2)
     params = PipelineParams((SensorSpec("/scan"),), resolution=0.1, size=8.0, sensor_grid="scan",
                             silent_window=2, **options)
     pipe = Pipeline(params)
@@ -570,7 +621,7 @@ def test_pipeline_passes_the_laser_model_to_each_scan():
     for step in range(3):
         out = pipe.step(1.0 + step, [scan], [pose], scan_end_poses=[end])
         geometry = out.geometry
-        silent = np.r_[np.zeros(10, bool), np.full(10, step >= 1)]
+        silent = np.isinf(ranges) & (step >= 1)
         np.testing.assert_array_equal(
             out.sensor_grids[0],
             scan_to_grid(scan, geometry, pose, end_pose=end, silent=silent, **options))
@@ -581,6 +632,7 @@ def test_pipeline_passes_the_laser_model_to_each_scan():
     np.testing.assert_array_equal(
         out.sensor_grids[0],
         scan_to_grid(scan, out.geometry, pose, no_return_range=q.no_return_range,
-                     hit_margin=q.hit_margin, grazing_angle=q.grazing_angle))
+                     hit_margin=q.hit_margin, grazing_angle=q.grazing_angle,
+                     dropout_gap=q.dropout_gap))
     with pytest.raises(InputFormatError, match="end pose per sensor"):
         pipe.step(5.0, [scan], [pose], scan_end_poses=[end, end])

@@ -97,7 +97,7 @@ class PipelineParams:
         Cap on the beams' use, metres (``None``: each scan's ``range_max``).
     no_return : {"free", "ignore"}
         What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
-    no_return_range, silent_window, hit_margin, grazing_angle, deskew
+    no_return_range, silent_window, dropout_gap, hit_margin, grazing_angle, deskew
         The laser model for real lasers (:func:`evgrid.sensors.scan_to_grid`,
         :class:`evgrid.sensors.SilentBeams`); each field's help says what it does.
     """
@@ -135,6 +135,10 @@ class PipelineParams:
     silent_window: int | None = option(
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
+    dropout_gap: int = option(
+        0, metavar="BEAMS", help="a run of at most this many beams without a return between two "
+        "returns is a dropout: it clears only up to max(hit_margin, resolution) before the "
+        "nearer return (0: off)")
     hit_margin: float = option(
         0.075, help="metres around each return of a scan where that scan marks nothing free "
         "(0: off)")
@@ -199,7 +203,7 @@ class PipelineParams:
         # the laser model's own checks, at construction rather than at the first scan
         scan_to_grid(Scan(np.array([1.0]), 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)),
                      (0, 0, 0), no_return_range=self.no_return_range, hit_margin=self.hit_margin,
-                     grazing_angle=self.grazing_angle)
+                     grazing_angle=self.grazing_angle, dropout_gap=self.dropout_gap)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -451,7 +455,8 @@ class Pipeline:
                 silent = self._silent[i].update(scan) if self._silent is not None else None
                 grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
                                     no_return=p.no_return, no_return_range=p.no_return_range,
-                                    silent=silent, hit_margin=p.hit_margin,
+                                    silent=silent, dropout_gap=p.dropout_gap,
+                                    hit_margin=p.hit_margin,
                                     grazing_angle=p.grazing_angle, end_pose=ends[i])
             if self._memories is not None:
                 grid = self._memories[i].update(grid)

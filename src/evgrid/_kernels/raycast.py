@@ -97,6 +97,7 @@ def cast_scan(
     hit_margin=0.0,
     grazing_cos=0.0,
     normal_gap=0.0,
+    beam_clear=None,
 ):
     """Mark the cells of every beam of one scan in ``out``, in place.
 
@@ -137,6 +138,9 @@ def cast_scan(
     normal_gap : float
         Neighbouring returns farther than this many cells from a return do not take part in
         its normal.
+    beam_clear : (N,) ndarray of float64 or None
+        A further limit (metres) on how far each beam with no return clears (dropouts between
+        returns); ``inf`` where there is none.
     """
     height, width = out.shape
     flat = out.reshape(height * width)
@@ -159,6 +163,10 @@ def cast_scan(
             if silent is not None and silent[i]:
                 continue
             r = clear
+            if beam_clear is not None and beam_clear[i] < r:
+                r = beam_clear[i]
+                if r <= 0.0:
+                    continue
             hit = False
         angle = (yaw + i * dyaw) + (angle_min + i * angle_increment)
         su[i] = u0 + i * du

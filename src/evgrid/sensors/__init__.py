@@ -1,7 +1,7 @@
 """Inverse sensor models: laser scans and depth to sensor grids, and grid values to masses."""
 
 from evgrid.sensors.depth import depth_image_to_points, depth_image_to_scan, points_to_scan
-from evgrid.sensors.laser import Scan, SilentBeams, scan_to_grid, scan_to_points
+from evgrid.sensors.laser import Scan, SilentBeams, dropout_limits, scan_to_grid, scan_to_points
 
 # --- occupancy values / labels -> masses (evgrid.sensors.occupancy) ---
 from evgrid.sensors.occupancy import (
@@ -19,6 +19,7 @@ __all__ = [
     "categorise_occupancy",
     "depth_image_to_points",
     "depth_image_to_scan",
+    "dropout_limits",
     "labels_to_masses",
     "occupancy_to_masses",
     "occupied_subset",

@@ -42,7 +42,7 @@ from evgrid._kernels.raycast import cast_scan
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
 
-__all__ = ["Scan", "SilentBeams", "scan_to_grid", "scan_to_points"]
+__all__ = ["Scan", "SilentBeams", "dropout_limits", "scan_to_grid", "scan_to_points"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,6 +222,7 @@ def scan_to_grid(
     no_return: Literal["free", "ignore"] = "free",
     no_return_range: float | None = None,
     silent: np.ndarray | None = None,
+    dropout_gap: int = 0,
     hit_margin: float = 0.0,
     grazing_angle: float | None = None,
     normal_gap: float = 0.5,
@@ -243,7 +244,10 @@ def scan_to_grid(
     - ``end_pose`` deskews: beam ``i`` of ``N`` is cast from the pose interpolated linearly
       (position and shortest-way heading) between ``pose`` (beam 0) and ``end_pose`` (beam
       ``N - 1``), as the laser moved while it swept;
-    - ``no_return_range`` and ``silent`` limit what beams without a return clear;
+    - ``no_return_range`` and ``silent`` limit what beams without a return clear, and
+      ``dropout_gap`` reads a short run of them between two returns as a dropout of the surface
+      those returns lie on (:func:`dropout_limits`): they clear only up to ``max(hit_margin, one
+      cell)`` before the nearer of the two;
     - ``grazing_angle``: a return whose beam meets the surface more than this angle from the
       surface's normal frees its beam only up to where the beam comes within ``max(hit_margin,
       one cell)`` of the surface, ``max(hit_margin, res) / cos(theta)`` before the return (the
@@ -276,6 +280,9 @@ def scan_to_grid(
     silent : (N,) array_like of bool, optional
         Beams that clear nothing when they have no return: sectors of the scanner that never
         return (a mount, a window; :class:`SilentBeams` finds them). Their returns still count.
+    dropout_gap : int, optional
+        Beams, >= 0 (default 0: off): the longest run of beams without a return between two
+        returns that is read as a dropout.
     hit_margin : float, optional
         Metres, >= 0 (default 0: off).
     grazing_angle : float, optional
@@ -341,6 +348,10 @@ def scan_to_grid(
         if angle < 90.0:  # nothing meets a surface beyond 90 degrees: 90 is off
             grazing_cos = math.cos(math.radians(angle))
     gap = _non_negative("normal_gap", normal_gap)
+    if not (isinstance(dropout_gap, (int, np.integer)) and dropout_gap >= 0):
+        raise ParameterError(f"dropout_gap must be an integer >= 0 beams, got {dropout_gap!r}")
+    beam_clear = (dropout_limits(scan, int(dropout_gap), max(margin, geometry.resolution),
+                                 max_range=limit) if dropout_gap else None)
     if silent is None:
         silent_beams = np.zeros(scan.n_beams, dtype=np.bool_)
     else:
@@ -380,7 +391,61 @@ def scan_to_grid(
         margin * cells_per_metre,
         grazing_cos,
         gap * cells_per_metre,
+        beam_clear,
     )
+    return out
+
+
+def dropout_limits(scan: Scan, gap: int, stop: float, *,
+                   max_range: float | None = None) -> np.ndarray:
+    """How far each beam without a return may clear when it lies in a dropout between returns.
+
+    A real laser loses returns on dark, shiny or distant surfaces, a few beams at a time, and
+    reports them as ``+inf`` (no return). REP 117 reads them as free up to ``range_max``; but a
+    run of at most ``gap`` such beams between two beams that return (beams ``i`` and ``j``,
+    ``j - i - 1 <= gap``) most likely lost the surface its neighbours hit, so the beams of the
+    run clear only up to ``min(r_i, r_j) - stop``. Without the limit, a dropout on a person, a
+    chair or a wall frees cells that are occupied, and the next scan that hits them flags them
+    recently occupied. NaN and invalid beams in the run count as beams without a return. Runs
+    longer than ``gap`` (a doorway, a corridor's axis, a sector that never returns) are not
+    limited.
+
+    Parameters
+    ----------
+    scan : Scan
+    gap : int
+        Beams, >= 0 (0: no limits).
+    stop : float
+        Metres kept clear of the nearer return.
+    max_range : float, optional
+        Returns beyond it count as no return (as in :func:`scan_to_grid`).
+
+    Returns
+    -------
+    (N,) ndarray of float64
+        The limit in metres for each beam of a dropout (0 or more), ``inf`` for every other beam.
+
+    Examples
+    --------
+    >>> scan = Scan(np.array([2.0, np.inf, np.inf, 3.0, np.inf, 1.0]), angle_min=0.0,
+    ...             angle_increment=0.01, range_min=0.1, range_max=10.0)
+    >>> dropout_limits(scan, 2, 0.5).tolist()
+    [inf, 1.5, 1.5, inf, 0.5, inf]
+    >>> dropout_limits(scan, 1, 0.5).tolist()  # the run of two is longer than the gap
+    [inf, inf, inf, inf, 0.5, inf]
+    """
+    scan = _check_scan(scan)
+    out = np.full(scan.n_beams, np.inf)
+    if gap <= 0 or scan.n_beams < 3:
+        return out
+    hit = scan.returns(max_range=max_range)
+    index = np.arange(scan.n_beams)
+    before = np.maximum.accumulate(np.where(hit, index, -1))
+    after = np.minimum.accumulate(np.where(hit, index, scan.n_beams)[::-1])[::-1]
+    inside = ~hit & (before >= 0) & (after < scan.n_beams) & (after - before - 1 <= gap)
+    nearer = np.minimum(scan.ranges[np.clip(before, 0, None)],
+                        scan.ranges[np.clip(after, None, scan.n_beams - 1)])
+    out[inside] = np.maximum(nearer[inside] - stop, 0.0)
     return out
 
 
