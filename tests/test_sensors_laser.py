@@ -588,6 +588,37 @@ def test_silent_beams_are_those_without_a_return_in_the_window():
         SilentBeams(window=0)
 
 
+def test_silent_beams_by_turn_are_those_that_did_not_return_while_the_sensor_turned():
+    finder = SilentBeams(turn=40.0)
+    scan = lambda r: Scan(r, 0.0, 0.1, 0.1, 5.0)  # noqa: E731
+    # headings in degrees; beam 0 never returns, beam 1 returns at 0 and 30 degrees, beam 2 at
+    # -20 degrees
+    steps = [(0.0, [np.inf, 1.0, np.inf]), (30.0, [np.inf, 1.0, np.inf]),
+             (-20.0, [np.inf, np.inf, 1.0]), (15.0, [np.inf, np.inf, np.inf]),
+             (25.0, [np.inf, np.inf, np.inf])]
+    masks = [finder.update(scan(r), heading=math.radians(h)).tolist() for h, r in steps]
+    # spans since the last return: beam 0 0, 30, 50, 50, 50; beam 1 0, 0, 50, 50, 50 (its last
+    # return at 30, then -20); beam 2 0, 30, 0, 35, 45
+    assert masks == [[False, False, False], [False, False, False], [True, True, False],
+                     [True, True, False], [True, True, True]]
+    # the span is of the unwrapped heading: 170 -> -170 degrees is a turn of 20, not 340
+    wrap = SilentBeams(turn=30.0)
+    assert not wrap.update(scan([np.inf]), heading=math.radians(170)).any()
+    assert not wrap.update(scan([np.inf]), heading=math.radians(-170)).any()
+    assert wrap.update(scan([np.inf]), heading=math.radians(-155)).all()  # 35 degrees
+    # a robot that does not turn marks nothing; window and turn together: either
+    still = SilentBeams(turn=10.0)
+    assert not any(still.update(scan([np.inf]), heading=1.0).any() for _ in range(50))
+    both = SilentBeams(2, turn=90.0)
+    both.update(scan([np.inf]), heading=0.0)
+    assert both.update(scan([np.inf]), heading=0.0).all()
+    with pytest.raises(ParameterError, match="finite heading"):
+        SilentBeams(turn=10.0).update(scan([1.0]))
+    for kwargs in ({"turn": 0.0}, {"turn": -5.0}, {}):
+        with pytest.raises(ParameterError):
+            SilentBeams(**kwargs)
+
+
 # --- the laser model in the pipeline -----------------------------------------------------------
 
 
@@ -601,7 +632,9 @@ def test_pipeline_refuses_bad_laser_options():
                             ({"silent_window": 0}, "silent_window"),
                             ({"silent_window": 2.5}, "silent_window"),
                             ({"dropout_gap": -1}, "dropout_gap"),
-                            ({"dropout_gap": 1.5}, "dropout_gap")]:
+                            ({"dropout_gap": 1.5}, "dropout_gap"),
+                            ({"silent_turn": 0.0}, "silent_turn"),
+                            ({"silent_turn": np.inf}, "silent_turn")]:
         with pytest.raises(ParameterError, match=message):
             PipelineParams(spec, **kwargs)
 
@@ -636,3 +669,25 @@ def test_pipeline_passes_the_laser_model_to_each_scan():
                      dropout_gap=q.dropout_gap))
     with pytest.raises(InputFormatError, match="end pose per sensor"):
         pipe.step(5.0, [scan], [pose], scan_end_poses=[end, end])
+
+
+def test_pipeline_finds_silent_beams_from_the_sensors_turn():
+    from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+
+    ranges = np.r_[np.full(10, 1.5), np.full(10, np.inf)]
+    scan = Scan(ranges, -1.0, 0.1, 0.1, 3.0)
+    params = PipelineParams((SensorSpec("/scan"),), resolution=0.1, size=8.0, sensor_grid="scan",
+                            silent_turn=25.0)
+    pipe = Pipeline(params)
+    model = dict(no_return_range=params.no_return_range, hit_margin=params.hit_margin,
+                 grazing_angle=params.grazing_angle, dropout_gap=params.dropout_gap)
+    # the sensor turns 10 degrees a scan: the beams without a return fall silent once it has
+    # turned through 25 degrees, at the fourth scan (30 degrees)
+    for step in range(5):
+        pose = (0.0, 0.0, math.radians(10.0 * step))
+        out = pipe.step(1.0 + step, [scan], [pose])
+        silent = np.isinf(ranges) & (step >= 3)
+        np.testing.assert_array_equal(
+            out.sensor_grids[0], scan_to_grid(scan, out.geometry, pose, silent=silent, **model))
+        assert (out.sensor_grids[0] == F).sum() < (
+            scan_to_grid(scan, out.geometry, pose, **model) == F).sum() or step < 3

@@ -97,7 +97,7 @@ class PipelineParams:
         Cap on the beams' use, metres (``None``: each scan's ``range_max``).
     no_return : {"free", "ignore"}
         What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
-    no_return_range, silent_window, dropout_gap, hit_margin, grazing_angle, deskew
+    no_return_range, silent_window, silent_turn, dropout_gap, hit_margin, grazing_angle, deskew
         The laser model for real lasers (:func:`evgrid.sensors.scan_to_grid`,
         :class:`evgrid.sensors.SilentBeams`); each field's help says what it does.
     """
@@ -135,6 +135,9 @@ class PipelineParams:
     silent_window: int | None = option(
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
+    silent_turn: float | None = option(
+        None, metavar="DEG", help="beams with no return while the sensor turned through DEG "
+        "degrees clear nothing (a sector that never returns, such as the robot's own frame)")
     dropout_gap: int = option(
         0, metavar="BEAMS", help="a run of at most this many beams without a return between two "
         "returns is a dropout: it clears only up to max(hit_margin, resolution) before the "
@@ -200,6 +203,12 @@ class PipelineParams:
             raise ParameterError(
                 f"silent_window must be an integer >= 1 scans or None, got {self.silent_window!r}"
             )
+        if self.silent_turn is not None:
+            value = float(self.silent_turn)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(
+                    f"silent_turn must be > 0 degrees or None, got {self.silent_turn!r}")
+            object.__setattr__(self, "silent_turn", value)
         # the laser model's own checks, at construction rather than at the first scan
         scan_to_grid(Scan(np.array([1.0]), 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)),
                      (0, 0, 0), no_return_range=self.no_return_range, hit_margin=self.hit_margin,
@@ -346,8 +355,9 @@ class Pipeline:
         self.tracker.reset()
         self._window: RollingWindow | None = None
         self._memories: list[HitMissMemory] | None = None
-        self._silent = ([SilentBeams(self.params.silent_window) for _ in self.params.sensors]
-                        if self.params.silent_window is not None else None)
+        p = self.params
+        self._silent = ([SilentBeams(p.silent_window, turn=p.silent_turn) for _ in p.sensors]
+                        if p.silent_window is not None or p.silent_turn is not None else None)
         self._grid_geometry: GridGeometry | None = None
         self.n_steps = 0
         self.n_resets = 0  # times step_grids had to start over on a new grid geometry
@@ -452,7 +462,8 @@ class Pipeline:
                 grid = np.full(geometry.shape, -1, dtype=np.int8)
             else:
                 assert pose is not None  # step() refuses a scan without a pose
-                silent = self._silent[i].update(scan) if self._silent is not None else None
+                silent = (self._silent[i].update(scan, heading=pose[2])
+                          if self._silent is not None else None)
                 grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
                                     no_return=p.no_return, no_return_range=p.no_return_range,
                                     silent=silent, dropout_gap=p.dropout_gap,

@@ -450,17 +450,28 @@ def dropout_limits(scan: Scan, gap: int, stop: float, *,
 
 
 class SilentBeams:
-    """Finds a scanner's silent sectors: beams with no return in any of the last ``window`` scans.
+    """Finds a scanner's silent sectors: beams that have not returned for a while.
 
     A real laser often has sectors that never return (the robot's own frame in view, a window,
     the sky through a doorway); REP 117 reads their ``+inf`` as free space to ``range_max``, a
-    wedge of "free" that sweeps across walls as the robot turns. The mask from :meth:`update`
-    is ``scan_to_grid``'s ``silent``. The count restarts when the number of beams changes.
+    wedge of "free" that sweeps across walls, furniture and people as the robot turns. The mask
+    from :meth:`update` is ``scan_to_grid``'s ``silent``. "A while" is either or both of
+
+    - ``window``: the last ``window`` scans had no return on the beam;
+    - ``turn``: the sensor's heading swept through at least ``turn`` degrees (the span of its
+      headings, unwrapped) since the beam's last return. A beam along a corridor's axis may not
+      return for many scans while the robot drives straight, but it returns once the robot
+      turns; a beam that meets the robot's own frame never does. A robot that does not turn
+      never marks a beam silent this way.
+
+    The counts restart when the number of beams changes.
 
     Parameters
     ----------
-    window : int
+    window : int, optional
         Scans, >= 1.
+    turn : float, optional, keyword-only
+        Degrees, > 0; :meth:`update` then needs each scan's heading.
 
     Examples
     --------
@@ -470,22 +481,66 @@ class SilentBeams:
     [False, False]
     >>> finder.update(scan([np.inf, np.inf])).tolist()
     [True, False]
+    >>> turning = SilentBeams(turn=45.0)
+    >>> turning.update(scan([np.inf, 1.0]), heading=0.0).tolist()
+    [False, False]
+    >>> turning.update(scan([np.inf, 1.0]), heading=math.radians(30)).tolist()
+    [False, False]
+    >>> turning.update(scan([np.inf, np.inf]), heading=math.radians(50)).tolist()  # 50 and 20
+    [True, False]
     """
 
-    def __init__(self, window: int) -> None:
-        if int(window) != window or window < 1:
+    def __init__(self, window: int | None = None, *, turn: float | None = None) -> None:
+        if window is None and turn is None:
+            raise ParameterError("SilentBeams needs a window (scans) or a turn (degrees)")
+        if window is not None and (int(window) != window or window < 1):
             raise ParameterError(f"window must be an integer >= 1 scans, got {window!r}")
-        self.window = int(window)
+        if turn is not None and not (isinstance(turn, (int, float)) and 0.0 < turn < math.inf):
+            raise ParameterError(f"turn must be a number of degrees > 0, got {turn!r}")
+        self.window = None if window is None else int(window)
+        self.turn = None if turn is None else float(turn)
         self._since = np.zeros(0, dtype=np.int64)
+        self._low = np.zeros(0)
+        self._high = np.zeros(0)
+        self._heading: float | None = None  # unwrapped
+        self._last: float = 0.0
 
-    def update(self, scan: Scan) -> np.ndarray:
-        """Count this scan and return the ``(N,)`` bool mask of silent beams."""
+    def update(self, scan: Scan, *, heading: float | None = None) -> np.ndarray:
+        """Count this scan and return the ``(N,)`` bool mask of silent beams.
+
+        Parameters
+        ----------
+        scan : Scan
+        heading : float, optional, keyword-only
+            The sensor's heading at the scan, radians (needed with ``turn``).
+        """
         scan = _check_scan(scan)
+        if self.turn is not None:
+            if heading is None or not math.isfinite(float(heading)):
+                raise ParameterError(f"SilentBeams with turn needs a finite heading, got "
+                                     f"{heading!r}")
+            if self._heading is None:
+                self._heading = float(heading)
+            else:
+                self._heading += math.remainder(float(heading) - self._last, 2.0 * math.pi)
+            self._last = float(heading)
         if self._since.shape != (scan.n_beams,):
             self._since = np.zeros(scan.n_beams, dtype=np.int64)
+            self._low = np.full(scan.n_beams, self._heading or 0.0)
+            self._high = self._low.copy()
+        returned = scan.returns()
         self._since += 1
-        self._since[scan.returns()] = 0
-        return self._since >= self.window
+        self._since[returned] = 0
+        silent = np.zeros(scan.n_beams, dtype=np.bool_)
+        if self.window is not None:
+            silent |= self._since >= self.window
+        if self.turn is not None:
+            assert self._heading is not None  # set above
+            np.minimum(self._low, self._heading, out=self._low)
+            np.maximum(self._high, self._heading, out=self._high)
+            self._low[returned] = self._high[returned] = self._heading
+            silent |= self._high - self._low >= math.radians(self.turn)
+        return silent
 
 
 def scan_to_points(
