@@ -11,6 +11,7 @@ simulated scans and odometry and scored on people found and objects on static st
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -74,6 +75,7 @@ def _moving() -> str:
     n_walking = scores[0].people.walking
     table = moving_eval.format_table(scores)
     print(table, file=sys.stderr)
+    causes = _causes()
     return (
         "## The moving robot\n\n"
         f"`evgrid.sim.moving_scenario(seed=0)`: one lap of the corridor loop, {len(run.scans)} "
@@ -85,8 +87,48 @@ def _moving() -> str:
         f"{n_walking} walking-person sightings); \"near standing\": detections near a standing "
         "person only, which must not be there. Static structure: objects with a cell within one "
         "cell (0.05 m) of a wall or piece of furniture, at their true place.\n\n"
-        + table + "\n"
+        + table + "\n\n" + causes
     )
+
+
+#: The laser's no-return beams, taken away one failing at a time (same seeds, same world).
+LASERS = (
+    ("as simulated", {}),
+    ("no never-return sectors", {"never_return": ()}),
+    ("no dropouts (long range, grazing)", {"dropout_at_max": 0.0, "grazing_dropout": 0.0}),
+    ("neither", {"never_return": (), "dropout_at_max": 0.0, "grazing_dropout": 0.0}),
+)
+#: The configurations scored on each laser.
+CAUSE_CONFIGS = ("defaults, no silent turn", "defaults, true poses")
+
+
+def _causes() -> str:
+    """Where the flags on standing people and structure come from: the same lap with a laser
+    whose beams without a return are taken away one failing at a time."""
+    start = time.perf_counter()
+    lines = [
+        "### Where the flags come from: the laser's beams without a return", "",
+        "The same lap (seed 0) with the laser's failings taken away one at a time: a beam in a "
+        "never-return sector, or one that dropped out, passes through a person or a wall "
+        "unseen and, read as free space, frees the cells the next scan hits.", "",
+        "| laser | configuration | walking found (recall) | false per scan | near standing "
+        "| on static structure per step (occupied / free) |",
+        "|---|---|---|---|---|---|",
+    ]
+    configs = [moving_eval.config(name) for name in CAUSE_CONFIGS]
+    for label, changes in LASERS:
+        scenario = sim.moving_scenario(seed=0)
+        scenario = dataclasses.replace(scenario,
+                                       laser=dataclasses.replace(scenario.laser, **changes))
+        run = sim.simulate_moving(scenario, seed=0)
+        for score in moving_eval.run_configs(run, configs):
+            p = score.people
+            lines.append(f"| {label} | {score.config} | {p.found} ({p.recall:.2f}) | "
+                         f"{p.false_per_scan:.2f} | {p.near_standing} | "
+                         f"{score.static_per_step:.2f} / {score.static_free_per_step:.2f} |")
+            print(lines[-1], file=sys.stderr)
+    lines += ["", f"({time.perf_counter() - start:.0f} s.)"]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

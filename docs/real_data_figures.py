@@ -50,8 +50,8 @@ FRONT = (0.23565, -0.0005, 0.0)  # SOURCES.md: robot -> front_scanner (x, y, yaw
 REAR = (-0.23832, 0.00542, 3.141592)
 
 #: Every laser-model option off: the plain inverse sensor model.
-PLAIN = dict(no_return_range=None, silent_window=None, hit_margin=0.0, grazing_angle=None,
-             deskew=False)
+PLAIN = dict(no_return_range=None, silent_window=None, silent_turn=None, dropout_gap=0,
+             hit_margin=0.0, grazing_angle=None, deskew=False)
 _DEFAULTS = PipelineParams((SensorSpec("x"),))
 #: The laser model's defaults, as PipelineParams declares them.
 MODEL = {name: getattr(_DEFAULTS, name) for name in PLAIN}
@@ -128,6 +128,12 @@ def moving_configs():
         ("plain + grazing_angle 75°", {**PLAIN, "grazing_angle": 75.0}, {}, 0.0),
         ("plain + no_return_range 8 m", {**PLAIN, "no_return_range": 8.0}, {}, 0.0),
         ("plain + silent_window 50", {**PLAIN, "silent_window": 50}, {}, 0.0),
+        ("plain + silent_turn 45°", {**PLAIN, "silent_turn": 45.0}, {}, 0.0),
+        ("plain + dropout_gap 5", {**PLAIN, "dropout_gap": 5}, {}, 0.0),
+        ("defaults without silent_turn", {"silent_turn": None}, {}, 0.0),
+        ("defaults without dropout_gap", {"dropout_gap": 0}, {}, 0.0),
+        ("defaults, silent_window 10 instead of silent_turn",
+         {"silent_window": 10, "silent_turn": None}, {}, 0.0),
         ("defaults, temporal_conflict liu", {}, {"temporal_conflict": "liu"}, 0.0),
         ("defaults, decision graded", {}, {"decision": "graded"}, 0.0),
         ("defaults, liu + graded", {}, {"temporal_conflict": "liu", "decision": "graded"}, 0.0),
@@ -216,6 +222,7 @@ def carmen_configs():
         ("plain + hit_margin 0.075 m", {**PLAIN, "hit_margin": 0.075}),
         ("plain + grazing_angle 75°", {**PLAIN, "grazing_angle": 75.0}),
         ("plain + no_return_range 8 m", {**PLAIN, "no_return_range": 8.0}),
+        ("plain + dropout_gap 5", {**PLAIN, "dropout_gap": 5}),
     ]
 
 

@@ -634,9 +634,10 @@ def test_pipeline_refuses_bad_laser_options():
                             ({"dropout_gap": -1}, "dropout_gap"),
                             ({"dropout_gap": 1.5}, "dropout_gap"),
                             ({"silent_turn": 0.0}, "silent_turn"),
-                            ({"silent_turn": np.inf}, "silent_turn")]:
+                            ({"silent_turn": np.nan}, "silent_turn")]:
         with pytest.raises(ParameterError, match=message):
             PipelineParams(spec, **kwargs)
+    assert PipelineParams(spec, silent_turn=np.inf).silent_turn is None  # inf: off
 
 
 def test_pipeline_passes_the_laser_model_to_each_scan():

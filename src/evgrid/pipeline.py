@@ -136,10 +136,11 @@ class PipelineParams:
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
     silent_turn: float | None = option(
-        None, metavar="DEG", help="beams with no return while the sensor turned through DEG "
-        "degrees clear nothing (a sector that never returns, such as the robot's own frame)")
+        45.0, metavar="DEG", help="beams with no return while the sensor turned through DEG "
+        "degrees clear nothing (a sector that never returns, such as the robot's own frame; "
+        "inf: off)")
     dropout_gap: int = option(
-        0, metavar="BEAMS", help="a run of at most this many beams without a return between two "
+        5, metavar="BEAMS", help="a run of at most this many beams without a return between two "
         "returns is a dropout: it clears only up to max(hit_margin, resolution) before the "
         "nearer return (0: off)")
     hit_margin: float = option(
@@ -205,10 +206,10 @@ class PipelineParams:
             )
         if self.silent_turn is not None:
             value = float(self.silent_turn)
-            if not (math.isfinite(value) and value > 0.0):
+            if not value > 0.0:  # NaN too
                 raise ParameterError(
-                    f"silent_turn must be > 0 degrees or None, got {self.silent_turn!r}")
-            object.__setattr__(self, "silent_turn", value)
+                    f"silent_turn must be > 0 degrees, inf or None (off), got {self.silent_turn!r}")
+            object.__setattr__(self, "silent_turn", value if math.isfinite(value) else None)
         # the laser model's own checks, at construction rather than at the first scan
         scan_to_grid(Scan(np.array([1.0]), 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)),
                      (0, 0, 0), no_return_range=self.no_return_range, hit_margin=self.hit_margin,

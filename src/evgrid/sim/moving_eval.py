@@ -138,7 +138,8 @@ class MovingConfig:
 
 #: The paper's inverse sensor model, none of the laser model's options
 #: (:class:`~evgrid.pipeline.PipelineParams`' defaults turn them on).
-PLAIN = {"no_return_range": math.inf, "hit_margin": 0.0, "grazing_angle": 90.0, "deskew": False}
+PLAIN = {"no_return_range": math.inf, "silent_turn": None, "dropout_gap": 0, "hit_margin": 0.0,
+         "grazing_angle": 90.0, "deskew": False}
 
 
 def _plain(**changes) -> dict:
@@ -149,8 +150,9 @@ def _plain(**changes) -> dict:
 CONFIGS: tuple[MovingConfig, ...] = (
     MovingConfig("paper, plain", "the paper's method, raw scans and odometry, no laser model",
                  pipeline=PLAIN),
-    MovingConfig("defaults", "evgrid run's defaults: the laser model (no-return 8 m, hit margin "
-                 "0.075 m, grazing 75 deg, deskew)"),
+    MovingConfig("defaults", "evgrid run's defaults: the laser model (no-return 8 m, silent "
+                 "turn 45 deg, dropout gap 5 beams, hit margin 0.075 m, grazing 75 deg, "
+                 "deskew)"),
     MovingConfig("empty_set_only", "defaults, Moras-style m(empty) alone",
                  method="empty_set_only"),
     MovingConfig("two_conditions", "defaults, Section IV-D's two conditions",
@@ -170,8 +172,17 @@ CONFIGS: tuple[MovingConfig, ...] = (
                  pipeline=_plain(no_return_range=3.0)),
     MovingConfig("plain + no-return ignored", "plain, beams without a return clear nothing",
                  pipeline=_plain(no_return="ignore")),
-    MovingConfig("defaults + silent sectors", "defaults, beams silent for 10 scans clear nothing",
-                 pipeline={"silent_window": 10}),
+    MovingConfig("plain + silent turn", "plain, beams silent while the laser turned 45 deg "
+                 "clear nothing", pipeline=_plain(silent_turn=45.0)),
+    MovingConfig("plain + dropout gap", "plain, dropouts of up to 5 beams clear only to "
+                 "their neighbours' returns", pipeline=_plain(dropout_gap=5)),
+    MovingConfig("defaults, no silent turn", "defaults without silent_turn",
+                 pipeline={"silent_turn": None}),
+    MovingConfig("defaults, no dropout gap", "defaults without dropout_gap",
+                 pipeline={"dropout_gap": 0}),
+    MovingConfig("defaults, silent window", "defaults, beams silent for 10 scans clear nothing "
+                 "(silent_window 10), instead of silent_turn",
+                 pipeline={"silent_window": 10, "silent_turn": None}),
     MovingConfig("defaults, no deskew", "defaults, every beam cast from the scan's first pose",
                  pipeline={"deskew": False}),
     MovingConfig("defaults + lag undone", "defaults, odometry read 0.15 s later (--time-offset)",
