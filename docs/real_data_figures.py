@@ -319,14 +319,16 @@ def main(argv=None) -> int:
     if not DATA.is_dir():
         print(f"error: the shared recordings are not at {DATA}", file=sys.stderr)
         return 2
-    sections = _old_sections()
+    measured = {}
     for key in only:
         start = time.perf_counter()
         body = PARTS[key][1]()
         seconds = time.perf_counter() - start
-        sections[key] = "\n".join(
+        measured[key] = "\n".join(
             [f"Measured by `python docs/real_data_figures.py --only {key}` ({seconds:.0f} s).", ""]
             + body)
+    # the other parts as the file holds them now (another run may have measured them meanwhile)
+    sections = {**_old_sections(), **measured}
     lines = [
         "# Figures on the shared real recordings",
         "",
