@@ -296,3 +296,26 @@ def test_scan_matching_corrects_the_odometry_between_scans(short_run):
     # laser odometry 3.9 mm and 0.12 deg
     assert matched_yaw < 0.9 * odom_yaw and matched_xy < odom_xy
     assert laser_yaw < 0.75 * odom_yaw and laser_xy < 0.8 * odom_xy
+
+
+def test_standing_people_are_flagged_through_beams_without_a_return(short_run, perfect_run):
+    # The short run ends after the first corner, where a standing person comes into view. With
+    # the laser model before silent_turn and dropout_gap, beams of the never-return sectors and
+    # dropouts pass through her unseen, free her cells, and the next scan flags them; with a
+    # laser whose beams always return (same world, same true poses) that cause is gone.
+    # Measured at seed 0: near standing 16 -> 0, on structure 1.09 -> 0.01 per step, and recall
+    # 0.89 -> 0.80: some walking people too were "found" through beams that passed through them.
+    old = dataclasses.replace(moving_eval.config("defaults, no silent turn"),
+                              pipeline={"silent_turn": None, "dropout_gap": 0}, poses="truth")
+    new = moving_eval.config("defaults, true poses")
+    old_real, new_real = moving_eval.run_configs(short_run, [old, new])
+    (old_perfect,) = moving_eval.run_configs(perfect_run, [old])
+    assert old_real.people.near_standing >= 5
+    assert old_perfect.people.near_standing <= 0.2 * old_real.people.near_standing
+    assert old_perfect.static_per_step < 0.1 * old_real.static_per_step
+    assert old_perfect.people.recall < old_real.people.recall
+    # the defaults take some of it away before the robot has turned through 45 degrees
+    # (measured 0.97 per step on structure, 15 near standing, recall 0.87)
+    assert new_real.static_per_step < old_real.static_per_step
+    assert new_real.people.near_standing <= old_real.people.near_standing
+    assert new_real.people.recall >= 0.8
