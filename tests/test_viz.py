@@ -235,7 +235,7 @@ def test_a_figure_records_a_colour_its_legend_misses(tmp_path):
 
 
 def test_a_colour_mapped_image_needs_a_colour_bar():
-    plt = viz.figures._pyplot()
+    plt = viz._backend._pyplot()
     fig, ax = plt.subplots()
     try:
         ax.imshow(np.arange(4.0).reshape(2, 2), cmap="viridis")
@@ -267,7 +267,7 @@ def _run_step(k: int, pose=(1.0, 2.0, 0.5)) -> viz.RunStep:
 def test_track_records_in_any_of_the_documented_forms():
     from types import SimpleNamespace
 
-    table = viz.figures._track_table
+    table = viz._marks._track_table
     structured = np.array([(3, 1.0, 2.0, 0.5, 0.0)],
                           dtype=[("id", int), ("x", float), ("y", float), ("vx", float),
                                  ("vy", float)])
@@ -392,7 +392,7 @@ def test_run_pictures_take_the_trackers_records(tmp_path):
     record = viz.save_run_gif(tmp_path / "run.gif", steps, recording="r", frame_id="map",
                               tracks=tracks)
     assert record.gaps() == [] and viz.TRACK in record.used
-    ids, xy, v = viz.figures._track_table(tracks[1])
+    ids, xy, v = viz._marks._track_table(tracks[1])
     assert ids.tolist() == [5] and xy.tolist() == [[2.04, 1.02]] and v.tolist() == [[0.4, 0.2]]
 
 

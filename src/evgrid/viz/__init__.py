@@ -1,32 +1,23 @@
-"""Pictures: colour mapping (:mod:`evgrid.viz.palette`) and figures (:mod:`evgrid.viz.figures`).
+"""Pictures: colour mapping, image files and figures; evgrid's only matplotlib importer.
 
-:mod:`~evgrid.viz.palette` is pure NumPy: grids, labels and ground truth as RGB arrays, in the
-paper's colours, and the legend of each palette. :mod:`~evgrid.viz.figures` is evgrid's only
-matplotlib importer (lazily, with the Agg backend): panels, GIFs, conflict-pair plots and the
-pictures of ``evgrid run``, each reporting what it drew (:class:`~evgrid.viz.figures.FigureRecord`)
-so that a test can compare a figure's colours with its legend.
+- :mod:`~evgrid.viz.palette`: grids, labels and ground truth as RGB arrays in the paper's
+  colours, and the legend of each palette (pure NumPy).
+- :mod:`~evgrid.viz.images`: pixels to PNG and GIF files, written atomically (Pillow).
+- :mod:`~evgrid.viz.record`: what a figure drew, read back from it
+  (:class:`~evgrid.viz.record.FigureRecord`), so that a test can compare its colours with its
+  legend.
+- :mod:`~evgrid.viz.panels`: rows of side-by-side grid panels, the demo's and the paper's
+  figures.
+- :mod:`~evgrid.viz.conflict`: the demo's plot of conflict pairs and evolutions.
+- :mod:`~evgrid.viz.run_gif` and :mod:`~evgrid.viz.run_summary`: ``run.gif`` and
+  ``summary.png`` of ``evgrid run``.
+
+The figure modules import matplotlib lazily, inside the functions that draw, with the Agg
+backend (:mod:`evgrid.viz._backend`): ``import evgrid`` never pulls it in.
 """
 
-from evgrid.viz.figures import (
-    RUN_FRAME_SIZE,
-    RUN_MAX_CELLS,
-    SUMMARY_SIZE,
-    FigureRecord,
-    FrameRenderer,
-    RunRenderer,
-    RunStep,
-    View,
-    plot_conflict_pairs,
-    record_of,
-    run_frame,
-    save_gif,
-    save_image,
-    save_panels,
-    save_png,
-    save_run_gif,
-    save_run_summary,
-    view_of,
-)
+from evgrid.viz.conflict import plot_conflict_pairs
+from evgrid.viz.images import save_gif, save_image, save_png
 from evgrid.viz.palette import (
     CLASS_COLORS,
     CLASS_RECENT,
@@ -48,6 +39,17 @@ from evgrid.viz.palette import (
     state_rgb,
     truth_rgb,
 )
+from evgrid.viz.panels import FrameRenderer, View, save_panels, view_of
+from evgrid.viz.record import FigureRecord, record_of
+from evgrid.viz.run_gif import (
+    RUN_FRAME_SIZE,
+    RUN_MAX_CELLS,
+    RunRenderer,
+    RunStep,
+    run_frame,
+    save_run_gif,
+)
+from evgrid.viz.run_summary import SUMMARY_SIZE, save_run_summary
 
 __all__ = [
     "CLASS_COLORS",

@@ -1,6 +1,7 @@
 """Colour mapping: grids, labels and ground truth as RGB arrays, and the colour key of each.
 
-Pure NumPy: no matplotlib, no Pillow, no files. :mod:`evgrid.viz.figures` draws these arrays.
+Pure NumPy: no matplotlib, no Pillow, no files. The figure modules of :mod:`evgrid.viz` draw
+these arrays.
 
 Colours (the paper's, Fig. 1 and 2, plus one for recently free, which the paper never shows):
 
