@@ -223,3 +223,26 @@ def align_points_reference(points, map_points, map_centres, map_normals, initial
         if math.hypot(step[0], step[1]) < 1e-4 and abs(step[2]) < 1e-5:
             break
     return np.array(pose), matches
+
+
+def objects_reference(mask, geometry, *, min_cells: int = 3, connectivity: int = 8):
+    """``evgrid.objects.find_objects`` on one mask, over the whole grid with scipy's measurements.
+
+    Returns ``(cells, x, y, row, col)`` tuples, largest first (ties by row, then column), as the
+    library orders its objects.
+    """
+    from scipy import ndimage
+
+    structure = ndimage.generate_binary_structure(2, 1 if connectivity == 4 else 2)
+    labels, count = ndimage.label(mask, structure=structure)
+    if count == 0:
+        return []
+    index = np.arange(1, count + 1)
+    sizes = ndimage.sum_labels(mask, labels, index).astype(np.int64)
+    centres = np.asarray(ndimage.center_of_mass(mask, labels, index), dtype=np.float64)
+    out = []
+    for size, (row, col) in zip(sizes, centres.reshape(-1, 2)):
+        if size >= min_cells:
+            x, y = geometry.cell_to_world(col=col, row=row)
+            out.append((int(size), float(x), float(y), float(row), float(col)))
+    return sorted(out, key=lambda o: (-o[0], o[3], o[4]))

@@ -369,3 +369,26 @@ def test_observed_coverage_judges_a_cell_seen_by_one_sensor_alone():
         assert res.dynamic[0, 0] == (coverage == "observed")
         if coverage == "observed":
             np.testing.assert_allclose(res.perception_pair[0, 0], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("params", [
+    DetectorParams(), DetectorParams(occupancy_rule="graded"), DetectorParams(decision="graded"),
+])
+def test_posterior_is_read_without_running_the_numpy_twin(rng, params):
+    """res.posterior is the kernel's (graded) or built from the state (categorical, convention
+    4): reading it runs no NumPy twin, and it equals the posterior the twin gives for the step
+    (categorical: bit for bit; graded: the twin's fused masses, which the decision keeps)."""
+    det = DynamicGridDetector(params)
+    for _ in range(4):
+        grids = [rng.choice(np.array([-1, 0, 30, 100], np.int8), (12, 14)) for _ in range(2)]
+        if params.decision == "graded":
+            grids = [evgrid.sensors.occupancy_to_masses(g, 0.05) for g in grids]
+        res = det.step(grids)
+        posterior = res.posterior
+        assert callable(res._heavy)  # the twin has not run
+        assert posterior is res.posterior  # built once
+        twin = res._fields()
+        if params.decision == "graded":
+            np.testing.assert_allclose(posterior, twin["fused"], rtol=0, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(posterior, twin["posterior"])

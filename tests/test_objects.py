@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from reference import objects_reference
 from scipy import ndimage
 
 from evgrid.errors import GeometryError, ParameterError
@@ -69,3 +70,21 @@ def test_counts_match_a_plain_labelling(mask, min_cells):
     assert [o.cells for o in objs] == [s for s in sizes if s >= min_cells]
     for o in objs:  # every centroid lies inside the grid
         assert 0 <= o.row <= 6 and 0 <= o.col <= 8
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 60), st.integers(1, 60), st.floats(0.0, 0.6), st.integers(1, 4),
+       st.sampled_from([4, 8]), st.integers(0, 2**32 - 1))
+def test_equals_whole_grid_labelling_bit_for_bit(h, w, density, min_cells, connectivity, seed):
+    """find_objects labels only the flagged cells' bounding box; the objects (centroids to the
+    last bit) are those of scipy's labelling and measurements over the whole grid."""
+    rng = np.random.default_rng(seed)
+    geo = GridGeometry(0.05, (h, w), origin=(-1.3, 2.7))
+    occupied = rng.random((h, w)) < density
+    free = np.zeros((h, w), bool)
+    free[rng.integers(0, h, 5), rng.integers(0, w, 5)] = True  # a few scattered cells
+    objs = find_objects(occupied, free, geo, min_cells=min_cells, connectivity=connectivity)
+    for kind, mask in (("recently_occupied", occupied), ("recently_free", free)):
+        got = [(o.cells, o.x, o.y, o.row, o.col) for o in objs if o.kind == kind]
+        assert got == objects_reference(mask, geo, min_cells=min_cells,
+                                        connectivity=connectivity)

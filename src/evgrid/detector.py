@@ -192,12 +192,13 @@ class DetectorParams:
 class StepResult:
     """What one detector step produced.
 
-    ``state`` and ``dynamic`` are always computed. The heavy fields (``posterior``, the pairs,
-    ``evolution``, and the intermediate masses) are computed on first access, by the NumPy twin
+    ``state`` and ``dynamic`` are always computed. The heavy fields (the pairs, ``evolution``,
+    and the intermediate masses) are computed on first access, by the NumPy twin
     :func:`algorithm1`: the compiled paths (the categorical fast path and the fused float kernels)
     write only ``state``, ``dynamic`` and, for the graded decision, ``posterior``. They are then
     derived from that step's inputs, which evgrid holds by reference and never writes to (so
-    don't overwrite an input buffer before reading them).
+    don't overwrite an input buffer before reading them). ``posterior`` alone never needs the
+    twin: it is the kernel's (graded) or built once from ``state`` (categorical, convention 4).
 
     Attributes
     ----------
@@ -228,11 +229,13 @@ class StepResult:
         dynamic: np.ndarray,
         frame: Frame,
         heavy: dict[str, np.ndarray] | Callable[[], dict[str, np.ndarray]],
+        posterior: np.ndarray | Callable[[], np.ndarray] | None = None,
     ) -> None:
         self.state = state
         self.dynamic = dynamic
         self.frame = frame
         self._heavy = heavy
+        self._posterior = posterior  # None: from the heavy fields
 
     def _fields(self) -> dict[str, np.ndarray]:
         if callable(self._heavy):
@@ -240,6 +243,10 @@ class StepResult:
         return self._heavy
 
     def __getattr__(self, name: str):
+        if name == "posterior" and self._posterior is not None:
+            if callable(self._posterior):
+                self._posterior = self._posterior()
+            return self._posterior
         if name in StepResult._HEAVY:
             return self._fields()[name]
         raise AttributeError(f"{type(self).__name__!s} has no attribute {name!r}")
@@ -626,7 +633,8 @@ class DynamicGridDetector:
                 masses = self._category_masses(self._codes(raw))
                 return self._float_step(masses, categorical_posterior(prev, n))
 
-            result = StepResult(state, dynamic, self.frame, heavy)
+            result = StepResult(state, dynamic, self.frame, heavy,
+                                lambda: categorical_posterior(state, n))
             self._prev_state = state
         else:
             masses = cast("list[np.ndarray]", inputs.masses)  # _convert: masses or categories
@@ -646,7 +654,9 @@ class DynamicGridDetector:
                     out["posterior"] = posterior  # the one stored for the next step
                 return out
 
-            result = StepResult(state, dynamic, self.frame, heavy)
+            result = StepResult(state, dynamic, self.frame, heavy,
+                                posterior if posterior is not None
+                                else lambda: categorical_posterior(state, n))
             if p.decision == "categorical":
                 self._prev_state = state
             else:

@@ -3,7 +3,8 @@
 A detector step flags cells as recently occupied (``state == occupied`` and ``dynamic``) or
 recently free (``state == free`` and ``dynamic``). Each kind is clustered on its own into
 8-connected (or 4-connected) components with :func:`scipy.ndimage.label`; components smaller than
-``min_cells`` are dropped as noise. Pure: arrays in, records out.
+``min_cells`` are dropped as noise. Pure: arrays in, records out. The work grows with the flagged
+cells and their bounding box, not with the grid.
 """
 
 from __future__ import annotations
@@ -109,12 +110,24 @@ def find_objects(
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != shape:
             raise GeometryError(f"{kind} mask has shape {mask.shape}, the grid has {shape}")
-        labels, count = ndimage.label(mask, structure=_STRUCTURES[connectivity])
-        if count == 0:
+        flat = np.flatnonzero(mask)  # the flagged cells, in raster order
+        if flat.size == 0:
             continue
-        index = np.arange(1, count + 1)
-        sizes = ndimage.sum_labels(mask, labels, index).astype(np.int64)
-        centres = np.asarray(ndimage.center_of_mass(mask, labels, index), dtype=np.float64)
+        rows, cols = np.divmod(flat, shape[1])
+        # Label only the flagged cells' bounding box and sum only over the flagged cells: a
+        # step flags a few dozen of the window's 10**5 cells. Labels are numbered in raster
+        # order in the box as in the whole grid, and the centroids are sums of whole cell
+        # indices (exact in float64) divided by the count, as ndimage.center_of_mass gives.
+        r0, c0 = int(rows[0]), int(cols.min())
+        box = mask[r0:int(rows[-1]) + 1, c0:int(cols.max()) + 1]
+        labels, count = ndimage.label(box, structure=_STRUCTURES[connectivity])
+        label_of = labels[rows - r0, cols - c0]
+        sizes = np.bincount(label_of, minlength=count + 1)[1:]
+        counts = sizes.astype(np.float64)
+        centres = np.stack([
+            np.bincount(label_of, weights=rows.astype(np.float64), minlength=count + 1)[1:],
+            np.bincount(label_of, weights=cols.astype(np.float64), minlength=count + 1)[1:],
+        ], axis=-1) / counts[:, None]
         found = []
         for size, (row, col) in zip(sizes, centres.reshape(-1, 2)):
             if size < min_cells:

@@ -261,8 +261,13 @@ class RunRenderer:
         cols = np.floor((np.arange(c0, c1) + 0.5 - box.x0) / box.width * w).astype(np.intp)
         up = (height - np.arange(r0, r1) - 0.5 - box.y0) / box.height  # fraction from the bottom
         rows = np.floor(up * h).astype(np.intp)
-        buffer[r0:r1, c0:c1, :3] = grid[np.clip(rows, 0, h - 1)][:, np.clip(cols, 0, w - 1)]
-        buffer[r0:r1, c0:c1, 3] = 255
+        # Gather whole RGBA pixels as 32-bit words: one copy per pixel instead of four bytes.
+        rgba = np.empty((h, w, 4), np.uint8)
+        rgba[..., :3] = grid
+        rgba[..., 3] = 255
+        words = rgba.view(np.uint32)[..., 0]
+        pixels = words.take(np.clip(rows, 0, h - 1), axis=0).take(np.clip(cols, 0, w - 1), axis=1)
+        buffer.view(np.uint32)[r0:r1, c0:c1, 0] = pixels
 
     def legend_colours(self) -> list[RGB]:
         """The colours of the legend's marks (for :func:`save_gif`'s exact palette)."""
