@@ -28,7 +28,7 @@ in the majority of steps) this cuts the flags per wall cell and step from 3.2 %
 (``sensor_grid="scan"``) to 1.1 % with the plain inverse sensor model, while 87 % of the steps
 (90 % with raw scans) still have a recently occupied object more than 0.3 m from any wall: the
 walking people. The laser model's defaults (``hit_margin`` and the others below; see
-``docs/REAL_DATA.md``) cut them further, to 0.32 % and 0.24 % (86 % of the steps with a mover).
+``docs/REAL_DATA.md``) cut them further, to 0.22 % and 0.09 % (86 % of the steps with a mover).
 ``sensor_grid="scan"`` passes each scan grid as it is.
 """
 
