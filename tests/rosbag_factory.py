@@ -230,3 +230,44 @@ def moving_robot_messages(path, *, steps=40, rate=10.0, speed=0.5, extrinsic=(0.
                                                       angle_min=angles[0], angle_increment=inc)))
     msgs.sort(key=lambda m: m[2])
     return msgs, np.asarray(track)
+
+
+def repeat_recording(source, path, *, topics, copies: int, limit: int | None = None,
+                     chunk_bytes: int = 1 << 20) -> Path:
+    """A longer recording: the first ``limit`` messages of each of ``topics`` in ``source`` (a
+    ROS1 bag), ``copies`` times one after the other, header stamps and receive times shifted by
+    the span of one copy plus one message interval. Written as a ROS1 bag at ``path`` in chunks
+    of ``chunk_bytes`` (rosbags' default: 1 MiB; a reader holds one chunk at a time)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Writer
+
+    path = Path(path)
+    with AnyReader([Path(source)]) as reader:
+        connections = [c for c in reader.connections if c.topic in topics]
+        messages, counts = [], {}
+        for conn, receive_ns, raw in reader.messages(connections=connections):
+            if limit is not None and counts.get(conn.topic, 0) >= limit:
+                continue
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            messages.append((conn, receive_ns, reader.deserialize(raw, conn.msgtype)))
+        ts = reader.typestore
+        first, last = messages[0][1], messages[-1][1]
+        period = (last - first) + (last - first) // max(1, len(messages) - 1)
+        writer = Writer(path)
+        writer.chunk_threshold = chunk_bytes
+        with writer:
+            out = {}
+            for copy in range(copies):
+                shift = copy * period
+                for conn, receive_ns, msg in messages:
+                    if conn.topic not in out:
+                        out[conn.topic] = writer.add_connection(conn.topic, conn.msgtype,
+                                                                typestore=ts)
+                    stamp = msg.header.stamp
+                    ns = stamp.sec * 10**9 + stamp.nanosec + shift
+                    stamp.sec, stamp.nanosec = ns // 10**9, ns % 10**9
+                    writer.write(out[conn.topic], receive_ns + shift,
+                                 ts.serialize_ros1(msg, conn.msgtype))
+                    ns -= shift
+                    stamp.sec, stamp.nanosec = ns // 10**9, ns % 10**9
+    return path

@@ -14,6 +14,7 @@ from rosbag_factory import (
     POINT_CLOUD2,
     cloud_msg,
     moving_robot_messages,
+    repeat_recording,
     scan_msg,
     typestore_for,
     write_recording,
@@ -387,3 +388,56 @@ def test_a_recording_never_stops_for_want_of_a_transform(tmp_path, capsys):
     assert expected == 9  # 5 before the link, 4 in the gap
     assert summary["sensors"][0]["scans_without_pose"] == expected
     assert summary["steps"] == 40 - expected
+
+
+@needs_data
+@pytest.mark.realdata
+def test_memory_is_the_window_not_the_recording(tmp_path, monkeypatch):
+    # issue 12: evgrid run reads the recording lazily, so the memory its steps need hardly grows
+    # with the recording's length. 100 and 1000 scans of the stationary bag (the first 100,
+    # repeated with shifted stamps; 64 kB chunks, so that both bags hold several): each scan's
+    # 512 ranges are 4096 bytes as float64, which a reader that holds the recording keeps for
+    # every scan (main measured 4725 bytes more per scan). What still grows is a few numbers per
+    # scan and step (stamps, poses, counts, the output bag's index): about 1.3 kB here.
+    import tracemalloc
+
+    from evgrid import viz
+
+    short = repeat_recording(STATIONARY, tmp_path / "x1.bag", topics={"/scan"}, copies=1,
+                             limit=100, chunk_bytes=1 << 16)
+    long = repeat_recording(STATIONARY, tmp_path / "x10.bag", topics={"/scan"}, copies=10,
+                            limit=100, chunk_bytes=1 << 16)
+    argv = ["--sensor", "/scan", "--size", "6", "--gif-frames", "2"]
+    assert main(["run", str(short), *argv, "--out", str(tmp_path / "warm")]) == 0  # imports
+    after_steps = []  # the peak when the steps are done and the pictures begin
+    save_run_gif = viz.save_run_gif
+    monkeypatch.setattr(viz, "save_run_gif", lambda *a, **k: (
+        after_steps.append(tracemalloc.get_traced_memory()[1]), save_run_gif(*a, **k))[1])
+    for name, bag in (("short", short), ("long", long)):
+        tracemalloc.start()
+        try:
+            assert main(["run", str(bag), *argv, "--out", str(tmp_path / name)]) == 0
+        finally:
+            tracemalloc.stop()
+    assert json.loads((tmp_path / "long" / "run.json").read_text())["steps"] == 1000
+    per_scan = (after_steps[1] - after_steps[0]) / 900
+    assert per_scan < 2500, f"{per_scan:.0f} bytes more per scan ({after_steps})"
+
+
+@needs_data
+@pytest.mark.realdata
+def test_scans_are_held_from_arrival_to_last_use():
+    # two lasers paired by stamp: the steps' reading holds a few scans at a time, not the bag
+    import argparse
+
+    from evgrid.cli import run as run_command
+
+    parser = argparse.ArgumentParser()
+    run_command.register(parser.add_subparsers())
+    args = parser.parse_args(["run", str(TWO_LASERS), "--sensor", f"/front_scan={FRONT}",
+                              "--sensor", f"/rear_scan={REAR}", "--fixed-frame", "robot",
+                              "--max-steps", "150"])
+    prepared = run_command._prepare(args)
+    steps = sum(1 for _ in run_command._steps(prepared))
+    assert steps == 150
+    assert 2 <= prepared.most_held <= 4

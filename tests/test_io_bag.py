@@ -151,6 +151,36 @@ def test_real_recordings_read_as_sources_md_describes():
     assert front[0].angle_max == pytest.approx(2.0923, abs=1e-4)
 
 
+@needs_data
+@pytest.mark.parametrize("suffix", [".bag", ".mcap"])
+def test_messages_are_read_lazily(tmp_path, monkeypatch, suffix):
+    # evgrid run reads a recording a message at a time (memory: the window, not the recording):
+    # taking the first record decodes one message, not the topic
+    import evgrid.io.bag as bag
+
+    path = STATIONARY
+    if suffix == ".mcap":
+        ts = typestore_for(tmp_path / "x.mcap")
+        path = write_recording(tmp_path / "x.mcap", [
+            ("/scan", LASER_SCAN, 10.0 + 0.1 * i, scan_msg(ts, 10.0 + 0.1 * i, "laser",
+                                                           [1.0] * 8, angle_min=0.0,
+                                                           angle_increment=0.1))
+            for i in range(50)])
+    decoded = []
+    convert = bag.convert_message
+    monkeypatch.setattr(bag, "convert_message",
+                        lambda *a, **k: decoded.append(1) or convert(*a, **k))
+    with Recording(path) as rec:
+        assert rec.topics["/scan"].count >= 50
+        messages = rec.messages(["/scan"])
+        topic, first = next(messages)
+        assert topic == "/scan" and isinstance(first, Scan)
+        assert len(decoded) == 1
+        next(messages)
+        assert len(decoded) == 2
+        messages.close()
+
+
 # ---- writing ----------------------------------------------------------------------------------
 
 

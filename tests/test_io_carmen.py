@@ -127,3 +127,32 @@ def test_intel_odometry_differs_from_the_corrected_poses_as_sources_md_says():
     step_corrected = np.hypot(*np.diff(log.laser_poses[:, :2], axis=0).T)
     assert np.median(np.abs(step_odom - step_corrected)) < 0.1
     assert np.median(step_corrected) == pytest.approx(np.median(step_odom), rel=0.1)
+
+
+def test_iter_carmen_reads_line_by_line(tmp_path):
+    # evgrid run reads a log twice, lazily: once without ranges (stamps, poses, ODOM), once
+    # for the scans; neither holds the log
+    from evgrid.io import iter_carmen
+    from evgrid.io.carmen import CarmenLaser, CarmenOdom
+
+    path = tmp_path / "a.log"
+    path.write_text(LOG.format(ranges=_ranges()) + "FLASER 2 1.0 nope\n")  # malformed, last
+    records = iter_carmen(path)
+    assert next(records) == ("PARAM", "robot_frontlaser_offset", "0.0")
+    assert isinstance(next(records), CarmenOdom)
+    laser = next(records)  # read before the malformed line is reached
+    assert isinstance(laser, CarmenLaser) and laser.scan.n_beams == 180
+    assert laser.stamp == 10.5 and laser.laser_pose.tolist() == [1.0, 2.0, 0.5]
+    assert isinstance(next(records), CarmenOdom)
+    with pytest.raises(InputFormatError, match="line 7: malformed FLASER"):
+        next(records)
+
+
+@pytest.mark.skipif(not INTEL.exists(), reason="../shared/data is absent")
+def test_read_without_ranges_is_the_same_index():
+    full, index = read_carmen(INTEL, limit=300), read_carmen(INTEL, limit=300, ranges=False)
+    assert index.scans == () and len(full.scans) == 300
+    np.testing.assert_array_equal(index.stamps, full.stamps)
+    np.testing.assert_array_equal(index.laser_poses, full.laser_poses)
+    np.testing.assert_array_equal(index.odom, full.odom)
+    np.testing.assert_array_equal(index.odometry_laser_poses(), full.odometry_laser_poses())

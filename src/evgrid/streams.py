@@ -37,7 +37,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, TypedDict
+from typing import Any, Protocol, TypedDict
 
 import numpy as np
 
@@ -52,6 +52,7 @@ __all__ = [
     "Odometry",
     "OdometryPoses",
     "Placement",
+    "PoseLagEstimator",
     "PoseSource",
     "SensorSpec",
     "StaticPoses",
@@ -737,7 +738,8 @@ def estimate_pose_lag(
     in ``[-max_lag, max_lag]`` that maximises the correlation of the scans' rate at ``t`` with
     the odometry's rate at ``t + s``: a positive lag means the odometry stamps a motion ``s``
     seconds after the scans see it, so poses are to be looked up at ``stamp + s``
-    (``--time-offset SENSOR=s``).
+    (``--time-offset SENSOR=s``). :class:`PoseLagEstimator` computes the same one scan at a
+    time, for a recording read lazily.
 
     Parameters
     ----------
@@ -753,49 +755,102 @@ def estimate_pose_lag(
         ``{"lag": s, "correlation": r, "scans": n}`` (seconds, Pearson r at the best shift, scan
         pairs used), or None when the robot hardly turns or too few scan pairs are usable.
     """
-    if len(scans) < 10 or len(odometry.stamps) < 10:
-        return None
-    increment = float(scans[0].angle_increment)
-    n_beams = len(scans[0].ranges)
-    if increment <= 0 or any(len(s.ranges) != n_beams for s in scans):
-        return None
-    stamps = np.array([s.stamp for s in scans], dtype=np.float64)
-    yaw = np.unwrap(odometry.poses[:, 2])
-    odom_rate = np.gradient(yaw, odometry.stamps)
-    # the fastest odometry turn over one scan period bounds the search
-    period = float(np.median(np.diff(stamps)))
-    max_shift = int(min(n_beams // 4, math.ceil(np.abs(odom_rate).max() * period / increment) + 3))
-    rates, mids = [], []
-    # a scan's returns are seen over its sweep: it stands for its middle beam's time
-    times = np.array([0.5 * (s.stamp + s.end_stamp) for s in scans], dtype=np.float64)
-    for k, (prev, cur) in enumerate(zip(scans[:-1], scans[1:])):
-        dt = times[k + 1] - times[k]
-        if not 0 < dt < 3 * period:
-            continue
-        shift = _scan_rotation(np.asarray(prev.ranges, float), np.asarray(cur.ranges, float),
-                               max_shift)
-        if math.isfinite(shift):
-            rates.append(shift * increment / dt)
-            mids.append(0.5 * (times[k] + times[k + 1]))
-    if len(rates) < 10:
-        return None
-    rates_arr, mids_arr = np.asarray(rates), np.asarray(mids)
-    best = None
-    for lag in np.arange(-max_lag, max_lag + step / 2, step):
-        query = mids_arr + lag
-        inside = (query >= odometry.stamps[0]) & (query <= odometry.stamps[-1])
-        if inside.sum() < 10:
-            continue
-        odom_at = np.interp(query[inside], odometry.stamps, odom_rate)
-        laser = rates_arr[inside]
-        if np.std(odom_at) < 1e-3 or np.std(laser) < 1e-6:
-            continue
-        r = float(np.corrcoef(laser, odom_at)[0, 1])
-        if best is None or r > best[1]:
-            best = (float(lag), r, int(inside.sum()))
-    if best is None or best[1] < 0.3:
-        return None
-    return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}
+    estimator = PoseLagEstimator(odometry, [s.stamp for s in scans], max_lag=max_lag, step=step)
+    for scan in scans:
+        estimator.add(scan)
+    return estimator.result()
+
+
+class PoseLagEstimator:
+    """:func:`estimate_pose_lag` fed one scan at a time: it keeps the previous scan and two
+    numbers per scan pair, never the scans.
+
+    Parameters
+    ----------
+    odometry : Odometry
+    stamps : (N,) array_like of float
+        The stamps of every scan that will be added, in stamp order (they give the scan period
+        that bounds the search, and the count).
+    max_lag, step : float, keyword-only
+        As for :func:`estimate_pose_lag`.
+
+    Examples
+    --------
+    >>> still = Odometry("/odom", np.arange(20.0), np.zeros((20, 3)))
+    >>> PoseLagEstimator(still, np.arange(5.0)).result() is None  # too few scans
+    True
+    """
+
+    def __init__(self, odometry: Odometry, stamps, *, max_lag: float = 0.5,
+                 step: float = 0.01) -> None:
+        self.odometry = odometry
+        self.max_lag, self.step = float(max_lag), float(step)
+        stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
+        self._count = stamps.size
+        self._usable = self._count >= 10 and len(odometry.stamps) >= 10
+        if self._usable:
+            yaw = np.unwrap(odometry.poses[:, 2])
+            self._odom_rate = np.gradient(yaw, odometry.stamps)
+            # the fastest odometry turn over one scan period bounds the search
+            self._period = float(np.median(np.diff(stamps)))
+        self._previous: tuple[np.ndarray, float] | None = None  # the last scan's (ranges, time)
+        self._layout: tuple[float, int] | None = None  # (angle_increment, beams) of the first
+        self._max_shift = 0
+        self._rates: list[float] = []
+        self._mids: list[float] = []
+
+    def add(self, scan) -> None:
+        """Add the next scan (in stamp order)."""
+        if not self._usable:
+            return
+        ranges = np.asarray(scan.ranges, float)
+        if self._layout is None:
+            increment, n_beams = float(scan.angle_increment), len(scan.ranges)
+            self._layout = (increment, n_beams)
+            if increment <= 0:
+                self._usable = False
+                return
+            self._max_shift = int(min(
+                n_beams // 4,
+                math.ceil(np.abs(self._odom_rate).max() * self._period / increment) + 3,
+            ))
+        elif len(scan.ranges) != self._layout[1]:
+            self._usable = False  # the beam layout changed: no estimate
+            return
+        # a scan's returns are seen over its sweep: it stands for its middle beam's time
+        time = 0.5 * (scan.stamp + scan.end_stamp)
+        if self._previous is not None:
+            previous, previous_time = self._previous
+            dt = time - previous_time
+            if 0 < dt < 3 * self._period:
+                shift = _scan_rotation(previous, ranges, self._max_shift)
+                if math.isfinite(shift):
+                    self._rates.append(shift * self._layout[0] / dt)
+                    self._mids.append(0.5 * (previous_time + time))
+        self._previous = (ranges, time)
+
+    def result(self) -> dict[str, float] | None:
+        """The estimate over the scans added (:func:`estimate_pose_lag`'s result)."""
+        odometry = self.odometry
+        if not self._usable or len(self._rates) < 10:
+            return None
+        rates_arr, mids_arr = np.asarray(self._rates), np.asarray(self._mids)
+        best = None
+        for lag in np.arange(-self.max_lag, self.max_lag + self.step / 2, self.step):
+            query = mids_arr + lag
+            inside = (query >= odometry.stamps[0]) & (query <= odometry.stamps[-1])
+            if inside.sum() < 10:
+                continue
+            odom_at = np.interp(query[inside], odometry.stamps, self._odom_rate)
+            laser = rates_arr[inside]
+            if np.std(odom_at) < 1e-3 or np.std(laser) < 1e-6:
+                continue
+            r = float(np.corrcoef(laser, odom_at)[0, 1])
+            if best is None or r > best[1]:
+                best = (float(lag), r, int(inside.sum()))
+        if best is None or best[1] < 0.3:
+            return None
+        return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -804,7 +859,7 @@ def estimate_pose_lag(
 
 
 def scan_match(
-    scans: Sequence[Sequence],
+    scans: Sequence[Any],
     poses: Sequence[np.ndarray],
     steps: np.ndarray,
     *,
@@ -822,7 +877,8 @@ def scan_match(
     Parameters
     ----------
     scans : sequence of sequence of Scan
-        Per sensor, its scans.
+        Per sensor, its scans by index: anything ``scans[k][i]`` indexes (a list, or a view
+        that reads a recording lazily; they are asked for in step order, once per member).
     poses : sequence of (N_k, 3) ndarray of float64
         Per sensor, its scans' poses from the pose source (:func:`place_scans`; NaN: none).
     steps : (S, K) ndarray of int

@@ -32,6 +32,7 @@ import csv
 import json
 import math
 import sys
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -96,38 +97,115 @@ def _is_carmen(path: Path) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------
-# loading: scans per sensor and each scan's pose in the fixed frame
+# loading: a first pass keeps a few numbers per message (stamps, poses), never the messages;
+# the steps read the recording a second time, lazily (_ScanStream)
 # ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Sensor:
+    """What the first pass keeps of one sensor: its messages' stamps, not the messages.
+
+    Messages are numbered two ways: by *position*, the order the recording yields them, and by
+    *index*, their order by stamp (CARMEN logs: the file's order), which steps and poses use.
+    """
+
+    kind: str  # "scan" (LaserScan or a virtual scan) or "grid" (OccupancyGrid maps)
+    stamps: np.ndarray  # (N,) by index
+    end_stamps: np.ndarray  # (N,) the last beam's stamps, by index (grids: the stamps)
+    rank: np.ndarray  # (N,) int64: the index of the message at each position
+    reach: float  # the largest range_max (scans)
+    frame_id: str  # of the first message by index
+    geometries: list = field(default_factory=list)  # grids: GridGeometry by index
+
+    @property
+    def count(self) -> int:
+        return int(self.stamps.size)
+
+
+class _SensorIndex:
+    """Builds a :class:`_Sensor` from converted records seen one at a time, in position order."""
+
+    def __init__(self, spec, kind: str) -> None:
+        self.spec, self.kind = spec, kind
+        self.stamps = array("d")
+        self.end_stamps = array("d")
+        self.geometries: list = []
+        self.reach = 0.0
+        self.valid = 0  # scans with any range that is not NaN
+        self.first: tuple[float, str] | None = None  # (stamp, frame_id) of the earliest
+
+    def add(self, record) -> None:
+        stamp = float(record.stamp)
+        if self.kind == "grid":
+            self.geometries.append(record.geometry)
+            self.end_stamps.append(stamp)
+            frame = record.geometry.frame_id
+        else:
+            ranges = record.ranges
+            self.valid += int(np.isfinite(ranges).any() or np.isinf(ranges).any())
+            self.reach = max(self.reach, float(record.range_max)) if self.stamps else float(
+                record.range_max)
+            self.end_stamps.append(float(record.end_stamp))
+            frame = record.frame_id
+        if self.first is None or stamp < self.first[0]:  # the stable sort's first
+            self.first = (stamp, frame)
+        self.stamps.append(stamp)
+
+    def finish(self, *, sort: bool = True) -> _Sensor:
+        topic = self.spec.topic
+        if not self.stamps:
+            raise InputFormatError(f"sensor {topic} has no messages")
+        if self.kind == "scan" and self.valid == 0:
+            raise InputFormatError(
+                f"sensor {topic}: every range of all {len(self.stamps)} scans is NaN (no "
+                "measurement at all); check the driver or the topic"
+            )
+        stamps = np.asarray(self.stamps, dtype=np.float64)
+        order = np.argsort(stamps, kind="stable") if sort else np.arange(stamps.size)
+        rank = np.empty(stamps.size, dtype=np.int64)
+        rank[order] = np.arange(stamps.size)
+        assert self.first is not None
+        return _Sensor(
+            self.kind, stamps[order], np.asarray(self.end_stamps, dtype=np.float64)[order], rank,
+            self.reach, self.first[1], [self.geometries[i] for i in order] if self.geometries
+            else [],
+        )
 
 
 @dataclass
 class _Loaded:
     specs: tuple  # SensorSpec per sensor
-    scans: list  # per sensor: list of Scan (or OccupancyGridRecord), sorted by stamp
+    sensors: list  # per sensor: _Sensor (stamps, not messages)
     poses: list  # per sensor: (N_k, 3) poses in the fixed frame (NaN rows: no pose)
     fixed_frame: str
     pose_source: str
+    messages: Any  # () -> iterator of (topic, record): the recording read again, lazily
+    convert: list  # per sensor: record -> Scan (or OccupancyGridRecord)
     without_pose: list = field(default_factory=list)  # per sensor: scans skipped for no pose
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
     end_poses: list | None = None  # per sensor: (N_k, 3) poses at the last beam (NaN: none)
     static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
+    lag_odometry: Any = None  # the Odometry to measure each sensor's lag against, or None
+
+    @property
+    def grid_inputs(self) -> bool:
+        return self.sensors[0].kind == "grid"
 
 
-def _read_sensor(rec, spec, band) -> list:
+def _sensor_kind(rec, spec, band):
+    """``(kind, convert)`` of one sensor topic: how its records become scans (or maps)."""
     from evgrid.io.bag import CAMERA_INFO, IMAGE, LASER_SCAN, OCCUPANCY_GRID, POINT_CLOUD2
     from evgrid.streams import cloud_to_scan, depth_to_scan
 
     msgtype = rec.topic_type(spec.topic)
     if msgtype == OCCUPANCY_GRID:  # a map per sensor (gmapping): the paper's own setup
-        grids = sorted(rec.read(spec.topic), key=lambda g: g.stamp)
-        if not grids:
-            raise InputFormatError(f"sensor {spec.topic} has no messages")
-        return grids
+        return "grid", _same
     if msgtype == LASER_SCAN:
-        scans = rec.read(spec.topic)
-    elif msgtype == POINT_CLOUD2:
-        scans = [cloud_to_scan(c, band) for c in rec.read(spec.topic)]
-    elif msgtype == IMAGE:
+        return "scan", _same
+    if msgtype == POINT_CLOUD2:
+        return "scan", lambda cloud: cloud_to_scan(cloud, band)
+    if msgtype == IMAGE:
         infos = [t for t, i in rec.topics.items() if i.msgtype == CAMERA_INFO]
         parent = spec.topic.rsplit("/", 1)[0]
         candidates = [t for t in infos if t.rsplit("/", 1)[0] == parent] or infos
@@ -136,38 +214,26 @@ def _read_sensor(rec, spec, band) -> list:
                 f"sensor {spec.topic}: a depth Image needs a sensor_msgs/CameraInfo topic in "
                 "the recording for its intrinsics; there is none"
             )
-        intrinsics = rec.read(sorted(candidates)[0])
-        if not intrinsics:
-            raise InputFormatError(f"sensor {spec.topic}: {sorted(candidates)[0]} is empty")
-        scans = [depth_to_scan(d, band, intrinsics[0]) for d in rec.read(spec.topic)]
-    else:
-        raise InputFormatError(
-            f"sensor {spec.topic} has type {msgtype}; evgrid run reads sensor_msgs LaserScan, "
-            "PointCloud2, depth Image and nav_msgs OccupancyGrid"
-        )
-    if not scans:
-        raise InputFormatError(f"sensor {spec.topic} has no messages")
-    valid = sum(int(np.isfinite(s.ranges).any() or np.isinf(s.ranges).any()) for s in scans)
-    if valid == 0:
-        raise InputFormatError(
-            f"sensor {spec.topic}: every range of all {len(scans)} scans is NaN (no measurement "
-            "at all); check the driver or the topic"
-        )
-    scans.sort(key=lambda s: s.stamp)
-    return scans
+        info_topic = sorted(candidates)[0]
+        with contextlib.closing(rec.messages([info_topic])) as infos_read:
+            first = next(infos_read, None)  # the first CameraInfo; the rest is never read
+        if first is None:
+            raise InputFormatError(f"sensor {spec.topic}: {info_topic} is empty")
+        intrinsics = first[1]
+        return "scan", lambda depth: depth_to_scan(depth, band, intrinsics)
+    raise InputFormatError(
+        f"sensor {spec.topic} has type {msgtype}; evgrid run reads sensor_msgs LaserScan, "
+        "PointCloud2, depth Image and nav_msgs OccupancyGrid"
+    )
 
 
-def _is_grid(records) -> bool:
-    """Whether a sensor's records are OccupancyGrid maps (not scans)."""
-    return bool(records) and hasattr(records[0], "geometry")
+def _same(record):
+    return record
 
 
-def _frame_id(record) -> str:
-    return record.geometry.frame_id if hasattr(record, "geometry") else record.frame_id
-
-
-def _read_bag(path: Path, specs, stream):
-    """The sensors' records, the odometry (or None) and the tf tree (or None) of a recording."""
+def _index_bag(path: Path, specs, stream):
+    """One lazy pass over a recording: each sensor's :class:`_Sensor`, its converters, the
+    odometry (or None) and the tf tree (or None)."""
     from evgrid.io.bag import ODOMETRY, Recording
     from evgrid.streams import Odometry
     from evgrid.transforms import TfBuffer
@@ -179,50 +245,69 @@ def _read_bag(path: Path, specs, stream):
                 "give at least one --sensor TOPIC; LaserScan topics in the recording: "
                 + (", ".join(lasers) or "none")
             )
-        scans = [_read_sensor(rec, spec, stream.height_band) for spec in specs]
-        if len({_is_grid(sensor) for sensor in scans}) > 1:
+        kinds = [_sensor_kind(rec, spec, stream.height_band) for spec in specs]
+        if len({kind for kind, _ in kinds}) > 1:
             raise InputFormatError(
                 "OccupancyGrid sensors cannot be mixed with scan sensors (LaserScan, "
                 "PointCloud2, depth Image) in one run"
             )
-        transforms = rec.transforms()
-        odometry = None
-        if stream.odom:
-            if rec.topic_type(stream.odom) != ODOMETRY:
-                raise InputFormatError(
-                    f"--odom {stream.odom} has type {rec.topic_type(stream.odom)}, not "
-                    "nav_msgs/Odometry"
-                )
-            odometry = Odometry.from_records(stream.odom, rec.read(stream.odom))
-    tf = TfBuffer(transforms, tolerance=stream.pose_tolerance) if transforms else None
-    return scans, odometry, tf
+        if stream.odom and rec.topic_type(stream.odom) != ODOMETRY:
+            raise InputFormatError(
+                f"--odom {stream.odom} has type {rec.topic_type(stream.odom)}, not "
+                "nav_msgs/Odometry"
+            )
+        indexes = [_SensorIndex(spec, kind) for spec, (kind, _) in zip(specs, kinds)]
+        by_topic: dict[str, list[int]] = {}
+        for k, spec in enumerate(specs):
+            by_topic.setdefault(spec.topic, []).append(k)
+        tf_topics = set(rec.tf_topics())
+        tf = TfBuffer(tolerance=stream.pose_tolerance)
+        odometry_records = []
+        topics = list(dict.fromkeys([*by_topic, *sorted(tf_topics),
+                                     *([stream.odom] if stream.odom else [])]))
+        for topic, record in rec.messages(topics):
+            for k in by_topic.get(topic, ()):
+                indexes[k].add(kinds[k][1](record))
+            if topic in tf_topics:
+                for transform in record:
+                    tf.add(transform)
+            if topic == stream.odom:
+                odometry_records.append(record)
+    sensors = [index.finish() for index in indexes]
+    odometry = Odometry.from_records(stream.odom, odometry_records) if stream.odom else None
+    topics = list(by_topic)
+
+    def messages():
+        with Recording(path) as again:
+            yield from again.messages(topics)
+
+    return sensors, [convert for _, convert in kinds], odometry, tf if tf.frames else None, \
+        messages
 
 
 def _load_bag(path: Path, stream, specs) -> _Loaded:
-    from evgrid.streams import StaticPoses, estimate_pose_lag, place_scans, pose_source
+    from evgrid.streams import StaticPoses, place_scans, pose_source
 
-    scans, odometry, tf = _read_bag(path, specs, stream)
-    frames = [spec.frame or _frame_id(s[0]) for spec, s in zip(specs, scans)]
-    grid_inputs = _is_grid(scans[0])
+    sensors, convert, odometry, tf, messages = _index_bag(path, specs, stream)
+    frames = [spec.frame or sensor.frame_id for spec, sensor in zip(specs, sensors)]
+    grid_inputs = sensors[0].kind == "grid"
     source = pose_source(specs, frames, stream, odometry=odometry, tf=tf,
                          grid_inputs=grid_inputs)
     placement = place_scans(
-        source, specs, frames, [[s.stamp for s in sensor] for sensor in scans],
+        source, specs, frames, [sensor.stamps for sensor in sensors],
         offsets=stream.offset_of(specs),
-        end_stamps=None if grid_inputs else [[s.end_stamp for s in sensor] for sensor in scans],
+        end_stamps=None if grid_inputs else [sensor.end_stamps for sensor in sensors],
     )
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
-    lag: list[dict[str, float] | None] = [None] * len(specs)
-    if odometry is not None and not grid_inputs:
-        lag = [estimate_pose_lag(sensor, odometry) for sensor in scans]
-    return _Loaded(tuple(specs), scans, placement.poses, source.fixed_frame, source.description,
-                   placement.without_pose, lag, placement.end_poses,
-                   static=isinstance(source, StaticPoses))
+    return _Loaded(tuple(specs), sensors, placement.poses, source.fixed_frame, source.description,
+                   messages, convert, placement.without_pose, [None] * len(specs),
+                   placement.end_poses, static=isinstance(source, StaticPoses),
+                   lag_odometry=odometry if odometry is not None and not grid_inputs else None)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
-    from evgrid.io.carmen import read_carmen
+    from evgrid.io.carmen import DEFAULT_MAX_RANGE, CarmenLaser, iter_carmen, read_carmen
     from evgrid.streams import SensorSpec
 
     if len(specs) > 1 or (specs and specs[0].topic != "FLASER"):
@@ -236,15 +321,141 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
             f"--odom {stream.odom}: a CARMEN log's odometry is its ODOM lines (--odom ODOM); "
             "without --odom the FLASER lines' own poses are used"
         )
-    log = read_carmen(path)
+    log = read_carmen(path, ranges=False)  # the index: stamps, poses and ODOM lines
     spec = SensorSpec("FLASER", frame="laser")
     if stream.odom == "ODOM":
         poses, source = log.odometry_laser_poses(), "CARMEN ODOM lines (raw odometry)"
     else:
         poses, source = log.laser_poses, "CARMEN FLASER poses"
+    stamps = log.stamps
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
-    return _Loaded((spec,), [list(log.scans)], [poses], stream.fixed_frame or "map", source,
-                   [0], [None])
+    sensor = _Sensor("scan", stamps, stamps, np.arange(stamps.size), DEFAULT_MAX_RANGE, "laser")
+
+    def messages():
+        for record in iter_carmen(path):
+            if isinstance(record, CarmenLaser):
+                yield "FLASER", record.scan
+
+    return _Loaded((spec,), [sensor], [poses], stream.fixed_frame or "map", source, messages,
+                   [_same], [0], [None])
+
+
+class _ScanStream:
+    """The recording read again, lazily: each message is converted only if a step uses it, and
+    held from its arrival until its last use. What is held at once is bounded by how far the
+    messages' stamps stray from their reading order, not by the recording's length.
+
+    Parameters
+    ----------
+    loaded : _Loaded
+    uses : list of (N_k,) ndarray of int
+        Per sensor, how many times each message (by index) will be asked for (:meth:`get`).
+    lag : bool
+        Also feed every scan, in stamp order, to a :class:`~evgrid.streams.PoseLagEstimator`
+        per sensor (``loaded.lag_odometry``); :meth:`finish` stores the results in
+        ``loaded.lag``.
+    """
+
+    def __init__(self, loaded: _Loaded, uses: list, *, lag: bool = False) -> None:
+        from evgrid.streams import PoseLagEstimator
+
+        self.loaded = loaded
+        self._uses = [np.array(u, dtype=np.int64) for u in uses]
+        self._by_topic: dict[str, list[int]] = {}
+        for k, spec in enumerate(loaded.specs):
+            self._by_topic.setdefault(spec.topic, []).append(k)
+        self._position = [0] * len(loaded.specs)
+        self._held: dict[tuple[int, int], Any] = {}
+        self._estimators = [
+            PoseLagEstimator(loaded.lag_odometry, sensor.stamps)
+            if lag and loaded.lag_odometry is not None else None for sensor in loaded.sensors
+        ]
+        self._early: list[dict[int, Any]] = [{} for _ in loaded.specs]  # lag: ahead of order
+        self._next = [0] * len(loaded.specs)  # lag: the next index each estimator needs
+        self._messages = loaded.messages()
+        self.most_held = 0  # the most messages held at once
+
+    @property
+    def held(self) -> int:
+        """Messages held now (converted, waiting for their use or their turn)."""
+        return len(self._held) + sum(len(e) for e in self._early)
+
+    def get(self, k: int, index: int):
+        """Sensor ``k``'s message ``index``, read from the recording if it has not come yet."""
+        key = (k, index)
+        while key not in self._held:
+            self._pull()
+        record = self._held[key]
+        self._uses[k][index] -= 1
+        if self._uses[k][index] <= 0:
+            del self._held[key]
+        return record
+
+    def _pull(self) -> bool:
+        try:
+            topic, record = next(self._messages)
+        except StopIteration:
+            return False
+        for k in self._by_topic.get(topic, ()):
+            position = self._position[k]
+            self._position[k] += 1
+            sensor = self.loaded.sensors[k]
+            if position >= sensor.count:
+                raise InputFormatError("the recording changed while it was being read")
+            index = int(sensor.rank[position])
+            needed = self._uses[k][index] > 0
+            estimator = self._estimators[k]
+            if not needed and estimator is None:
+                continue
+            scan = self.loaded.convert[k](record)
+            if needed:
+                self._held[(k, index)] = scan
+            if estimator is not None:
+                self._early[k][index] = scan
+            self.most_held = max(self.most_held, self.held)
+            if estimator is not None:
+                while self._next[k] in self._early[k]:
+                    estimator.add(self._early[k].pop(self._next[k]))
+                    self._next[k] += 1
+        return True
+
+    def finish(self) -> None:
+        """Read what the lag estimators still need, store their results, close the recording."""
+        try:
+            if any(e is not None for e in self._estimators):
+                while self._pull():
+                    pass
+                self.loaded.lag = [None if e is None else e.result() for e in self._estimators]
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        close = getattr(self._messages, "close", None)
+        if close is not None:
+            close()
+        self._held.clear()
+
+
+def _uses(loaded: _Loaded, pairs: np.ndarray) -> list[np.ndarray]:
+    """Per sensor, how many steps use each of its scans (a step uses a scan with a pose)."""
+    out = []
+    for k, sensor in enumerate(loaded.sensors):
+        index = pairs[:, k]
+        index = index[index >= 0]
+        index = index[np.isfinite(loaded.poses[k][index]).all(axis=1)]
+        out.append(np.bincount(index, minlength=sensor.count))
+    return out
+
+
+class _LazyScans:
+    """One sensor's scans by index, read from a :class:`_ScanStream` as they are asked for
+    (what :func:`evgrid.streams.scan_match` indexes, in step order)."""
+
+    def __init__(self, stream: _ScanStream, k: int) -> None:
+        self._stream, self._k = stream, k
+
+    def __getitem__(self, index: int):
+        return self._stream.get(self._k, int(index))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,10 +468,10 @@ def _window_size(size, max_range, loaded: _Loaded) -> float:
 
     if size is not None:
         return float(size)
-    if _is_grid(loaded.scans[0]):  # the maps define the window; this only sizes the canvas
-        x_min, x_max, y_min, y_max = loaded.scans[0][0].geometry.extent
+    if loaded.grid_inputs:  # the maps define the window; this only sizes the canvas
+        x_min, x_max, y_min, y_max = loaded.sensors[0].geometries[0].extent
         return float(max(x_max - x_min, y_max - y_min))
-    reach = max(max(s.range_max for s in sensor) for sensor in loaded.scans)
+    reach = max(sensor.reach for sensor in loaded.sensors)
     if max_range is not None and not max_range > 0:
         max_range = None  # PipelineParams names the bad --max-range
     return window_size(reach, max_range)
@@ -269,7 +480,7 @@ def _window_size(size, max_range, loaded: _Loaded) -> float:
 def _select_steps(args, stream, loaded: _Loaded) -> np.ndarray:
     from evgrid.streams import synchronise
 
-    stamps = [np.array([s.stamp for s in sensor]) for sensor in loaded.scans]
+    stamps = [sensor.stamps for sensor in loaded.sensors]
     pairs = synchronise(stamps, tolerance=stream.sync_tolerance)
     clock = stamps[0]
     keep = np.ones(len(clock), dtype=bool)
@@ -305,6 +516,7 @@ class _Run:
     offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
     unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
     scan_matching: dict | None = None  # PoseCorrector.summary() with --scan-matching
+    most_held: int = 0  # the most scans the steps' reading held at once (_ScanStream)
 
 
 def _prepare(args: argparse.Namespace) -> _Run:
@@ -329,11 +541,17 @@ def _prepare(args: argparse.Namespace) -> _Run:
     if stream.scan_matching:
         from evgrid.streams import scan_match
 
-        if _is_grid(loaded.scans[0]):
+        if loaded.grid_inputs:
             raise ParameterError("--scan-matching needs scans; OccupancyGrid sensors are maps")
-        loaded.poses, loaded.end_poses, matched = scan_match(
-            loaded.scans, loaded.poses, pairs, end_poses=loaded.end_poses,
-            laser_odometry=loaded.static, max_range=values["max_range"])
+        # a pass of its own: the canvas needs every corrected pose before the first step
+        scans = _ScanStream(loaded, _uses(loaded, pairs))
+        try:
+            loaded.poses, loaded.end_poses, matched = scan_match(
+                [_LazyScans(scans, k) for k in range(len(loaded.specs))], loaded.poses, pairs,
+                end_poses=loaded.end_poses, laser_odometry=loaded.static,
+                max_range=values["max_range"])
+        finally:
+            scans.close()
         loaded.pose_source += f", corrected by scan matching ({matched['mode']})"
     return _Run(path, loaded, params, pairs, stream.offset_of(loaded.specs),
                 [0] * len(loaded.specs), matched)
@@ -346,39 +564,46 @@ class _Step:
 
 
 def _steps(run: _Run):
-    """Run the pipeline over the chosen steps, counting sensors without a scan in
-    ``run.unpaired``."""
+    """Run the pipeline over the chosen steps, reading the scans lazily (:class:`_ScanStream`),
+    counting sensors without a scan in ``run.unpaired``; at the end, the measured odometry lag
+    goes to ``run.loaded.lag``."""
     from evgrid.cli._progress import progress
     from evgrid.pipeline import Pipeline
 
     loaded = run.loaded
     pipeline = Pipeline(run.params)
-    grid_mode = _is_grid(loaded.scans[0])
-    for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
-        scans: list[Any] = []  # Scan or OccupancyGridRecord; None: no scan of that sensor
-        poses: list[np.ndarray | None] = []
-        ends: list[np.ndarray | None] = []
-        for k in range(len(loaded.specs)):
-            index = int(row[k])
-            pose = loaded.poses[k][index] if index >= 0 else None
-            if pose is None or not np.isfinite(pose).all():  # pose is None: index < 0
-                run.unpaired[k] += 1
-                scans.append(None)
-                poses.append(None)
-                ends.append(None)
+    grid_mode = loaded.grid_inputs
+    stream = _ScanStream(loaded, _uses(loaded, run.pairs), lag=True)
+    try:
+        for row in progress(run.pairs, total=len(run.pairs), desc="evgrid run"):
+            scans: list[Any] = []  # Scan or OccupancyGridRecord; None: no scan of that sensor
+            poses: list[np.ndarray | None] = []
+            ends: list[np.ndarray | None] = []
+            for k in range(len(loaded.specs)):
+                index = int(row[k])
+                pose = loaded.poses[k][index] if index >= 0 else None
+                if pose is None or not np.isfinite(pose).all():  # pose is None: index < 0
+                    run.unpaired[k] += 1
+                    scans.append(None)
+                    poses.append(None)
+                    ends.append(None)
+                else:
+                    scans.append(stream.get(k, index))
+                    poses.append(pose)
+                    end = None if loaded.end_poses is None else loaded.end_poses[k][index]
+                    ends.append(end if end is not None and np.isfinite(end).all() else None)
+            stamp = scans[0].stamp
+            if grid_mode:
+                output = pipeline.step_grids(stamp, scans)
             else:
-                scans.append(loaded.scans[k][index])
-                poses.append(pose)
-                end = None if loaded.end_poses is None else loaded.end_poses[k][index]
-                ends.append(end if end is not None and np.isfinite(end).all() else None)
-        stamp = scans[0].stamp
-        if grid_mode:
-            output = pipeline.step_grids(stamp, scans)
-        else:
-            output = pipeline.step(stamp, scans, poses, scan_end_poses=ends)
-        clock_pose = poses[0]
-        assert clock_pose is not None  # the first sensor is in every step (its stamp, above)
-        yield _Step(output, clock_pose)
+                output = pipeline.step(stamp, scans, poses, scan_end_poses=ends)
+            clock_pose = poses[0]
+            assert clock_pose is not None  # the first sensor is in every step (its stamp)
+            yield _Step(output, clock_pose)
+        run.most_held = stream.most_held
+        stream.finish()
+    finally:
+        stream.close()
 
 
 def _canvas(run: _Run):
@@ -387,8 +612,8 @@ def _canvas(run: _Run):
     from evgrid.grid import GridGeometry
 
     loaded, params = run.loaded, run.params
-    if _is_grid(loaded.scans[0]):
-        return loaded.scans[0][int(run.pairs[0, 0])].geometry
+    if loaded.grid_inputs:
+        return loaded.sensors[0].geometries[int(run.pairs[0, 0])]
     assert params.size is not None  # _prepare() sized the window
     return GridGeometry.around(loaded.poses[0][run.pairs[:, 0], :2],
                                margin=params.size / 2.0 + params.resolution,
@@ -437,13 +662,23 @@ def _sensor_summary(run: _Run) -> list[dict]:
     out = []
     for k, s in enumerate(loaded.specs):
         entry = {"topic": s.topic, "frame": s.frame, "extrinsic": s.extrinsic,
-                 "scans": len(loaded.scans[k]), "steps_without_scan": run.unpaired[k],
+                 "scans": loaded.sensors[k].count, "steps_without_scan": run.unpaired[k],
                  "scans_without_pose": loaded.without_pose[k],
                  "time_offset": run.offsets[k]}
         if loaded.lag[k] is not None:
             entry["measured_odometry_lag"] = loaded.lag[k]
         out.append(entry)
     return out
+
+
+_NO_TRACKS = np.zeros((0, 5), dtype=np.float64)
+
+
+def _track_block(tracks) -> np.ndarray:
+    """One step's tracks as the ``(K, 5)`` rows ``id, x, y, vx, vy`` the summary draws."""
+    if not tracks:
+        return _NO_TRACKS
+    return np.array([[t.id, t.x, t.y, t.vx, t.vy] for t in tracks], dtype=np.float64)
 
 
 def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
@@ -468,11 +703,15 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
     with folder:
         tmp = folder.staging
         gif_every = max(1, int(math.ceil(len(pairs) / max(1, gif_frames))))
-        frames, stamps, ro_counts, rf_counts, occupied_counts = [], [], [], [], []
-        objects_xy: list[tuple[float, float]] = []
-        objects_stamp: list[float] = []
+        frames = []
+        # per step and per object, a few numbers for the summary: 8 bytes each, not objects
+        stamps, objects_xy, objects_stamp = array("d"), array("d"), array("d")
+        ro_counts, rf_counts, occupied_counts = array("q"), array("q"), array("q")
         n_objects = {"recently_occupied": 0, "recently_free": 0}
-        step_tracks, frame_tracks, track_ids = [], [], set()
+        # the summary's track paths: one (K, 5) row block per step (id, x, y, vx, vy), not the
+        # Track records; the GIF keeps the records of the frames it shows (at most gif_frames)
+        step_tracks: list[np.ndarray] = []
+        frame_tracks, track_ids, track_rows = [], set(), 0
         bag_path = tmp / _FORMAT_NAMES[fmt]
         bag_formats: dict[str, OutputFormat] = {
             "bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"
@@ -500,7 +739,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                                      "" if track_id is None else track_id])
                     n_objects[obj.kind] += 1
                     if obj.kind == "recently_occupied":
-                        objects_xy.append((obj.x, obj.y))
+                        objects_xy.extend((obj.x, obj.y))
                         objects_stamp.append(stamp)
                 for track in step.tracks:
                     sx, sy = transform_points(to_sensor, [[track.x, track.y]])[0]
@@ -509,7 +748,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                                            f"{track.vy:.4f}", f"{sx:.4f}", f"{sy:.4f}",
                                            track.age])
                     track_ids.add(track.id)
-                step_tracks.append(step.tracks)
+                step_tracks.append(_track_block(step.tracks))
+                track_rows += len(step.tracks)
                 paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
                 paste(flag_counts, canvas, step.recently_occupied, geo, add=True)
                 stamps.append(stamp)
@@ -553,7 +793,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
             "tracks": {"confirmed": len(track_ids),
-                       "rows": int(sum(len(t) for t in step_tracks))},
+                       "rows": track_rows},
             **({"scan_matching": run.scan_matching} if run.scan_matching is not None else {}),
             "outputs": list(folder.outputs),
         }

@@ -24,7 +24,7 @@ from evgrid.io.bag_writer import (
     output_format,
     state_to_occupancy,
 )
-from evgrid.io.carmen import CarmenLog, read_carmen
+from evgrid.io.carmen import CarmenLog, iter_carmen, read_carmen
 from evgrid.io.mapserver import read_map, write_map
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "TopicInfo",
     "convert_message",
     "flags_to_occupancy",
+    "iter_carmen",
     "output_format",
     "read_carmen",
     "read_map",

@@ -29,7 +29,11 @@ import numpy as np
 
 from evgrid.errors import InputFormatError
 
-__all__ = ["CarmenLog", "read_carmen"]
+#: Readings at or above this (m) mean no return; each scan's ``range_max`` (the Intel log's
+#: no-return value is 81.83 m).
+DEFAULT_MAX_RANGE = 80.0
+
+__all__ = ["CarmenLaser", "CarmenLog", "CarmenOdom", "iter_carmen", "read_carmen"]
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,8 @@ class CarmenLog:
     Attributes
     ----------
     scans : tuple of Scan
-        One per FLASER line, in file order, ``frame_id="laser"``.
+        One per FLASER line, in file order, ``frame_id="laser"`` (none when read with
+        ``ranges=False``).
     laser_poses : (N, 3) ndarray of float64
         ``(x, y, theta)`` of the laser in the world frame at each scan (FLASER's ``x y theta``).
     odom_poses : (N, 3) ndarray of float64
@@ -50,6 +55,8 @@ class CarmenLog:
         ``(x, y, theta)`` of the ODOM lines.
     params : dict of str to str
         PARAM lines.
+    scan_stamps : (N,) ndarray of float64, optional
+        Stamps of the FLASER lines (:attr:`stamps`; from the scans when not given).
     """
 
     scans: tuple
@@ -58,10 +65,13 @@ class CarmenLog:
     odom_stamps: np.ndarray = field(repr=False)
     odom: np.ndarray = field(repr=False)
     params: dict = field(default_factory=dict)
+    scan_stamps: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def stamps(self) -> np.ndarray:
-        """``(N,)`` stamps of the scans."""
+        """``(N,)`` stamps of the FLASER lines (of the scans)."""
+        if self.scan_stamps is not None:
+            return self.scan_stamps
         return np.asarray([s.stamp for s in self.scans], dtype=np.float64)
 
     def odometry_laser_poses(self) -> np.ndarray:
@@ -103,29 +113,60 @@ def _beam_geometry(count: int) -> tuple[float, float]:
     return -math.pi / 2.0, math.pi / max(count - 1, 1)
 
 
-def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit: int | None = None):
-    """Read a CARMEN log.
+@dataclass(frozen=True)
+class CarmenLaser:
+    """One FLASER line: its scan (``None`` when read without ranges) and its two poses.
+
+    Attributes
+    ----------
+    stamp : float
+        The line's IPC stamp, seconds.
+    scan : Scan or None
+        The readings as a scan (``frame_id="laser"``); ``None`` from
+        :func:`iter_carmen` with ``ranges=False``.
+    laser_pose, odom_pose : (3,) ndarray of float64
+        FLASER's ``x y theta`` and ``odom_x odom_y odom_theta``.
+    """
+
+    stamp: float
+    scan: object
+    laser_pose: np.ndarray = field(repr=False)
+    odom_pose: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class CarmenOdom:
+    """One ODOM line: its stamp (s) and ``(x, y, theta)``."""
+
+    stamp: float
+    pose: np.ndarray = field(repr=False)
+
+
+def iter_carmen(path, *, max_range: float = DEFAULT_MAX_RANGE, range_min: float = 0.0,
+                limit: int | None = None, ranges: bool = True):
+    """Read a CARMEN log lazily, one line at a time: memory does not grow with the log.
 
     Parameters
     ----------
     path : str or Path
         A ``.log`` or ``.log.gz`` (gzip is recognised by its magic bytes, not the name).
-    max_range : float, keyword-only
-        Readings ``>= max_range`` mean no return and become ``+inf``; it is also each scan's
-        ``range_max``. Default 80 m (the Intel log's no-return value is 81.83 m).
-    range_min : float, keyword-only
-        Each scan's ``range_min``; readings below it are invalid (REP 117).
-    limit : int, optional, keyword-only
-        Stop after this many FLASER lines.
+    max_range, range_min, limit : keyword-only
+        As for :func:`read_carmen`.
+    ranges : bool, keyword-only
+        Parse the readings into scans; ``False`` yields FLASER lines with ``scan=None`` (their
+        stamps and poses only, for a first pass over a long log).
 
-    Returns
-    -------
-    CarmenLog
+    Yields
+    ------
+    CarmenLaser, CarmenOdom or tuple
+        In file order: a :class:`CarmenLaser` per FLASER line, a :class:`CarmenOdom` per ODOM
+        line, ``("PARAM", name, value)`` per PARAM line.
 
     Raises
     ------
     InputFormatError
-        A missing file, no FLASER line, or a malformed line (its number is in the message).
+        A missing file or a malformed line (its number is in the message), raised when that
+        line is reached.
     """
     from evgrid.sensors import Scan
 
@@ -135,7 +176,7 @@ def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit:
     with open(path, "rb") as handle:
         gzipped = handle.read(2) == b"\x1f\x8b"
     opener = gzip.open if gzipped else open
-    scans, laser_poses, odom_poses, odom_stamps, odom, params = [], [], [], [], [], {}
+    lasers = 0
     try:
         with opener(path, "rt", encoding="ascii", errors="replace") as lines:
             for number, line in enumerate(lines, start=1):
@@ -148,36 +189,86 @@ def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit:
                         count = int(tokens[1])
                         if count < 1 or len(tokens) < 2 + count + 7:
                             raise ValueError(f"{len(tokens)} fields for {count} readings")
-                        ranges = np.asarray(tokens[2 : 2 + count], dtype=np.float64)
+                        if ranges:
+                            readings = np.asarray(tokens[2 : 2 + count], dtype=np.float64)
                         rest = np.asarray(tokens[2 + count : 2 + count + 7], dtype=np.float64)
                         if not np.isfinite(rest).all():
                             raise ValueError("pose or stamp is not finite")
-                        ranges = np.where(ranges >= max_range, np.inf, ranges)
-                        angle_min, increment = _beam_geometry(count)
-                        scans.append(Scan(
-                            ranges=ranges, angle_min=angle_min, angle_increment=increment,
-                            range_min=float(range_min), range_max=float(max_range),
-                            stamp=float(rest[6]), frame_id="laser",
-                        ))
-                        laser_poses.append(rest[0:3])
-                        odom_poses.append(rest[3:6])
-                        if limit is not None and len(scans) >= limit:
-                            break
+                        scan = None
+                        if ranges:
+                            readings = np.where(readings >= max_range, np.inf, readings)
+                            angle_min, increment = _beam_geometry(count)
+                            scan = Scan(
+                                ranges=readings, angle_min=angle_min, angle_increment=increment,
+                                range_min=float(range_min), range_max=float(max_range),
+                                stamp=float(rest[6]), frame_id="laser",
+                            )
+                        record: object = CarmenLaser(float(rest[6]), scan, rest[0:3], rest[3:6])
+                        lasers += 1
                     elif kind == "ODOM":
                         values = np.asarray(tokens[1:8], dtype=np.float64)
                         if values.size != 7:
                             raise ValueError(f"{len(tokens)} fields")
-                        odom.append(values[0:3])
-                        odom_stamps.append(values[6])
+                        record = CarmenOdom(float(values[6]), values[0:3])
                     elif kind == "PARAM" and len(tokens) >= 3:
-                        params[tokens[1]] = tokens[2]
+                        record = ("PARAM", tokens[1], tokens[2])
+                    else:
+                        continue
                 except (ValueError, IndexError) as err:
                     raise InputFormatError(
                         f"{path.name} line {number}: malformed {kind} line ({err})"
                     ) from None
+                yield record
+                if limit is not None and lasers >= limit:
+                    return
     except (OSError, EOFError, zlib.error) as err:  # a truncated or damaged gzip stream
         raise InputFormatError(f"cannot read CARMEN log {str(path)!r}: {err}") from None
-    if not scans:
+
+
+def read_carmen(path, *, max_range: float = DEFAULT_MAX_RANGE, range_min: float = 0.0,
+                limit: int | None = None, ranges: bool = True):
+    """Read a CARMEN log whole (:func:`iter_carmen` reads it line by line).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.log`` or ``.log.gz`` (gzip is recognised by its magic bytes, not the name).
+    max_range : float, keyword-only
+        Readings ``>= max_range`` mean no return and become ``+inf``; it is also each scan's
+        ``range_max``. Default :data:`DEFAULT_MAX_RANGE`, 80 m.
+    range_min : float, keyword-only
+        Each scan's ``range_min``; readings below it are invalid (REP 117).
+    limit : int, optional, keyword-only
+        Stop after this many FLASER lines.
+    ranges : bool, keyword-only
+        ``False``: keep no scans (``scans`` is empty), only the poses, stamps and ODOM lines:
+        the index of a log, in memory that grows by a few numbers a line.
+
+    Returns
+    -------
+    CarmenLog
+
+    Raises
+    ------
+    InputFormatError
+        A missing file, no FLASER line, or a malformed line (its number is in the message).
+    """
+    path = Path(path)
+    scans, stamps, laser_poses, odom_poses, odom_stamps, odom, params = [], [], [], [], [], [], {}
+    for record in iter_carmen(path, max_range=max_range, range_min=range_min, limit=limit,
+                              ranges=ranges):
+        if isinstance(record, CarmenLaser):
+            if record.scan is not None:
+                scans.append(record.scan)
+            stamps.append(record.stamp)
+            laser_poses.append(record.laser_pose)
+            odom_poses.append(record.odom_pose)
+        elif isinstance(record, CarmenOdom):
+            odom.append(record.pose)
+            odom_stamps.append(record.stamp)
+        else:
+            params[record[1]] = record[2]
+    if not stamps:
         raise InputFormatError(f"{path.name} has no FLASER line; evgrid reads CARMEN front lasers")
     return CarmenLog(
         scans=tuple(scans),
@@ -186,4 +277,5 @@ def read_carmen(path, *, max_range: float = 80.0, range_min: float = 0.0, limit:
         odom_stamps=np.asarray(odom_stamps, dtype=np.float64),
         odom=np.asarray(odom, dtype=np.float64).reshape(-1, 3),
         params=params,
+        scan_stamps=np.asarray(stamps, dtype=np.float64),
     )
