@@ -397,8 +397,8 @@ def test_memory_is_the_window_not_the_recording(tmp_path, monkeypatch):
     # with the recording's length. 100 and 1000 scans of the stationary bag (the first 100,
     # repeated with shifted stamps; 64 kB chunks, so that both bags hold several): each scan's
     # 512 ranges are 4096 bytes as float64, which a reader that holds the recording keeps for
-    # every scan (main measured 4725 bytes more per scan). What still grows is a few numbers per
-    # scan and step (stamps, poses, counts, the output bag's index): about 1.3 kB here.
+    # every scan (main: 5673 bytes more per scan). What still grows is a few numbers per
+    # scan and step (stamps, poses, counts, the output bag's index): 1178 bytes here.
     import tracemalloc
 
     from evgrid import viz

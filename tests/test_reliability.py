@@ -367,6 +367,19 @@ def test_memory_estimate_is_pure_and_grows_with_each_part():
     assert huge.total > 10**20  # Python integers: no overflow
 
 
+def test_a_long_recording_costs_its_steps_not_its_messages():
+    # issue 12: the messages are read lazily; a few numbers per step remain (STEP_BYTES)
+    from evgrid.errors import ParameterError
+    from evgrid.memory import STEP_BYTES, check_memory, estimate_run_memory
+
+    short = estimate_run_memory((100, 100), n_sensors=1, steps=10)
+    long = estimate_run_memory((100, 100), n_sensors=1, steps=10**7)
+    assert long.total - short.total == (10**7 - 10) * STEP_BYTES
+    assert long.largest() == "steps" and short.largest() == "window"
+    with pytest.raises(ParameterError, match="per-step records of a long recording.*--max-steps"):
+        check_memory(long, 10**9, lowered_by={"steps": "use --max-steps"})
+
+
 # ---- defect 8: messages ------------------------------------------------------------------------
 
 

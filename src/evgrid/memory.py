@@ -10,6 +10,10 @@ at several window and canvas sizes under ``tracemalloc`` and prints each estimat
 measured peak. The world canvas (the summary picture and the map, which grow with the robot's
 path, not with the window) costs about 135 bytes a cell there (matplotlib's copies of the
 canvas); the categorical detector and its sensor grids about 15 bytes a window cell.
+
+The recording itself is not held: ``evgrid run`` reads it lazily, twice (a first pass keeps each
+message's stamps, a second feeds the steps), so what grows with its length is a few numbers per
+step (stamps, poses, counts, the output bag's index, the summary's plots): :data:`STEP_BYTES`.
 """
 
 from __future__ import annotations
@@ -37,6 +41,11 @@ GRADED_BYTES_PER_MASS = 8 * 6
 CANVAS_BYTES_PER_CELL = 140
 #: Per GIF pixel kept until the GIF is written (RGB).
 GIF_BYTES_PER_PIXEL = 3
+#: Per step of the recording: its stamps and poses, the per-step counts, the output bag's index
+#: and the summary's plots. Measured (``tests/test_cli_run.py``, ``benchmarks/BATCH.md``):
+#: tracemalloc peaks grew by 1.0-2.8 kB a scan from 100 to 1000 scans of the stationary bag,
+#: the resident set by 0.7 kB a scan from 1265 to 12650 (the messages are not held).
+STEP_BYTES = 3000
 
 
 def format_bytes(n: float) -> str:
@@ -58,6 +67,8 @@ class MemoryEstimate:
     base, window, canvas, pictures : int
         The loaded program; the rolling window (detector and sensor grids); the world canvas
         (summary picture and map); the pictures kept during the run (GIF frames).
+    steps : int
+        What grows with the recording's length: a few numbers per step (:data:`STEP_BYTES`).
     window_shape, canvas_shape : (int, int)
         The shapes the parts were estimated for.
     """
@@ -68,15 +79,17 @@ class MemoryEstimate:
     pictures: int
     window_shape: tuple[int, int]
     canvas_shape: tuple[int, int]
+    steps: int = 0
 
     @property
     def total(self) -> int:
-        return self.base + self.window + self.canvas + self.pictures
+        return self.base + self.window + self.canvas + self.pictures + self.steps
 
     def largest(self) -> str:
-        """The name of the largest part besides the base: ``"window"``, ``"canvas"`` or
-        ``"pictures"``."""
-        parts = {"window": self.window, "canvas": self.canvas, "pictures": self.pictures}
+        """The name of the largest part besides the base: ``"window"``, ``"canvas"``,
+        ``"pictures"`` or ``"steps"``."""
+        parts = {"window": self.window, "canvas": self.canvas, "pictures": self.pictures,
+                 "steps": self.steps}
         return max(parts, key=parts.__getitem__)
 
 
@@ -96,6 +109,7 @@ def estimate_run_memory(
     decision: str = "categorical",
     gif_frames: int = 0,
     gif_frame_shape: tuple[int, int] = (0, 0),
+    steps: int = 0,
 ) -> MemoryEstimate:
     """Estimate the memory of one run from its geometry, its frame and its outputs.
 
@@ -115,6 +129,8 @@ def estimate_run_memory(
         Frames kept for the GIF.
     gif_frame_shape : (H, W), keyword-only
         Pixels of one GIF frame.
+    steps : int, keyword-only
+        Steps of the run (the recording's length; its messages are read lazily, not held).
 
     Returns
     -------
@@ -138,6 +154,7 @@ def estimate_run_memory(
         # the shapes are (rows, cols) pairs (see the signature); tuple() loses their length
         window_shape=cast("tuple[int, int]", tuple(int(v) for v in window_shape)),
         canvas_shape=cast("tuple[int, int]", tuple(int(v) for v in canvas_shape)),
+        steps=max(0, int(steps)) * STEP_BYTES,
     )
 
 
@@ -154,8 +171,8 @@ def check_memory(estimate: MemoryEstimate, limit: int | None, *, lowered_by: dic
     limit : int or None
         The memory available to the process, bytes.
     lowered_by : dict of str to str, keyword-only
-        For each part (``"window"``, ``"canvas"``, ``"pictures"``), the options that lower it,
-        named in the message for the largest part.
+        For each part (``"window"``, ``"canvas"``, ``"pictures"``, ``"steps"``), the options that
+        lower it, named in the message for the largest part.
     what : str, keyword-only
         How the message names the run.
 
@@ -173,6 +190,7 @@ def check_memory(estimate: MemoryEstimate, limit: int | None, *, lowered_by: dic
         "window": "the rolling window",
         "canvas": "the world canvas of the summary picture and the map",
         "pictures": "the GIF frames",
+        "steps": "the per-step records of a long recording",
     }[part]
     cells = f", {shape[0]} x {shape[1]} cells" if shape else ""
     amount = getattr(estimate, part)

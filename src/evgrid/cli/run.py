@@ -17,6 +17,13 @@ sensor in run.json and reported in one warning line. The detector, pipeline and 
 are generated from the fields of :class:`~evgrid.DetectorParams`,
 :class:`~evgrid.pipeline.PipelineParams` and :class:`~evgrid.streams.StreamParams`.
 
+The recording is read lazily, never held: a first pass keeps each message's stamps (from which
+the poses, the steps, the window and the canvas are decided), a second converts only the
+messages a step uses and holds each from its arrival to its last use (with ``--scan-matching``
+a pass of its own corrects the poses first). The outputs are written as the steps go; the GIF
+keeps at most ``--gif-frames`` frames. Memory thus grows with the window, and with the
+recording's length only by a few numbers per step.
+
 DIR follows evgrid's output contract (:mod:`evgrid.io.outputs`): only the outputs listed above
 and a manifest are written into it; a folder holding other files is refused (``--force`` writes
 beside them, never over them); the outputs are staged and appear all at once when everything is
@@ -646,6 +653,7 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
         decision=params.detector.decision, gif_frames=gif_frames,
         gif_frame_shape=(min(params.shape[0], RUN_MAX_CELLS), min(params.shape[1], RUN_MAX_CELLS)),
+        steps=len(run.pairs),
     )
     size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
     check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
@@ -654,6 +662,7 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
                   f"{size}); the canvas spans the robot's path plus one window, so a shorter "
                   "--duration or --max-steps lowers it too",
         "pictures": "use fewer --gif-frames, a smaller --size or a coarser --resolution",
+        "steps": "process fewer steps (--max-steps, --duration)",
     })
 
 
