@@ -6,7 +6,10 @@
                       [--clock] [--localhost] [--wait-for-subscribers S]
 
 Needs the ROS 2 extra (``pip install "evgrid[ros]"``); without it the command stops with a
-one-line error. The messages go out through :class:`evgrid.ros.replay.BagPlayer`.
+one-line error. Two parts: the options are parsed and checked, and the DDS environment prepared,
+without ROS (:func:`register`, :func:`checked_environment`), so that a mistake is one line
+whether or not the extra is installed; then :func:`_play` imports ROS and sends the messages
+through :class:`evgrid.ros.replay.BagPlayer`.
 """
 
 from __future__ import annotations
@@ -51,15 +54,46 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from evgrid.ros import localhost_environment, require_ros
+def checked_environment(args: argparse.Namespace) -> dict[str, str]:
+    """Check the options (no ROS needed) and return the variables to set before ``rclpy.init``.
 
+    Raises
+    ------
+    ParameterError
+        A rate that is not a finite number > 0, a negative start, a duration <= 0, a negative
+        wait, or (with ``--localhost``) a ``ROS_DOMAIN_ID`` that is not a whole number 0..101.
+    """
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ParameterError(f"--rate must be a number > 0, got {args.rate}")
-    if args.localhost:
-        domain = os.environ.get("ROS_DOMAIN_ID") or "0"
-        os.environ.update(localhost_environment(int(domain)))
+    if not (math.isfinite(args.start) and args.start >= 0):
+        raise ParameterError(f"--start must be a number of seconds >= 0, got {args.start}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ParameterError(f"--duration must be a number of seconds > 0, got {args.duration}")
+    if not (math.isfinite(args.wait_for_subscribers) and args.wait_for_subscribers >= 0):
+        raise ParameterError(
+            f"--wait-for-subscribers must be a number of seconds >= 0, got "
+            f"{args.wait_for_subscribers}"
+        )
+    if not args.localhost:
+        return {}
+    from evgrid.ros import localhost_environment  # ROS-free: environment variables only
+
+    domain = os.environ.get("ROS_DOMAIN_ID") or "0"
+    if not domain.isdigit():  # localhost_environment checks the range
+        raise ParameterError(f"ROS_DOMAIN_ID must be a whole number 0..101, got {domain!r}")
+    return localhost_environment(int(domain), base={})
+
+
+def run(args: argparse.Namespace) -> int:
+    os.environ.update(checked_environment(args))
+    from evgrid.ros import require_ros
+
     require_ros()
+    return _play(args)
+
+
+def _play(args: argparse.Namespace) -> int:
+    """The ROS part: publish the recording on a node of its own, then report what went out."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
