@@ -415,8 +415,12 @@ class _Listener:
         self.grids: dict[str, list] = {t: [] for t in (
             "/evgrid/state", "/evgrid/recently_occupied", "/evgrid/recently_free")}
         self.markers: list = []
+        self.tracks: list = []
         self.status: list = []
         self.sent: list = []
+        # Reliable and volatile, as a plain subscriber; deep enough that this process's executor
+        # falling behind loses nothing. No transport setting: Fast DDS's default socket buffers
+        # (the loopback profile sets none).
         qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
 
         def on_grid(topic):
@@ -434,6 +438,10 @@ class _Listener:
             lambda m: self.markers.append(
                 (round(time_to_seconds(m.markers[0].header.stamp), 6),
                  [(m_.text, m_.pose.position.x, m_.pose.position.y) for m_ in m.markers[1:]])),
+            qos))
+        self.subs.append(self.node.create_subscription(
+            MarkerArray, "/evgrid/tracks",
+            lambda m: self.tracks.append(round(time_to_seconds(m.markers[0].header.stamp), 6)),
             qos))
         self.subs.append(self.node.create_subscription(
             String, "/evgrid/status", lambda m: self.status.append(json.loads(m.data)), qos))
@@ -454,7 +462,15 @@ class _Listener:
         for v in self.grids.values():
             v.clear()
         self.markers.clear()
+        self.tracks.clear()
         self.sent.clear()
+
+    def stamps(self) -> dict[str, list]:
+        """The stamps received per output topic (each step's message once on each)."""
+        out = {t: [stamp for stamp, *_ in v] for t, v in self.grids.items()}
+        out["/evgrid/objects"] = [stamp for stamp, _ in self.markers]
+        out["/evgrid/tracks"] = list(self.tracks)
+        return out
 
     def wait_quiet(self, expected: int, timeout: float = 10.0):
         deadline = time.monotonic() + timeout
@@ -602,9 +618,17 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
             status = listener.status[-1]
             from_clock, from_complete = _latencies(listener)
             dropped = status["dropped"] - (before["dropped"] if before else 0)
+            stamps = listener.stamps()
+            published = {t: n - (before["published"].get(t, 0) if before else 0)
+                         for t, n in status["published"].items()}
             results[name] = {
                 "front_scans": n_front, "outputs": len(listener.grids["/evgrid/state"]),
                 "markers": len(listener.markers), "dropped": dropped,
+                "received_per_topic": {t: len(v) for t, v in stamps.items()},
+                "published_per_topic": published,
+                "steps_missing_on_a_topic": len(set().union(*map(set, stamps.values()))
+                                                - set.intersection(*map(set, stamps.values()))),
+                "duplicates": sum(len(v) - len(set(v)) for v in stamps.values()),
                 "latency_ms_from_clock_scan": np.percentile(from_clock, [50, 95, 100]).round(1),
                 "latency_ms_from_complete_set": np.percentile(from_complete, [50, 95, 100])
                 .round(1),
@@ -628,6 +652,12 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
             out, _ = proc.communicate()
     summary = json.loads(out.strip().splitlines()[-1])["evgrid_ros"]
     print("node:", summary)
+    for name in ("1x", "4x"):  # every step's message arrived on every one of the five topics
+        result = results[name]
+        assert set(result["published_per_topic"]) == set(result["received_per_topic"]), name
+        assert result["received_per_topic"] == result["published_per_topic"], name
+        assert len(set(result["received_per_topic"].values())) == 1, name
+        assert result["steps_missing_on_a_topic"] == 0 and result["duplicates"] == 0, name
     one = results["1x"]
     # At the recording's rate the node keeps up: every front scan gives one step, none dropped,
     # and each step equals evgrid run's on the same stamps (grids cell for cell, objects).

@@ -35,3 +35,4 @@ evgrid:
     max_range: 0.0                     # m; 0: each scan's range_max
     queue_size: 1                      # sets waiting for processing; older ones are dropped
     marker_lifetime: 0.5               # s
+    grid_depth: 50                     # keep-last depth of the output publishers (re-sends)

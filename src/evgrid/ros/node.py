@@ -6,11 +6,21 @@ runs :class:`evgrid.pipeline.Pipeline` (the engine of ``evgrid run``) on every s
 and publishes
 
 - ``evgrid/state``, ``evgrid/recently_occupied``, ``evgrid/recently_free``: nav_msgs/OccupancyGrid
-  (reliable, transient local, depth 2; values as in ``evgrid run``'s output bag);
+  (reliable, transient local, keep last ``grid_depth``, default 50; values as in ``evgrid run``'s
+  output bag);
 - ``evgrid/objects``: visualization_msgs/MarkerArray, one cylinder per moving object;
 - ``evgrid/tracks``: visualization_msgs/MarkerArray, per confirmed track an arrow of its
   velocity (1 s) and its id as text (:func:`evgrid.ros.convert.track_markers`);
-- ``evgrid/status``: std_msgs/String, a JSON line of counters and latencies.
+- ``evgrid/status``: std_msgs/String, a JSON line of counters (``published``: messages sent per
+  output topic) and latencies.
+
+The markers are reliable, volatile, keep last ``grid_depth``. **Why the depth:** each step sends
+three ~60 KB grids back to back; a subscriber on the operating system's default receive buffer
+(Linux: 208 KiB) drops datagrams of such a burst, and reliable delivery re-sends a lost sample
+only while it is still in the publisher's history, after the subscriber has answered a
+heartbeat. With the depth of 2 that evgrid had, a subscriber on evgrid's loopback profile
+received 122 of 160 ``recently_free`` grids at the recording's rate; 50 steps leave a
+subscriber seconds to ask again (``benchmarks/ros_delivery.py``, README "On a robot (ROS 2)").
 
 **Synchronisation** is ``evgrid run``'s (:func:`evgrid.pipeline.synchronise`): the first sensor is
 the clock; each of its messages is paired, for every other sensor, with the message of nearest
@@ -93,6 +103,9 @@ SENSOR_TYPES = {
     "OccupancyGrid": "nav_msgs/msg/OccupancyGrid",
 }
 
+OBJECTS_TOPIC = "/evgrid/objects"
+TRACKS_TOPIC = "/evgrid/tracks"
+
 #: name: (default, description, field or None); generated from the parameter records
 PARAMETERS = parameter_table()
 
@@ -113,6 +126,7 @@ class NodeStats:
     resets: int = 0
     odometry_lag: dict | None = None  # evgrid.streams.estimate_pose_lag over recent scans
     scan_matching: dict | None = None  # PoseCorrector.summary() with scan_matching
+    published: dict[str, int] = field(default_factory=dict)  # messages sent per output topic
     latencies: list[float] = field(default_factory=list)  # set complete -> published, seconds
 
     def as_dict(self) -> dict:
@@ -190,7 +204,7 @@ class EvgridNode(Node):
         self._set_source = None  # the pose source of the set being placed
         self._newest: dict[int, float] = {}
 
-        latched = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
+        latched = QoSProfile(depth=self.grid_depth, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              history=HistoryPolicy.KEEP_LAST)
         from nav_msgs.msg import OccupancyGrid
@@ -202,8 +216,11 @@ class EvgridNode(Node):
             topic: self.create_publisher(OccupancyGrid, topic.lstrip("/"), latched)
             for topic in (STATE_TOPIC, *FLAG_TOPICS)
         }
-        self._marker_pub = self.create_publisher(MarkerArray, "evgrid/objects", 10)
-        self._track_pub = self.create_publisher(MarkerArray, "evgrid/tracks", 10)
+        markers = QoSProfile(depth=self.grid_depth, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE,
+                             history=HistoryPolicy.KEEP_LAST)
+        self._marker_pub = self.create_publisher(MarkerArray, OBJECTS_TOPIC.lstrip("/"), markers)
+        self._track_pub = self.create_publisher(MarkerArray, TRACKS_TOPIC.lstrip("/"), markers)
         self._status_pub = self.create_publisher(String, "evgrid/status", 10)
 
         self._warm_up()
@@ -289,6 +306,9 @@ class EvgridNode(Node):
         self.queue_size = int(self._param("queue_size"))
         if self.queue_size < 1:
             raise ParameterError(f"parameter 'queue_size' must be >= 1, got {self.queue_size}")
+        self.grid_depth = int(self._param("grid_depth"))
+        if self.grid_depth < 1:
+            raise ParameterError(f"parameter 'grid_depth' must be >= 1, got {self.grid_depth}")
         # the records check every other parameter, once, as for evgrid run
         values = {option.name: from_ros(option, self._param(name))
                   for name, (_, _, option) in PARAMETERS.items() if option is not None}
@@ -712,12 +732,19 @@ class EvgridNode(Node):
                                       out.recently_free)
         for topic, msg in grids.items():
             self._grid_pubs[topic].publish(msg)
+            self._count_published(topic)
         self._marker_pub.publish(convert.object_markers(
             stamp, out.geometry.frame_id, out.objects, lifetime=self.marker_lifetime,
         ))
+        self._count_published(OBJECTS_TOPIC)
         self._track_pub.publish(convert.track_markers(
             stamp, out.geometry.frame_id, out.tracks, lifetime=self.marker_lifetime,
         ))
+        self._count_published(TRACKS_TOPIC)
+
+    def _count_published(self, topic: str) -> None:
+        with self._lock:
+            self.stats.published[topic] = self.stats.published.get(topic, 0) + 1
 
     def _publish_status(self) -> None:
         with self._lock:
