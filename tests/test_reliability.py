@@ -443,6 +443,137 @@ def test_a_stopped_run_leaves_the_previous_output_and_the_rerun_cleans_up(
     assert json.loads((out / "run.json").read_text())["steps"] == 4
 
 
+def _png() -> bytes:
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.new("RGB", (2, 2)).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _old_run_leftover(folder: Path) -> None:
+    """What evgrid run (before the manifest) left in ``.OUT.tmp-<hex8>`` when killed: outputs and
+    its writers' temporaries (a rosbag2 folder, atomic_write's and the map writer's)."""
+    folder.mkdir()
+    (folder / "evgrid.bag").write_bytes(b"#ROSBAG V2.0\n" + bytes(64))
+    (folder / "objects.csv").write_text("stamp,step,kind,x,y,sensor_x,sensor_y,cells\n1.0,0,"
+                                        "recently_occupied,0.1,0.2,0.3,0.4,3\n")
+    (folder / "summary.png").write_bytes(_png())
+    (folder / "run.gif").write_bytes(b"GIF89a" + bytes(32))
+    (folder / "map.pgm").write_bytes(b"P5\n2 2\n255\n" + bytes(4))
+    (folder / "map.yaml").write_text("image: map.pgm\n")
+    (folder / "run.json").write_text('{"steps": 3')  # cut short
+    (folder / ".run.gif.k2_x9q0a.tmp").write_bytes(b"GIF")
+    (folder / ".map.yaml.tmp-0f1e2d3c").write_text("ima")
+    (folder / ".evgrid.bag.tmp-89abcdef.bag").write_bytes(b"#ROS")
+    bag = folder / ".evgrid.tmp-0123abcd"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n")
+    (bag / ".evgrid.tmp-0123abcd.db3").write_bytes(b"SQLite format 3\x00")
+    committed = folder / "evgrid"
+    committed.mkdir()
+    (committed / "metadata.yaml").write_text("rosbag2_bagfile_information:\n")
+    (committed / ".evgrid.tmp-4567cdef.db3").write_bytes(b"SQLite format 3\x00")
+
+
+def _old_demo_leftover(folder: Path) -> None:
+    """What evgrid demo (before the manifest) left in ``.OUT.tmp-<mkdtemp name>``."""
+    folder.mkdir()
+    (folder / "frames").mkdir()
+    for k in range(3):
+        (folder / "frames" / f"frame_{k:03d}.png").write_bytes(_png())
+    (folder / "frames" / ".frame_003.png.a1b2c3d4.tmp").write_bytes(b"\x89PN")
+    (folder / "conflict_pairs.png").write_bytes(_png())
+    (folder / "metrics.json").write_text("{}")
+
+
+def test_old_style_staging_folders_beside_out_are_removed_by_the_next_run(tmp_path, small_bag):
+    # evgrid before the manifest staged beside --out in .OUT.tmp-*; a killed run left it there
+    out = tmp_path / "out"
+    _old_run_leftover(tmp_path / ".out.tmp-1a2b3c4d")
+    _old_demo_leftover(tmp_path / ".out.tmp-k3j_x9q2")
+    (tmp_path / ".out.tmp-zz0_9aaa").mkdir()  # killed right after mkdtemp
+    assert [p.name for p in outputs.old_staging_leftovers(out)] == [
+        ".out.tmp-1a2b3c4d", ".out.tmp-k3j_x9q2", ".out.tmp-zz0_9aaa"]
+    assert _run(small_bag, out) == 0
+    assert _names(tmp_path) == ["out"]
+    # also when --out exists, from inside it ("--out ."), and given through a relative path
+    _old_demo_leftover(tmp_path / ".out.tmp-abcdefgh")
+    cwd = os.getcwd()
+    try:
+        os.chdir(out)
+        assert _run(small_bag, Path("."), "--max-steps", "4") == 0
+    finally:
+        os.chdir(cwd)
+    assert _names(tmp_path) == ["out"] and _names(out) == RUN_OUTPUTS
+
+
+def _tree(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() and not p.is_symlink()
+                                         else os.readlink(p) if p.is_symlink() else None)
+            for p in sorted(folder.rglob("*"))}
+
+
+@pytest.mark.parametrize("spoil", [
+    "a user's file", "a picture that is not one", "a CSV of someone else", "a link",
+    "a folder evgrid never made", "a file inside frames evgrid never made",
+    "a file inside the bag folder evgrid never made"])
+def test_old_style_folders_not_provably_evgrids_are_left_alone(tmp_path, spoil):
+    out = tmp_path / "out"
+    leftover = tmp_path / ".out.tmp-1a2b3c4d"
+    _old_run_leftover(leftover)
+    demo = tmp_path / ".out.tmp-k3j_x9q2"
+    _old_demo_leftover(demo)
+    if spoil == "a user's file":
+        (leftover / "thesis.tex").write_text("draft")
+    elif spoil == "a picture that is not one":
+        (leftover / "summary.png").write_text("my notes, named like a picture")
+    elif spoil == "a CSV of someone else":
+        (leftover / "objects.csv").write_text("name,price\napple,3\n")
+    elif spoil == "a link":
+        (leftover / "run.json").unlink()
+        os.symlink(tmp_path / "elsewhere", leftover / "run.json")
+    elif spoil == "a folder evgrid never made":
+        (leftover / "data").mkdir()
+    elif spoil == "a file inside frames evgrid never made":
+        (demo / "frames" / "holiday.png").write_bytes(_png())
+    else:
+        (leftover / "evgrid" / "notes.txt").write_text("mine")
+    spoiled = leftover if "frames" not in spoil else demo
+    other = demo if spoiled is leftover else leftover
+    # neighbours that are not old staging folders of this --out at all
+    foreign = {tmp_path / ".out.tmp-short": "a name too short",
+               tmp_path / ".other.tmp-1a2b3c4d": "another output's",
+               tmp_path / ".out.old-1a2b3c4d": "a user's folder set aside by an old demo"}
+    for path, text in foreign.items():
+        path.mkdir()
+        (path / "run.json").write_text(text)
+    before = {p: _tree(p) for p in (spoiled, *foreign)}
+    assert outputs.old_staging_leftovers(out) == [other]
+    with OutputFolder(out, ["numbers.txt"]) as staged:
+        staged.path("numbers.txt").write_text("1 2 3")
+    assert staged.removed_old_leftovers == (other,)
+    assert not other.exists()
+    assert {p: _tree(p) for p in (spoiled, *foreign)} == before
+
+
+def test_a_file_appearing_in_an_old_leftover_during_its_removal_stays(tmp_path, monkeypatch):
+    leftover = tmp_path / ".out.tmp-1a2b3c4d"
+    _old_demo_leftover(leftover)
+    real = outputs._old_entries
+
+    def then_the_user_writes(path):
+        entries = real(path)
+        (path / "frames" / "mine.txt").write_text("written meanwhile")
+        return entries
+
+    monkeypatch.setattr(outputs, "_old_entries", then_the_user_writes)
+    assert outputs._remove_old_leftover(leftover) is False
+    assert _names(leftover) == ["frames"] and _names(leftover / "frames") == ["mine.txt"]
+
+
 # ---- defect 6: the public algebra checks its input ---------------------------------------------
 
 import evgrid  # noqa: E402

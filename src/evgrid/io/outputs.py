@@ -19,7 +19,13 @@ recording) goes through :class:`OutputFolder`, which keeps these promises:
    staging folder lives *inside* the output folder, so every move is a rename on one file system
    (``--out /mnt/usb``, ``--out .`` and ``--out ../x`` from inside ``x`` all work).
 5. **Leftovers are cleared.** A killed run's staging folder is recognisable by its name and by
-   the lock its run no longer holds; the next run into the same folder removes it.
+   the lock its run no longer holds; the next run into the same folder removes it. Older evgrid
+   versions (before the manifest) staged beside the folder, in ``.<name>.tmp-<8 characters>``;
+   the next run removes such a folder only when everything in it is provably theirs
+   (:func:`old_staging_leftovers`): plain files and folders of the current user, each named as
+   those versions named their outputs and temporaries, the pictures with PNG / GIF content, the
+   CSVs with evgrid's header. Anything else keeps the whole folder; its files are removed one by
+   one, so a file that appears meanwhile stays (and so does its folder).
 
 Examples
 --------
@@ -42,6 +48,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import uuid
@@ -63,6 +70,7 @@ __all__ = [
     "OutputFolder",
     "OwnedOutputs",
     "inspect_folder",
+    "old_staging_leftovers",
 ]
 
 #: The manifest of evgrid's own outputs in a folder (written last, the commit point).
@@ -327,6 +335,146 @@ def _recover(folder: Path, name: str) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------
+# leftovers of older evgrid versions: .<name>.tmp-XXXXXXXX beside the output folder
+# ---------------------------------------------------------------------------------------------
+
+# What evgrid run and evgrid demo wrote into their staging folder before the manifest existed
+# (up to commit fa355d5): the outputs, and the temporaries of their writers: atomic_write's
+# mkstemp names ``.NAME.XXXXXXXX.tmp``, the map writer's ``.NAME.tmp-<hex8>``, the bag writer's
+# ``.evgrid.bag.tmp-<hex8>.bag`` file and ``.evgrid.tmp-<hex8>/`` or ``.evgrid.mcap.tmp-<hex8>/``
+# rosbag2 folders, the demo's ``frames/frame_NNN.png``.
+_HEX8 = "[0-9a-f]{8}"
+_RAND8 = "[a-z0-9_]{8}"  # tempfile's names: uuid hex (evgrid run) or mkdtemp's alphabet (demo)
+_OLD_FILES = ("evgrid.bag", "evgrid.mcap", "objects.csv", "summary.png", "run.gif", "map.yaml",
+              "map.pgm", "run.json", "conflict_pairs.png", "metrics.json")
+_OLD_NAMES = "|".join(re.escape(n) for n in _OLD_FILES)
+_OLD_TOP_FILE = re.compile(
+    rf"(?:{_OLD_NAMES})|\.(?:{_OLD_NAMES})\.(?:tmp-{_HEX8}|{_RAND8}\.tmp)"
+    rf"|\.evgrid\.bag\.tmp-{_HEX8}\.bag"
+)
+_OLD_BAG_DIR = re.compile(rf"evgrid|\.evgrid(?:\.mcap)?\.tmp-{_HEX8}")
+_OLD_BAG_FILE = re.compile(
+    rf"metadata\.yaml|(?:evgrid|\.evgrid(?:\.mcap)?\.tmp-{_HEX8})\.(?:db3|mcap)"
+    r"(?:-journal|-wal|-shm)?"
+)
+_OLD_FRAME_FILE = re.compile(rf"frame_[0-9]{{3,}}\.png|\.frame_[0-9]{{3,}}\.png\.{_RAND8}\.tmp")
+_MAGIC = {".png": (b"\x89PNG\r\n\x1a\n",), ".gif": (b"GIF87a", b"GIF89a"),
+          ".bag": (b"#ROSBAG V2.0\n",), ".mcap": (b"\x89MCAP0\r\n",), ".pgm": (b"P5",)}
+_CSV_HEADER = b"stamp,step,kind,"  # objects.csv's first line, every version
+
+
+def _old_file_is_evgrids(path: Path, name: str) -> bool:
+    """A complete picture has its format's signature; objects.csv starts with evgrid's header."""
+    if name.endswith(".tmp") or ".tmp-" in name:
+        return True  # a temporary: its name is the proof, its content may be cut short
+    with open(path, "rb") as handle:
+        head = handle.read(16)
+    magic = _MAGIC.get(os.path.splitext(name)[1])
+    if magic is not None:  # moved into place complete by those versions, or absent
+        return head.startswith(magic)
+    if name == "objects.csv":  # written row by row: empty if killed before the first flush
+        return head == b"" or head.startswith(_CSV_HEADER[: len(head)])
+    return True
+
+
+def _old_entries(top: Path) -> list[tuple[Path, bool]] | None:
+    """Every entry under an old staging folder, deepest first, as (path, is_folder), when all
+    are provably evgrid's; None otherwise."""
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    found: list[tuple[Path, bool]] = []
+
+    def plain(entry: os.DirEntry) -> bool | None:
+        """True: a folder, False: a file, None: neither (a link, a socket) or someone else's."""
+        st = entry.stat(follow_symlinks=False)
+        if uid is not None and st.st_uid != uid:
+            return None
+        if entry.is_dir(follow_symlinks=False):
+            return True
+        return False if entry.is_file(follow_symlinks=False) else None
+
+    def scan(folder: Path, file_rule: re.Pattern, dir_rule: re.Pattern | None) -> bool:
+        with os.scandir(folder) as entries:
+            listed = list(entries)
+        for entry in listed:
+            kind = plain(entry)
+            if kind is None:
+                return False
+            path = Path(entry.path)
+            if kind:  # a folder
+                if dir_rule is None or not dir_rule.fullmatch(entry.name):
+                    return False
+                rule = _OLD_FRAME_FILE if entry.name == "frames" else _OLD_BAG_FILE
+                if not scan(path, rule, None):
+                    return False
+                found.append((path, True))
+            else:
+                if not file_rule.fullmatch(entry.name) or not _old_file_is_evgrids(
+                        path, entry.name):
+                    return False
+                found.append((path, False))
+        return True
+
+    top_dirs = re.compile(rf"frames|{_OLD_BAG_DIR.pattern}")
+    try:
+        if not scan(top, _OLD_TOP_FILE, top_dirs):
+            return None
+    except OSError:
+        return None
+    found.append((top, True))
+    return found
+
+
+def old_staging_leftovers(folder: str | os.PathLike[str]) -> list[Path]:
+    """Staging folders that evgrid versions before the manifest left beside ``folder`` and that
+    are provably theirs (see the module's point 5).
+
+    Parameters
+    ----------
+    folder : path-like
+        The output folder (``--out``); it need not exist.
+
+    Returns
+    -------
+    list of Path
+        ``.<name>.tmp-<8 characters>`` folders in the folder's parent (for the name as given
+        and as resolved), each holding only those versions' outputs and temporaries.
+    """
+    folder = Path(folder)
+    places = set()
+    for path in (folder, folder.resolve()):  # demo used the name as given, run the resolved one
+        with contextlib.suppress(OSError):
+            places.add((path.parent.resolve(), path.name))
+    out: list[Path] = []
+    for parent, name in sorted(places):
+        pattern = re.compile(rf"\.{re.escape(name)}\.tmp-{_RAND8}")
+        try:
+            with os.scandir(parent) as entries:
+                candidates = sorted(e.name for e in entries if pattern.fullmatch(e.name)
+                                    and e.is_dir(follow_symlinks=False))
+        except OSError:
+            continue
+        out.extend(parent / c for c in candidates if _old_entries(parent / c) is not None)
+    return out
+
+
+def _remove_old_leftover(path: Path) -> bool:
+    """Remove one old staging folder entry by entry; False (and stop) at anything unexpected."""
+    entries = _old_entries(path)
+    if entries is None:
+        return False
+    try:
+        for entry, is_folder in entries:
+            if not is_folder:
+                entry.unlink()
+        for entry, is_folder in entries:  # deepest first, the folder itself last
+            if is_folder:
+                entry.rmdir()  # fails if something appeared in it since the check: it stays
+    except OSError:
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------------------------
 # the public API
 # ---------------------------------------------------------------------------------------------
 
@@ -395,6 +543,7 @@ class OutputFolder:
         self.staging: Path | None = None
         self.committed = False
         self.removed_leftovers: tuple[str, ...] = ()
+        self.removed_old_leftovers: tuple[Path, ...] = ()  # older versions' .NAME.tmp-* folders
         self._staging_fd: int | None = None
         self._created: Path | None = None
         self._keep_staging = False
@@ -464,6 +613,8 @@ class OutputFolder:
             return self.staging
         folder = self.folder
         try:
+            self.removed_old_leftovers = tuple(
+                p for p in old_staging_leftovers(folder) if _remove_old_leftover(p))
             self._check()
             missing = [p for p in (folder, *folder.parents) if not p.exists()]
             folder.mkdir(parents=True, exist_ok=True)
