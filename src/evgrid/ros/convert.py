@@ -284,6 +284,32 @@ def grid_messages(stamp, geometry, state, recently_occupied, recently_free) -> d
     }
 
 
+def _marker_array(stamp, frame_id: str, namespace: str, lifetime: float):
+    """A MarkerArray that starts with a ``DELETEALL`` of ``namespace``, and a function that
+    appends a new ``ADD`` marker with the array's stamp, frame, namespace and ``lifetime``
+    (seconds) and returns it."""
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    time = _as_time(stamp)
+    life_sec = int(math.floor(lifetime))
+    life_nsec = int(round((lifetime - life_sec) * 1e9))
+    out = MarkerArray()
+
+    def new_marker(action: int = Marker.ADD):
+        m = Marker()
+        m.header.stamp = time
+        m.header.frame_id = frame_id
+        m.ns = namespace
+        m.action = action
+        if action == Marker.ADD:
+            m.lifetime.sec, m.lifetime.nanosec = life_sec, life_nsec
+        out.markers.append(m)
+        return m
+
+    new_marker(Marker.DELETEALL)
+    return out, new_marker
+
+
 #: Marker colours (r, g, b): the paper's cyan for recently occupied; orange for recently free.
 MARKER_COLOURS = {"recently_occupied": (0.0, 1.0, 1.0), "recently_free": (1.0, 0.55, 0.0)}
 MARKER_NAMESPACE = "evgrid_objects"
@@ -317,26 +343,13 @@ def object_markers(
     height : float, keyword-only
         Cylinder height, metres.
     """
-    from visualization_msgs.msg import Marker, MarkerArray
+    from visualization_msgs.msg import Marker
 
-    time = _as_time(stamp)
-    out = MarkerArray()
-    clear = Marker()
-    clear.header.stamp = time
-    clear.header.frame_id = frame_id
-    clear.ns = MARKER_NAMESPACE
-    clear.action = Marker.DELETEALL
-    out.markers.append(clear)
-    life_sec = int(math.floor(lifetime))
-    life_nsec = int(round((lifetime - life_sec) * 1e9))
+    out, new_marker = _marker_array(stamp, frame_id, MARKER_NAMESPACE, lifetime)
     for index, obj in enumerate(objects):
-        m = Marker()
-        m.header.stamp = time
-        m.header.frame_id = frame_id
-        m.ns = MARKER_NAMESPACE
+        m = new_marker()
         m.id = index
         m.type = Marker.CYLINDER
-        m.action = Marker.ADD
         m.pose.position.x = float(obj.x)
         m.pose.position.y = float(obj.y)
         m.pose.position.z = height / 2.0
@@ -346,9 +359,7 @@ def object_markers(
         m.scale.z = float(height)
         r, g, b = MARKER_COLOURS[obj.kind]
         m.color.r, m.color.g, m.color.b, m.color.a = r, g, b, 0.8
-        m.lifetime.sec, m.lifetime.nanosec = life_sec, life_nsec
         m.text = f"{obj.kind} {int(obj.cells)}"
-        out.markers.append(m)
     return out
 
 
@@ -389,22 +400,13 @@ def track_markers(
         The arrow is the velocity times this.
     """
     from geometry_msgs.msg import Point
-    from visualization_msgs.msg import Marker, MarkerArray
+    from visualization_msgs.msg import Marker
 
-    time = _as_time(stamp)
-    out = MarkerArray()
-    clear = Marker()
-    clear.header.stamp = time
-    clear.header.frame_id = frame_id
-    clear.ns = TRACK_NAMESPACE
-    clear.action = Marker.DELETEALL
-    out.markers.append(clear)
-    life_sec = int(math.floor(lifetime))
-    life_nsec = int(round((lifetime - life_sec) * 1e9))
+    out, new_marker = _marker_array(stamp, frame_id, TRACK_NAMESPACE, lifetime)
     r, g, b = TRACK_COLOUR
     for track in tracks:
         x, y = float(track.x), float(track.y)
-        arrow = Marker()
+        arrow = new_marker()
         arrow.type = Marker.ARROW
         arrow.id = 2 * int(track.id)
         tail, head = Point(), Point()
@@ -414,7 +416,7 @@ def track_markers(
         head.z = float(height)
         arrow.points = [tail, head]
         arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.05, 0.12, 0.12  # shaft, head width, length
-        text = Marker()
+        text = new_marker()
         text.type = Marker.TEXT_VIEW_FACING
         text.id = 2 * int(track.id) + 1
         text.pose.position.x, text.pose.position.y = x, y
@@ -422,12 +424,6 @@ def track_markers(
         text.scale.z = 0.3  # letter height, metres
         text.text = str(int(track.id))
         for m in (arrow, text):
-            m.header.stamp = time
-            m.header.frame_id = frame_id
-            m.ns = TRACK_NAMESPACE
-            m.action = Marker.ADD
             m.pose.orientation.w = 1.0
             m.color.r, m.color.g, m.color.b, m.color.a = r, g, b, 1.0
-            m.lifetime.sec, m.lifetime.nanosec = life_sec, life_nsec
-            out.markers.append(m)
     return out
