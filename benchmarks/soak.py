@@ -4,13 +4,19 @@ input checks (issue 10).
 ::
 
     python benchmarks/soak.py [--steps 100000] [--graded-steps N] [--side 512]
+                              [--full-check-every 10] [--sample-cells 1024]
                               [--malformed 10000] [--out FILE]
 
 1. ``--steps`` steps of :class:`evgrid.DynamicGridDetector` at ``side``² cells, categorical and
-   graded decision, two sensors, on a scene of moving and flickering objects. After every graded
-   step (every 100th categorical one: its posterior is one-hot) the posterior's masses must sum
-   to 1 within 1e-12. Resident memory (``/proc/self/statm``) is read every step; the first and
-   last 10 % of the steps are reported, so a leak shows as a difference.
+   graded decision, two sensors, on a scene of moving and flickering objects. The stored
+   posterior's masses must sum to 1 within 1e-12: after every graded step on ``--sample-cells``
+   cells drawn at random once (every step), and on every cell after every ``--full-check-every``
+   th graded step (default 10) and every 100th categorical one (its posterior is one-hot, built
+   from the state on each read). A full check costs about as much as a graded step (NumPy reads
+   the (H, W, 4) posterior and sums its trailing axis of 4), so checking every cell after every
+   step doubled the soak's time; the time spent checking is reported apart from the steps'.
+   Resident memory (``/proc/self/statm``) is read every step; the first and last 10 % of the
+   steps are reported, so a leak shows as a difference.
 2. ``--malformed`` malformed LaserScans into :class:`evgrid.ros.node.EvgridNode` (in this
    process, through its subscription callback), then valid scans: the node must still process
    them. Its counters are reported. Needs the ``ros`` extra; skipped without it.
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import sys
@@ -72,7 +79,18 @@ def scene(side: int, period: int, seed: int = 0) -> list[list[np.ndarray]]:
     return frames
 
 
-def soak_detector(decision: str, steps: int, side: int) -> dict:
+def _worst_sum_error(masses: np.ndarray) -> float:
+    """max |sum of masses - 1| over the cells of an (..., 2**n) mass array."""
+    total = masses[..., 0].copy()
+    for k in range(1, masses.shape[-1]):
+        total += masses[..., k]
+    total -= 1.0
+    worst = float(np.abs(total).max()) if total.size else 0.0
+    return worst if worst == worst else math.inf  # a NaN mass fails the check
+
+
+def soak_detector(decision: str, steps: int, side: int, *, full_every: int = 10,
+                  sample_cells: int = 1024, progress: int = 10_000) -> dict:
     frames = scene(side, period=97 if decision == "categorical" else 8)
     if decision == "graded":  # float masses (eq. 5): the fused graded kernel, as in run.py
         from evgrid.sensors import occupancy_to_masses
@@ -80,27 +98,48 @@ def soak_detector(decision: str, steps: int, side: int) -> dict:
         frames = [[occupancy_to_masses(g, 0.05) for g in pair] for pair in frames]
     det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05, 0.05), decision=decision))
     rss = np.empty(steps, np.int64)
-    worst = 0.0
-    checked = 0
+    worst_full = worst_sample = 0.0
+    full_checks = sample_checks = 0
     flagged = 0
-    every = 1 if decision == "graded" else 100
+    graded = decision == "graded"
+    every = full_every if graded else 100
+    cells = np.random.default_rng(7).choice(side * side, size=min(sample_cells, side * side),
+                                            replace=False)
+    rows, cols = np.divmod(cells, side)
+    step_s = check_s = 0.0
     start = time.perf_counter()
     for k in range(steps):
+        t0 = time.perf_counter()
         res = det.step(frames[k % len(frames)])
         flagged += int(np.count_nonzero(res.dynamic))
-        if k % every == 0:
-            posterior = det.posterior  # the stored posterior, the next step's prior
-            worst = max(worst, float(np.abs(posterior.sum(axis=-1) - 1.0).max()))
-            checked += 1
+        t1 = time.perf_counter()
+        if graded:  # the stored posterior, the next step's prior, on the sampled cells
+            worst_sample = max(worst_sample, _worst_sum_error(det.posterior[rows, cols]))
+            sample_checks += 1
+        if k % every == 0 or k == steps - 1:
+            worst_full = max(worst_full, _worst_sum_error(det.posterior))
+            full_checks += 1
+        t2 = time.perf_counter()
+        step_s += t1 - t0
+        check_s += t2 - t1
         del res
         rss[k] = rss_bytes()
+        if progress and (k + 1) % progress == 0:
+            print(f"{decision}: {k + 1} steps, {time.perf_counter() - start:.0f} s, "
+                  f"RSS {rss[k] / 1e6:.1f} MB, worst |sum - 1| {max(worst_full, worst_sample):.1e}",
+                  flush=True)
     elapsed = time.perf_counter() - start
     tenth = max(1, steps // 10)
     first, last = rss[:tenth], rss[-tenth:]
+    worst = max(worst_full, worst_sample)
     return {
         "decision": decision, "steps": steps, "side": side, "seconds": elapsed,
-        "ms_per_step": 1e3 * elapsed / steps, "flagged_cells": flagged,
-        "posteriors_checked": checked, "max_abs_sum_minus_1": worst,
+        "ms_per_step": 1e3 * elapsed / steps, "step_ms": 1e3 * step_s / steps,
+        "check_seconds": check_s, "flagged_cells": flagged,
+        "full_checks": full_checks, "full_check_every": every,
+        "sample_checks": sample_checks, "sample_cells": int(rows.size) if graded else 0,
+        "max_abs_sum_minus_1": worst, "max_abs_sum_minus_1_full": worst_full,
+        "max_abs_sum_minus_1_sampled": worst_sample,
         "sums_within_1e-12": worst <= SUM_TOLERANCE,
         "rss_first_10pct_MB": {"min": first.min() / 1e6, "max": first.max() / 1e6,
                                "mean": first.mean() / 1e6},
@@ -248,9 +287,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=100_000, help="detector steps (default 1e5)")
     parser.add_argument("--graded-steps", type=int, default=None,
-                        help="steps of the graded detector (default: --steps; it is about 30x "
-                        "slower a step than the categorical one)")
+                        help="steps of the graded detector (default: --steps)")
     parser.add_argument("--side", type=int, default=512, help="grid side, cells (default 512)")
+    parser.add_argument("--full-check-every", type=int, default=10,
+                        help="graded: check every cell's masses after every N-th step (default "
+                        "10; the sampled cells are checked after every step)")
+    parser.add_argument("--sample-cells", type=int, default=1024,
+                        help="graded: cells checked after every step (default 1024)")
     parser.add_argument("--malformed", type=int, default=10_000,
                         help="malformed messages into the node (default 1e4)")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "SOAK.json")
@@ -273,7 +316,8 @@ def main(argv=None) -> int:
         result["detector"] = []
         for decision in ("categorical", "graded"):
             steps = args.steps if decision == "categorical" else (args.graded_steps or args.steps)
-            row = soak_detector(decision, steps, args.side)
+            row = soak_detector(decision, steps, args.side, full_every=args.full_check_every,
+                                sample_cells=args.sample_cells)
             result["detector"].append(row)
             print(json.dumps(row, indent=1), flush=True)
             args.out.write_text(json.dumps(result, indent=1) + "\n")

@@ -899,7 +899,10 @@ def _soak_module():
 def test_soak_detector_runs_and_checks_its_sums(decision):
     row = _soak_module().soak_detector(decision, 30, 48)
     assert row["steps"] == 30 and row["sums_within_1e-12"] and row["flagged_cells"] > 0
-    assert row["posteriors_checked"] == (30 if decision == "graded" else 1)
+    # graded: the sampled cells after every step, every cell after every 10th and the last;
+    # categorical: every cell after every 100th and the last
+    assert row["sample_checks"] == (30 if decision == "graded" else 0)
+    assert row["full_checks"] == (4 if decision == "graded" else 2)
 
 
 def test_soak_node_counts_a_malformed_flood_and_stays_alive():
