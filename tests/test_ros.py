@@ -618,12 +618,13 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
             status = listener.status[-1]
             from_clock, from_complete = _latencies(listener)
             dropped = status["dropped"] - (before["dropped"] if before else 0)
+            sets = status["sets"] - (before["sets"] if before else 0)
             stamps = listener.stamps()
             published = {t: n - (before["published"].get(t, 0) if before else 0)
                          for t, n in status["published"].items()}
             results[name] = {
                 "front_scans": n_front, "outputs": len(listener.grids["/evgrid/state"]),
-                "markers": len(listener.markers), "dropped": dropped,
+                "markers": len(listener.markers), "dropped": dropped, "sets": sets,
                 "received_per_topic": {t: len(v) for t, v in stamps.items()},
                 "published_per_topic": published,
                 "steps_missing_on_a_topic": len(set().union(*map(set, stamps.values()))
@@ -670,8 +671,9 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
     # quiet machine, and this one may be shared (README: "On a robot").
     four = results["4x"]
     # At 4x every set is either published or counted as dropped, never queued: the outputs plus
-    # the drops are the sets of that pass.
-    assert four["outputs"] + four["dropped"] == four["front_scans"]
+    # the drops are the sets of that pass. The scans come with the sensor-data QoS (best effort,
+    # as from a sensor), so on a loaded machine a few may not reach the node at all.
+    assert four["outputs"] + four["dropped"] == four["sets"] <= four["front_scans"]
     # Up to the first dropped set (if any) the steps equal evgrid run's too.
     assert four["differ"] == []
     if four["dropped"] == 0:
