@@ -312,19 +312,14 @@ def measure_float(rng, sides, repeats, n, *, twin_max_side, dtype="float64"):
         prior = det.posterior.reshape(cells, size)
         st, dy = np.empty(cells, np.int8), np.empty(cells, np.bool_)
         post = np.empty((cells, size), dtype)
-        constants = det._constants
-        no_state = np.empty(0, np.int8)
-        if n == 2:
-            def kern():
-                kernels.binary_2(flat[0], flat[1], prior, no_state, kernels.PRIOR_MASSES, constants,
-                                 st, dy, post, True, 0, cells)
-        else:
-            weights = _fastpath.subset_weights(n)
-            targets = _fastpath.coarse_targets(n, det._free_mask)
+        _, kernel, args = _fastpath.float_kernel(
+            flat, n=n, constants=det._constants, prior_state=None, prior_masses=prior,
+            coarse=False, free_mask=det._free_mask, state=st, dynamic=dy, posterior=post,
+            dtype=dtype)
 
-            def kern():
-                kernels.frame(tuple(flat), prior, no_state, kernels.PRIOR_MASSES, (0,) * n, weights, False,
-                              targets, constants, st, dy, post, True, 0, cells)
+        def kern():
+            kernel(*args, 0, cells)
+
         row["kernel_s"] = median_time(kern, repeats, min_time=0.3)
         if side <= twin_max_side and dtype == "float64":
             prior_grid = det.posterior

@@ -8,6 +8,8 @@ cell for cell, and store the same masses within 1e-12.
 from __future__ import annotations
 
 import itertools
+import platform
+import re
 
 import numba
 import numpy as np
@@ -465,3 +467,46 @@ def test_kernels_are_cached_on_disk():
     for f in dispatchers:
         assert f.targetoptions.get("cache") is True or not isinstance(f._cache, NullCache), f
         assert not isinstance(f._cache, NullCache), f"{f.py_func.__name__} is not cached"
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 assembly")
+def test_binary_kernel_is_vectorised():
+    # A fresh compilation (numba shows no assembly for code loaded from its cache): the cell
+    # loop must use packed double divisions (divpd / vdivpd), not only scalar ones.
+    kernel = numba.njit(nogil=True, error_model="numpy")(kernels.binary_2.py_func)
+    det = DynamicGridDetector(DetectorParams(decision="graded"))
+    m = np.full(64 * 4, 0.25)
+    kernel(m, m, m, np.empty(0, np.int8), kernels.PRIOR_MASSES, det._constants,
+           np.empty(64, np.int8), np.empty(64, np.bool_), m.copy(), True, 0, 64)
+    asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+    assert re.search(r"\bv?divpd\b", asm)
+
+
+@pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
+def test_binary_2_matches_the_general_binary_kernel_in_every_mode(rng, temporal_conflict, coverage):
+    # binary_2 specialises its loop per prior mode and posterior write: each of the six loops
+    # against binary_step on the same cells, bit for bit, on a range that starts and ends inside.
+    cells, lo, hi = 203, 5, 190
+    det = DynamicGridDetector(DetectorParams(decision="graded", temporal_conflict=temporal_conflict,
+                                             coverage=coverage))
+    m0, m1, prior = (random_masses(rng, (cells,), 2) for _ in range(3))
+    prior_state = rng.integers(-1, 2, size=cells).astype(np.int8)
+    for mode in (kernels.PRIOR_VACUOUS, kernels.PRIOR_STATE, kernels.PRIOR_MASSES):
+        for write in (False, True):
+            outs = []
+            for fused in (True, False):
+                state, dynamic = np.zeros(cells, np.int8), np.zeros(cells, np.bool_)
+                posterior = np.zeros((cells, 4))
+                if fused:
+                    n_bad = kernels.binary_2(m0.reshape(-1), m1.reshape(-1), prior.reshape(-1),
+                                             prior_state, mode, det._constants, state, dynamic,
+                                             posterior.reshape(-1), write, lo, hi)
+                else:
+                    n_bad = kernels.binary_step((m0, m1), prior, prior_state, mode, det._constants,
+                                                state, dynamic, posterior, write, lo, hi)
+                outs.append((state, dynamic, posterior, n_bad))
+            for a, b in zip(*outs):
+                np.testing.assert_array_equal(a, b)
+            assert outs[0][2][:lo].sum() == 0 and outs[0][2][hi:].sum() == 0
+            assert write or outs[0][2].sum() == 0

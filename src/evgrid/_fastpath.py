@@ -329,34 +329,73 @@ def fused_float_step(
     size = 1 << n
     shape = masses[0].shape[:2]
     cells = shape[0] * shape[1]
-    sensors = tuple(np.ascontiguousarray(m).reshape(cells, size) for m in masses)
-    no_masses = _no_masses(size, dtype)
-    state_in, masses_in = _NO_STATE, no_masses
-    if prior_masses is not None:
-        mode = _kernels.PRIOR_MASSES
-        masses_in = np.ascontiguousarray(prior_masses).reshape(cells, size)
-    elif prior_state is not None:
-        mode = _kernels.PRIOR_STATE
-        state_in = prior_state.reshape(-1)
-    else:
-        mode = _kernels.PRIOR_VACUOUS
     state = pool.take(shape, np.int8)
     dynamic = pool.take(shape, np.bool_)
     posterior = pool.take(shape + (size,), dtype) if graded else None
-    out_posterior = posterior.reshape(cells, size) if posterior is not None else no_masses
-    out = (state.reshape(-1), dynamic.reshape(-1), out_posterior, graded)
-    args: tuple[Any, ...]  # the chosen kernel's arguments
-    if n == 2 and len(sensors) == 2:
-        args = (sensors[0], sensors[1], masses_in, state_in, mode, constants, *out)
-        n_bad = sum(_run("binary", _kernels.binary_2, args, shape, threads))
-    elif n == 2:
-        args = (sensors, masses_in, state_in, mode, constants, *out)
-        n_bad = sum(_run("binary", _kernels.binary_step, args, shape, threads))
-    else:
-        args = (sensors, masses_in, state_in, mode, (0,) * n, subset_weights(n), coarse,
-                coarse_targets(n, free_mask), constants, *out)
-        n_bad = sum(_run("frame", _kernels.frame, args, shape, threads))
+    kind, kernel, args = float_kernel(
+        [np.ascontiguousarray(m).reshape(cells, size) for m in masses], n=n, constants=constants,
+        prior_state=None if prior_state is None else prior_state.reshape(-1),
+        prior_masses=None if prior_masses is None else (
+            np.ascontiguousarray(prior_masses).reshape(cells, size)),
+        coarse=coarse, free_mask=free_mask, state=state.reshape(-1), dynamic=dynamic.reshape(-1),
+        posterior=None if posterior is None else posterior.reshape(cells, size), dtype=dtype)
+    n_bad = sum(_run(kind, kernel, args, shape, threads))
     return state, dynamic, posterior, int(n_bad)
+
+
+def float_kernel(
+    sensors: Sequence[np.ndarray], *, n: int, constants: KernelConstants,
+    prior_state: np.ndarray | None, prior_masses: np.ndarray | None, coarse: bool, free_mask: int,
+    state: np.ndarray, dynamic: np.ndarray, posterior: np.ndarray | None, dtype=np.float64,
+) -> tuple[str, Any, tuple[Any, ...]]:
+    """The fused float kernel for these inputs and its arguments but the cell range ``lo, hi``.
+
+    Parameters
+    ----------
+    sensors : sequence of (N, 2**n) C-contiguous ndarray of ``dtype``
+    n : int
+    constants : KernelConstants
+    prior_state : (N,) int8 or None
+    prior_masses : (N, 2**n) C-contiguous ``dtype`` or None
+    coarse : bool
+    free_mask : int
+    state : (N,) int8
+    dynamic : (N,) bool
+    posterior : (N, 2**n) C-contiguous ``dtype`` or None
+        Written when given (the graded decision).
+    dtype : float64 or float32
+
+    Returns
+    -------
+    kind : str
+        ``"binary"`` or ``"frame"`` (for :func:`_run`'s thresholds).
+    kernel : numba dispatcher
+    args : tuple
+        ``kernel(*args, lo, hi)`` updates the cells ``lo:hi``.
+    """
+    size = 1 << n
+    no_masses = _no_masses(size, dtype)
+    state_in = _NO_STATE if prior_state is None else prior_state
+    masses_in = no_masses if prior_masses is None else prior_masses
+    if prior_masses is not None:
+        mode = _kernels.PRIOR_MASSES
+    elif prior_state is not None:
+        mode = _kernels.PRIOR_STATE
+    else:
+        mode = _kernels.PRIOR_VACUOUS
+    out_posterior = no_masses if posterior is None else posterior
+    out = (state, dynamic, out_posterior, posterior is not None)
+    if n == 2 and len(sensors) == 2:
+        # Flattened: binary_2 indexes a cell's masses at unsigned constant offsets (vectorised).
+        return "binary", _kernels.binary_2, (
+            sensors[0].reshape(-1), sensors[1].reshape(-1), masses_in.reshape(-1), state_in, mode,
+            constants, state, dynamic, out_posterior.reshape(-1), posterior is not None)
+    if n == 2:
+        return "binary", _kernels.binary_step, (tuple(sensors), masses_in, state_in, mode,
+                                                constants, *out)
+    return "frame", _kernels.frame, (
+        tuple(sensors), masses_in, state_in, mode, (0,) * n, subset_weights(n), coarse,
+        coarse_targets(n, free_mask), constants, *out)
 
 
 _NO_STATE = np.empty(0, np.int8)  # placeholders for the kernels' unused arguments

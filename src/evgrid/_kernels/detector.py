@@ -341,69 +341,90 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     return n_bad
 
 
-@njit(cache=True, nogil=True)
+# Unsigned offsets of a cell's masses in a flattened (N * 4,) array: with unsigned indices numba
+# emits no negative-index test, and LLVM can bound the accesses for its run-time alias checks
+# (a signed or Python-int offset defeats both: the loop then stays scalar).
+_U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynamic, posterior,
              write_posterior, lo, hi):
-    """:func:`binary_step` for exactly two sensors ``m0``, ``m1``, cells ``lo:hi``.
+    """:func:`binary_step` for exactly two sensors ``m0``, ``m1``, cells ``lo:hi``, vectorised.
 
-    No inner loops and selects instead of branches, so that a cell costs its arithmetic and
-    little else; in the operation order of :func:`evgrid.algorithm.algorithm1`, whose masses it
-    reproduces bit for bit. (Five divisions a cell: folding them into one reciprocal of their
-    product, through the bilinearity of the temporal combination, measured 9.0-9.6 M cells/s
-    against this form's 11.4-11.6 at 1024**2 in one process on the shared 2-core test machine,
-    2026-12-15: the one division then sits on a long dependency chain. Not kept.)
+    One loop per prior mode (and posterior write), each with that choice a constant, so that the
+    cell body has no branch: selects only, no inner loop, and ``error_model="numpy"`` (no
+    zero-division test). LLVM then vectorises the loop over cells (4 cells per 256-bit
+    register; see benchmarks/RESULTS.md for what the assembly shows). In the operation order of
+    :func:`evgrid.algorithm.algorithm1`, whose masses it reproduces bit for bit; no fast-math.
 
     Parameters
     ----------
-    m0, m1 : (N, 4) float64 or float32
-        Discounted sensor masses (eq. 5); computed in float64 either way.
-    prior_masses : (N, 4) float64 or float32
-        The stored posterior (``prior_mode == PRIOR_MASSES``); otherwise unused.
-    prior_state : (N,) int8
-        The previous state (``prior_mode == PRIOR_STATE``); otherwise unused.
-    prior_mode : int
-        PRIOR_VACUOUS, PRIOR_STATE or PRIOR_MASSES.
-    const : evgrid._fastpath.KernelConstants
-        The thresholds with the tolerance folded in (``const.eps0``, ``const.eta1``, ...),
-        ``const.liu`` (step 3's reading), ``const.observed`` (``coverage="observed"``) and
-        ``const.atol`` (the mass checks' tolerance).
-    state : (N,) int8
-    dynamic : (N,) bool
-    posterior : (N, 4) float64 or float32
-        Written when ``write_posterior``: the masses after step 3 (graded decision).
-    write_posterior : bool
-    lo, hi : int
-        The cells to update.
+    m0, m1 : (N * 4,) float64 or float32
+        Discounted sensor masses (eq. 5), cell after cell (the (N, 4) arrays flattened);
+        computed in float64 either way.
+    prior_masses : (N * 4,) float64 or float32
+        The stored posterior, flattened (``prior_mode == PRIOR_MASSES``); otherwise unused.
+    prior_state, prior_mode, const, state, dynamic, write_posterior, lo, hi
+        As :func:`binary_step`.
+    posterior : (N * 4,) float64 or float32
+        Written when ``write_posterior``: the masses after step 3 (graded decision), flattened.
 
     Returns
     -------
     int
         Number of sensor cells that fail the mass checks.
     """
+    if write_posterior:
+        if prior_mode == PRIOR_MASSES:
+            return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_MASSES, const, state,
+                                   dynamic, posterior, True, lo, hi)
+        if prior_mode == PRIOR_STATE:
+            return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_STATE, const, state,
+                                   dynamic, posterior, True, lo, hi)
+        return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_VACUOUS, const, state,
+                               dynamic, posterior, True, lo, hi)
+    if prior_mode == PRIOR_MASSES:
+        return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_MASSES, const, state,
+                               dynamic, posterior, False, lo, hi)
+    if prior_mode == PRIOR_STATE:
+        return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_STATE, const, state,
+                               dynamic, posterior, False, lo, hi)
+    return _binary_2_cells(m0, m1, prior_masses, prior_state, PRIOR_VACUOUS, const, state,
+                           dynamic, posterior, False, lo, hi)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _binary_2_cells(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynamic,
+                    posterior, write_posterior, lo, hi):
+    # binary_2's loop; inlined at each of its call sites, where prior_mode and write_posterior
+    # are constants that LLVM folds away.
     alpha_pred, atol = const.alpha_pred, const.atol
     keep_pred = 1.0 - alpha_pred
     n_bad = 0
-    for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index test per access
-        e1, f1 = np.float64(m0[i, 0]), np.float64(m0[i, 1])
-        o1, u1 = np.float64(m0[i, 2]), np.float64(m0[i, 3])
-        e2, f2 = np.float64(m1[i, 0]), np.float64(m1[i, 1])
-        o2, u2 = np.float64(m1[i, 2]), np.float64(m1[i, 3])
+    for i in range(np.uint64(lo), np.uint64(hi)):
+        j = _U4 * i
+        e1, f1 = np.float64(m0[j]), np.float64(m0[j + _U1])
+        o1, u1 = np.float64(m0[j + _U2]), np.float64(m0[j + _U3])
+        e2, f2 = np.float64(m1[j]), np.float64(m1[j + _U1])
+        o2, u2 = np.float64(m1[j + _U2]), np.float64(m1[j + _U3])
         ok = ((e1 >= -atol) & (f1 >= -atol) & (o1 >= -atol) & (u1 >= -atol)
               & (abs(((e1 + f1) + o1) + u1 - 1.0) <= atol)
               & (e2 >= -atol) & (f2 >= -atol) & (o2 >= -atol) & (u2 >= -atol)
               & (abs(((e2 + f2) + o2) + u2 - 1.0) <= atol))
-        n_bad += not ok
+        n_bad += np.int64(not ok)
         # Step 1: perception, eqs. (6)-(7).
         k_perc, f, o, u = _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2)
         pe, pf, po, pu = _normalise2(k_perc, f, o, u)
         dif_perc = _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2)
-        if const.observed:  # coverage="observed": only where both sensors observe the cell
-            dif_perc = dif_perc if (u1 < const.observe_below) & (u2 < const.observe_below) else 0.0
+        # coverage="observed": only where both sensors observe the cell.
+        seen = (u1 < const.observe_below) & (u2 < const.observe_below)
+        dif_perc = dif_perc if (seen | (not const.observed)) else 0.0
         dif_perc = dif_perc if dif_perc > 0.0 else 0.0  # np.maximum(0, d)
         # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
         if prior_mode == PRIOR_MASSES:
-            r0, r1 = np.float64(prior_masses[i, 0]), np.float64(prior_masses[i, 1])
-            r2, r3 = np.float64(prior_masses[i, 2]), np.float64(prior_masses[i, 3])
+            r0, r1 = np.float64(prior_masses[j]), np.float64(prior_masses[j + _U1])
+            r2, r3 = np.float64(prior_masses[j + _U2]), np.float64(prior_masses[j + _U3])
         elif prior_mode == PRIOR_STATE:
             previous = prior_state[i]
             r0 = 0.0
@@ -415,11 +436,10 @@ def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynami
         de, df, do, du = r0 * keep_pred, r1 * keep_pred, r2 * keep_pred, r3 * keep_pred + alpha_pred
         t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
         dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
-        # Step 3.
-        if const.liu:
-            keep = not ((t0 > const.eps0) & (dif_apost > const.eps1))
-        else:
-            keep = (t0 < const.eps0) & (dif_apost < const.eps1)
+        # Step 3 (both readings computed, one selected: no branch).
+        paper = (t0 < const.eps0) & (dif_apost < const.eps1)
+        liu = ~((t0 > const.eps0) & (dif_apost > const.eps1))
+        keep = liu if const.liu else paper
         agree = (k_perc <= const.eta0) & (dif_perc <= const.eta1)
         a0, a1, a2, a3 = _normalise2(t0, t1, t2, t3)
         g1 = a1 if keep else (pf if agree else 0.0)
@@ -428,14 +448,14 @@ def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynami
         # Step 4: decide; eq. (11) against delta.
         free = g1 > const.half_tol
         occupied = g2 > const.half_tol
-        state[i] = 0 if free else (1 if occupied else -1)
+        state[i] = np.int8(0) if free else (np.int8(1) if occupied else np.int8(-1))
         dynamic[i] = ((free | occupied) & (k_perc - t0 <= const.delta0)
                       & (dif_perc - dif_apost <= const.delta1))
         if write_posterior:
-            posterior[i, 0] = 0.0
-            posterior[i, 1] = g1
-            posterior[i, 2] = g2
-            posterior[i, 3] = g3
+            posterior[j] = 0.0
+            posterior[j + _U1] = g1
+            posterior[j + _U2] = g2
+            posterior[j + _U3] = g3
     return n_bad
 
 
@@ -693,5 +713,3 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
             for k in range(size):
                 posterior[i, k] = fused[k]
     return n_bad
-
-
