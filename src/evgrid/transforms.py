@@ -13,6 +13,7 @@ converted to plain :class:`Transform2D` records by :mod:`evgrid.io.bag`).
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -282,7 +283,8 @@ class TfBuffer:
         self.tolerance = float(tolerance)
         self._parent: dict[str, str] = {}
         self._static: dict[str, Pose2D] = {}
-        self._samples: dict[str, list[tuple[float, float, float, float]]] = {}
+        # per child: (stamp, x, y, yaw) samples, 32 bytes each (a long recording's tf is held)
+        self._samples: dict[str, array] = {}
         self._arrays: dict[str, tuple[np.ndarray, np.ndarray, bool]] = {}
         for t in transforms:
             self.add(t)
@@ -301,7 +303,7 @@ class TfBuffer:
         if t.static:
             self._static[child] = (float(t.x), float(t.y), float(t.yaw))
         else:
-            self._samples.setdefault(child, []).append(
+            self._samples.setdefault(child, array("d")).extend(
                 (float(t.stamp), float(t.x), float(t.y), float(t.yaw))
             )
             self._arrays.pop(child, None)
@@ -358,7 +360,9 @@ class TfBuffer:
         if child in self._static:
             return np.asarray(self._static[child], dtype=np.float64)
         if child not in self._arrays:
-            samples = np.asarray(sorted(self._samples[child]), dtype=np.float64)
+            samples = np.frombuffer(self._samples[child], dtype=np.float64).reshape(-1, 4)
+            # by stamp, then x, y, yaw: the order of sorted() on (stamp, x, y, yaw) tuples
+            samples = samples[np.lexsort(samples.T[::-1])]
             self._arrays[child] = (samples[:, 0], samples[:, 1:], self._is_held(samples[:, 1:]))
         stamps, poses, held = self._arrays[child]
         if held and stamp >= stamps[0] - self.tolerance:

@@ -238,11 +238,35 @@ def _same(record):
     return record
 
 
+class _OdometryIndex:
+    """:meth:`evgrid.streams.Odometry.from_records` over records seen one at a time, keeping 32
+    bytes per message (odometry often comes at 50-100 Hz) instead of the records."""
+
+    def __init__(self) -> None:
+        self.samples = array("d")  # (stamp, x, y, yaw) per message
+        self.first = None  # the earliest record (its frames)
+
+    def add(self, record) -> None:
+        self.samples.extend((record.stamp, record.x, record.y, record.yaw))
+        if self.first is None or record.stamp < self.first.stamp:  # the stable sort's first
+            self.first = record
+
+    def finish(self, topic: str):
+        from evgrid.streams import Odometry
+
+        if self.first is None:
+            raise InputFormatError(f"odometry {topic} has no messages")
+        samples = np.frombuffer(self.samples, dtype=np.float64).reshape(-1, 4)
+        samples = samples[np.argsort(samples[:, 0], kind="stable")]
+        return Odometry(topic=topic, stamps=samples[:, 0].copy(), poses=samples[:, 1:].copy(),
+                        frame=self.first.frame_id or "odom",
+                        child_frame=self.first.child_frame_id or "base_link")
+
+
 def _index_bag(path: Path, specs, stream):
     """One lazy pass over a recording: each sensor's :class:`_Sensor`, its converters, the
     odometry (or None) and the tf tree (or None)."""
     from evgrid.io.bag import ODOMETRY, Recording
-    from evgrid.streams import Odometry
     from evgrid.transforms import TfBuffer
 
     with Recording(path) as rec:
@@ -269,7 +293,7 @@ def _index_bag(path: Path, specs, stream):
             by_topic.setdefault(spec.topic, []).append(k)
         tf_topics = set(rec.tf_topics())
         tf = TfBuffer(tolerance=stream.pose_tolerance)
-        odometry_records = []
+        odometry = _OdometryIndex()
         topics = list(dict.fromkeys([*by_topic, *sorted(tf_topics),
                                      *([stream.odom] if stream.odom else [])]))
         for topic, record in rec.messages(topics):
@@ -279,17 +303,16 @@ def _index_bag(path: Path, specs, stream):
                 for transform in record:
                     tf.add(transform)
             if topic == stream.odom:
-                odometry_records.append(record)
+                odometry.add(record)
     sensors = [index.finish() for index in indexes]
-    odometry = Odometry.from_records(stream.odom, odometry_records) if stream.odom else None
     topics = list(by_topic)
 
     def messages():
         with Recording(path) as again:
             yield from again.messages(topics)
 
-    return sensors, [convert for _, convert in kinds], odometry, tf if tf.frames else None, \
-        messages
+    return sensors, [convert for _, convert in kinds], \
+        odometry.finish(stream.odom) if stream.odom else None, tf if tf.frames else None, messages
 
 
 def _load_bag(path: Path, stream, specs) -> _Loaded:
