@@ -6,7 +6,9 @@ and sensor-grid mode (40 steps, seed 0), the table the README quotes. Each row i
 
 Then the moving robot (``evgrid demo --scenario moving``): one lap of the corridor loop (seed 0),
 every configuration of :data:`evgrid.sim.moving_eval.CONFIGS` run through the pipeline on the same
-simulated scans and odometry and scored on people found and objects on static structure.
+simulated scans and odometry and scored on people found and objects on static structure; then
+the same lap with the laser's beams without a return (never-return sectors, dropouts) taken away
+one failing at a time, which shows where the flags on standing people and structure come from.
 """
 
 from __future__ import annotations
