@@ -86,7 +86,7 @@ def test_blob_missing_for_two_scans_keeps_its_id():
 
 
 def test_blob_that_vanishes_ends_after_max_missed():
-    tracker = Tracker(TrackerParams(track_max_missed=3))
+    tracker = Tracker(TrackerParams(track_max_missed=3, track_report_missed=3))
     steps = _walk(tracker, 14, skip=range(10, 14))
     assert [t.id for t in steps[12]] == [1]  # three misses: still coasting
     assert steps[13] == []  # the fourth ends it
@@ -148,6 +148,9 @@ def test_wall_end_sliding_into_free_space_is_rejected_by_two_mechanisms():
     assert run(TrackerParams(track_min_vacated=0.0)) == []
     assert run(TrackerParams(track_touching="cut")) == []
     assert run(TrackerParams(track_touching="cut", track_min_vacated=0.0)) != []
+    # cut and kept because what is left entered free space: the vacated cells still reject it
+    assert run(TrackerParams(track_touching="cut_moving")) == []
+    assert run(TrackerParams(track_touching="cut_moving", track_min_vacated=0.0)) != []
 
 
 def test_person_beside_a_wall_is_still_tracked():
@@ -159,6 +162,101 @@ def test_person_beside_a_wall_is_still_tracked():
         _blob(state, dynamic, 1.0 + 0.1 * k, 3.0 - 0.45)  # legs 0.35 m from the wall
         tracks = tracker.update(0.1 * k, GEO, state, dynamic)
     assert len(tracks) == 1 and abs(tracks[0].vx - 1.0) < 0.1
+
+
+def test_walker_within_the_margin_of_a_wall_is_kept_only_when_cut():
+    """Legs 0.15 m from a wall: ``drop`` loses the blob whole, ``cut_moving`` keeps what lies
+    beyond the margin, because it entered free space; ``cut_moving`` keeps no cut part that
+    did not (the same blob, standing in cells that were never free, is not measured)."""
+    wall_row = GEO.world_to_cell(0.0, 3.0)[0]
+
+    def run(params, *, free_before=True):
+        tracker = Tracker(params)
+        kept = []
+        for k in range(20):
+            state, dynamic = _free()
+            if not free_before:
+                state[:] = -1  # unknown: nothing was confidently free
+            state[wall_row, 10:150] = 1
+            # the disc's cells reach 0.15 m from the wall: within the 0.2 m margin
+            _blob(state, dynamic, 1.0 + 0.1 * k, 3.0 - 0.25)
+            tracks = tracker.update(0.1 * k, GEO, state, dynamic)
+            kept.append(len(tracker.measurements))
+        return tracks, kept
+
+    tracks, kept = run(TrackerParams(track_touching="drop"))
+    assert tracks == [] and max(kept) == 0
+    tracks, kept = run(TrackerParams(track_touching="cut_moving"))
+    assert len(tracks) == 1 and abs(tracks[0].vx - 1.0) < 0.1
+    # what is left beyond the margin: the disc's cells 0.2 m or more from the wall
+    assert abs(tracks[0].y - (3.0 - 0.25 - 0.025)) < 0.05
+    tracks, kept = run(TrackerParams(track_touching="cut_moving"), free_before=False)
+    assert tracks == [] and max(kept) == 0
+    tracks, kept = run(TrackerParams(track_touching="cut"), free_before=False)
+    assert max(kept) == 1  # plain cut keeps it even so
+
+
+def test_a_walkers_own_trail_is_no_structure_with_fresh_steps():
+    """A blob whose cells stay occupied for three steps after it passed (the sensor grid's
+    memory smears a leg): its trail becomes long occupied (decay 0.95: 1 + 0.95 + 0.9 >= 2 in
+    three steps) and, with ``track_touching="drop"``, the blob joined to it is lost.
+    ``track_fresh_steps`` keeps cells entered from confident free space out of the memory."""
+
+    def run(params):
+        tracker = Tracker(params)
+        confirmed = []
+        for k in range(-3, 25):  # three empty steps first: the floor is confidently free
+            state, dynamic = _free()
+            for back in (3, 2, 1):  # the trail, unflagged
+                if k - back >= 0:
+                    _blob(state, dynamic, 1.0 + 0.1 * (k - back), 2.0, flag=False)
+            if k >= 0:
+                _blob(state, dynamic, 1.0 + 0.1 * k, 2.0)
+            confirmed += tracker.update(0.1 * k, GEO, state, dynamic)
+        return confirmed, tracker
+
+    confirmed, tracker = run(TrackerParams(track_touching="drop"))
+    assert confirmed == []
+    assert tracker.long_occupied[GEO.world_to_cell(1.0 + 0.1 * 21, 2.0)]
+    confirmed, tracker = run(TrackerParams(track_touching="drop", track_fresh_steps=4))
+    assert {t.id for t in confirmed} == {1}
+    assert abs(confirmed[-1].vx - 1.0) < 0.1
+    assert not tracker.long_occupied.any()
+
+
+def test_coasting_is_reported_for_report_missed_steps_only():
+    tracker = Tracker(TrackerParams(track_report_missed=1, track_max_missed=3))
+    steps = _walk(tracker, 20, skip=(10, 11, 12))
+    ids = [[t.id for t in tracks] for tracks in steps]
+    assert ids[9] == [1]
+    assert steps[10][0].missed == 1  # one missed step: reported, on its prediction
+    assert ids[11] == ids[12] == []  # coasting on, unreported
+    assert ids[13] == ids[19] == [1]  # the blob is back: the same track
+
+
+def test_backfill_reports_the_measured_steps_before_confirmation():
+    """Offline: at the step a track is confirmed, ``Tracker.backfill`` holds ``(steps back,
+    stamp, record)`` of its last ``track_backfill_steps`` measured steps; the present tracks
+    are the same with or without it."""
+    causal, offline = Tracker(), Tracker(TrackerParams(track_backfill_steps=2))
+    filled = {}
+    for k in range(20):
+        state, dynamic = _free()
+        _blob(state, dynamic, 1.0 + 0.1 * k, 2.0)
+        a = causal.update(0.1 * k, GEO, state, dynamic)
+        b = offline.update(0.1 * k, GEO, state, dynamic)
+        assert a == b
+        assert causal.backfill == []
+        if offline.backfill:
+            filled[k] = offline.backfill
+    (confirmed_at, entries), = filled.items()  # once, at the confirmation
+    assert [back for back, _, _ in entries] == [2, 1]
+    for back, stamp, record in entries:
+        assert stamp == pytest.approx(0.1 * (confirmed_at - back))
+        assert record.id == 1 and record.confirmed and record.missed == 0
+        assert record.age == confirmed_at - back
+        # the filtered position at that step, near the blob then
+        assert abs(record.x - (1.0 + 0.1 * (confirmed_at - back))) < 0.1
 
 
 def test_two_crossing_walkers_keep_their_ids():
@@ -223,6 +321,10 @@ def test_bad_input_is_refused():
         TrackerParams(track_static_decay=1.0)
     with pytest.raises(ParameterError, match="track_min_hits"):
         TrackerParams(track_min_hits=1.5)
+    with pytest.raises(ParameterError, match="track_backfill_steps"):
+        TrackerParams(track_backfill_steps=-1)
+    with pytest.raises(ParameterError, match="track_report_missed"):
+        TrackerParams(track_report_missed=0.5)
     with pytest.raises(ParameterError, match="params must be a TrackerParams"):
         Tracker({"track_gate": 3})
 
@@ -290,9 +392,34 @@ def test_simulated_crossing_people_velocity_and_no_false_tracks():
             speed_errors.append(math.hypot(truth[k, 2] - t.vx, truth[k, 3] - t.vy))
     assert false_rows == 0
     assert len(people_ids) >= 3  # of five; the farthest ones cover few cells at 0.15 m
-    # measured: median 0.16 m/s, 90th percentile 0.45 m/s (walkers at 0.9-1.5 m/s)
+    # measured: median 0.16 m/s, 90th percentile 0.44 m/s (walkers at 0.9-1.5 m/s)
     assert np.median(speed_errors) < 0.25
     assert np.percentile(speed_errors, 90) < 0.6
+
+
+def test_moving_robot_simulation_tracks_against_ground_truth():
+    """``evgrid.sim.moving``'s first 12 s (90 scans, 112 sightings of walking people, seed 0),
+    through the pipeline as ``evgrid run --odom`` (``evgrid.sim.moving_eval``), scored per
+    sighting with the truth (walking people within 0.75 m in the laser frame)."""
+    from evgrid.sim import moving_eval
+    from evgrid.sim.moving import moving_scenario, simulate_moving
+
+    run = simulate_moving(moving_scenario(duration=12.0), seed=0)
+    names = ("defaults, tracks", "defaults, tracks, drop whole", "defaults, tracks, cut and keep",
+             "defaults, tracks, backfill 2")
+    scores = moving_eval.run_configs(run, [moving_eval.config(n) for n in names])
+    now, before, cut, backfill = (s.people for s in scores)
+    assert now.walking == 112
+    # measured: recall 0.39, precision 0.77, 0.14 false per scan
+    assert now.recall >= 0.3 and now.precision >= 0.65 and now.false_per_scan <= 0.25
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.31 false per scan
+    assert now.false_per_scan < 0.75 * before.false_per_scan
+    # here a walker's blob often touches cells the short memory holds for structure (its own
+    # smeared trail): cutting it at the margin keeps it. Measured: recall 0.83, precision 0.73
+    assert cut.recall >= 0.75 and cut.recall > 1.8 * now.recall and cut.precision >= 0.6
+    # offline backfill of 2 steps: 50 found against 44
+    assert backfill.found > now.found
+    assert now.near_standing == cut.near_standing == 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -313,9 +440,7 @@ def _score_moving_module():
     return module
 
 
-@pytest.fixture(scope="module")
-def moving_run(tmp_path_factory):
-    """``evgrid run`` on the moving bag, as issue 14 runs it (tf places the laser)."""
+def _run_moving_bag(tmp_path_factory, name, *options):
     from tests.conftest import SHARED_DATA
 
     from evgrid.cli import main
@@ -323,9 +448,22 @@ def moving_run(tmp_path_factory):
     path = SHARED_DATA / MOVING_BAG
     if not path.exists():
         pytest.skip(f"{path} not found")
-    out = tmp_path_factory.mktemp("moving") / "run"
-    assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--out", str(out)]) == 0
+    out = tmp_path_factory.mktemp(name) / "run"
+    assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--out", str(out),
+                 *options]) == 0
     return path, out
+
+
+@pytest.fixture(scope="module")
+def moving_run(tmp_path_factory):
+    """``evgrid run`` on the moving bag, as issue 14 runs it (tf places the laser)."""
+    return _run_moving_bag(tmp_path_factory, "moving")
+
+
+@pytest.fixture(scope="module")
+def moving_run_backfill(tmp_path_factory):
+    """The same, offline backfill of 2 steps (``--track-backfill-steps 2``)."""
+    return _run_moving_bag(tmp_path_factory, "backfill", "--track-backfill-steps", "2")
 
 
 def _rows(path):
@@ -337,8 +475,9 @@ def _rows(path):
         return header, [dict(zip(header, row)) for row in reader]
 
 
-def test_moving_bag_tracks_csv_is_the_contract(moving_run):
-    _, out = moving_run
+@pytest.mark.parametrize("which", ["moving_run", "moving_run_backfill"])
+def test_moving_bag_tracks_csv_is_the_contract(which, request):
+    _, out = request.getfixturevalue(which)
     header, rows = _rows(out / "tracks.csv")
     assert header == ["stamp", "step", "track_id", "x", "y", "vx", "vy", "sensor_x", "sensor_y",
                       "age"]
@@ -383,15 +522,34 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
     tracks = scorer.score_file(out / "tracks.csv", annotations)
     objects = scorer.score_file(out / "objects.csv", annotations)
     assert tracks.walking == 55 and tracks.scans == 43  # issue 14
-    # measured: recall 0.69 (38 of 55), precision 0.44, 1.26 false detections per scan, most of
+    # measured: recall 0.69 (38 of 55), precision 0.51, 0.95 false detections per scan, most of
     # them outside the sector that the annotations cover (see the README)
     assert tracks.recall >= 0.6
-    assert tracks.precision >= 0.35
-    assert tracks.false_per_scan <= 1.6
-    # inside the sector the annotators covered (-48..23 degrees): precision 0.78, 0.28 false
+    assert tracks.precision >= 0.4
+    assert tracks.false_per_scan <= 1.2
+    # inside the sector the annotators covered (-48..23 degrees): precision 0.86, 0.16 false
     ahead = scorer.score_file(out / "tracks.csv", annotations, sector=(-50.0, 25.0))
     assert ahead.recall == tracks.recall
-    assert ahead.precision >= 0.6 and ahead.false_per_scan <= 0.5
+    assert ahead.precision >= 0.7 and ahead.false_per_scan <= 0.3
     # against the flag clusters of objects.csv: recall 0.98, precision 0.18, 10.5 false per scan
     assert tracks.precision > 2 * objects.precision
     assert tracks.false_per_scan < objects.false_per_scan / 5
+
+
+def test_moving_bag_backfill_finds_the_first_steps(moving_run, moving_run_backfill):
+    """Offline backfill (2 measured steps before each confirmation) against the causal run:
+    measured recall 0.80 (44 of 55) against 0.69, 1.28 false per scan against 0.95 (inside the
+    annotated sector 0.28 against 0.16)."""
+    path, causal = moving_run
+    _, offline = moving_run_backfill
+    scorer = _score_moving_module()
+    annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
+    now = scorer.score_file(causal / "tracks.csv", annotations)
+    filled = scorer.score_file(offline / "tracks.csv", annotations)
+    assert filled.found >= now.found + 4 and filled.recall >= 0.75
+    assert filled.false_per_scan <= 1.6
+    # every causal row is in the backfilled file too, unchanged
+    _, causal_rows = _rows(causal / "tracks.csv")
+    _, offline_rows = _rows(offline / "tracks.csv")
+    assert {tuple(r.values()) for r in causal_rows} <= {tuple(r.values()) for r in offline_rows}
+    assert len(offline_rows) > len(causal_rows)

@@ -296,6 +296,10 @@ class StepOutput:
     tracks : list of Track
         The confirmed tracks after this step (:class:`evgrid.tracks.Tracker`), in the fixed
         frame.
+    backfill : list of (int, float, Track)
+        Offline only (``track_backfill_steps``): ``(steps back, stamp, record)`` of earlier
+        steps of the tracks confirmed at this step (:attr:`evgrid.tracks.Tracker.backfill`);
+        empty when off.
     """
 
     stamp: float
@@ -308,6 +312,7 @@ class StepOutput:
     sensor_grids: tuple = field(default=(), repr=False)
     sensor_poses: tuple = ()
     tracks: list[Track] = field(default_factory=list)
+    backfill: list[tuple[int, float, Track]] = field(default_factory=list)
 
 
 class Pipeline:
@@ -520,6 +525,7 @@ class Pipeline:
             stamp=float(stamp), step=self.n_steps, geometry=geometry, state=result.state,
             recently_occupied=recently_occupied, recently_free=recently_free, objects=objects,
             sensor_grids=tuple(grids), sensor_poses=tuple(poses), tracks=tracks,
+            backfill=list(self.tracker.backfill),
         )
         self.n_steps += 1
         return out

@@ -12,20 +12,26 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    ``w >= track_static_weight`` is **long occupied**: static structure. The default (2, with
    decay 0.95: occupied in three steps out of the last few dozen) is short on purpose: walls come
    into view all the time on a moving robot and must become structure quickly. Its price is the
-   leg that stands for a stride (smeared over more steps by the sensor grid's hit/miss memory),
-   which may become structure too; the README measures a longer memory.
+   leg that stands for a stride, or the cells a walker just left (smeared over more steps by the
+   sensor grid's hit/miss memory), which may become structure too. With
+   ``track_fresh_steps = n > 0``, a cell that became occupied straight from confident free space
+   (see 2) stays out of the count for its first ``n`` steps of being occupied: what a walker
+   leaves behind is no structure, while a wall that comes into view enters unknown cells and
+   counts at once.
 2. **Measurements.** The occupied cells of the decided state (under the categorical decision,
    READING.md convention 4, the posterior's decided element has mass 1, so the state *is* the
    posterior) are linked within ``track_link_distance`` (a person's two legs) and labelled into
    blobs. A blob joined to long-occupied cells, within ``track_static_margin``, is dropped whole
    (``track_touching="drop"``): the visible end of a wall slides along the wall as the robot
    drives by, into cells that the no-return beams had cleared, and looks like a walker in every
-   other way. Blobs larger than ``track_max_extent`` are structure. Each blob carries its
-   centroid, its number of flagged cells (``dynamic``: the conflict pairs' decision) and its
-   number of **cells entered from confident free space**: cells decided free for at least
-   ``track_free_steps`` consecutive steps before this one. A wall that comes into view enters
-   unknown cells and a flickering wall re-enters cells it held a moment ago; a moving object
-   enters free space.
+   other way. ``"cut"`` removes only the cells within the margin and keeps the rest;
+   ``"cut_moving"`` keeps what is left of a cut blob only when some of it entered confident free
+   space this step (a walker beside a wall or a table). Blobs larger than ``track_max_extent``
+   are structure. Each blob carries its centroid, its number of flagged cells (``dynamic``: the
+   conflict pairs' decision) and its number of **cells entered from confident free space**:
+   cells decided free for at least ``track_free_steps`` consecutive steps before this one. A
+   wall that comes into view enters unknown cells and a flickering wall re-enters cells it held
+   a moment ago; a moving object enters free space.
 3. **Motion model.** A constant-velocity Kalman filter per track, state ``(x, y, vx, vy)`` in the
    fixed frame, transition ``x' = x + vx dt``. The process noise is white acceleration of
    spectral density ``q = track_process_noise`` (m² s⁻³), per axis
@@ -46,15 +52,27 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    blob entered free space in ``track_min_free_steps`` steps, and at least ``track_min_vacated``
    of the cells its blob held in its last steps (and holds no more) are free now: a person leaves
    free space behind, the sliding end of a wall leaves wall. A confirmed track stays so.
-7. **Ends.** A track without a blob coasts on its prediction (reported while confirmed) and ends
-   after ``track_max_missed`` consecutive misses; a confirmed track slower than
+7. **Ends.** A track without a blob coasts on its prediction and ends after
+   ``track_max_missed`` consecutive misses; while it coasts it is reported for
+   ``track_report_missed`` misses only (a prediction that no blob supports is a guess, and
+   half of those rows were false on the moving bag). A confirmed track slower than
    ``track_min_speed`` for ``track_stop_steps`` updates has stopped and ends; a tentative track
    not confirmed within ``track_max_tentative_steps`` steps ends.
+8. **Offline backfill.** :meth:`Tracker.update` returns the present only: a track is reported
+   from the step it is confirmed on (the node publishes these). With
+   ``track_backfill_steps = n > 0``, the step that confirms a track also puts its last ``n``
+   measured tentative steps into :attr:`Tracker.backfill` as ``(steps back, stamp, record)``
+   (the filtered estimates of those steps, as they were); ``evgrid run``, which writes a file
+   after the fact, writes them into ``tracks.csv`` at their own steps. What is returned is the
+   same with or without it.
 
-What each mechanism is worth on the moving leg_tracker bag, through ``evgrid run`` and
-``docs/score_moving.py``, is in the README ("Moving objects as tracks"): dropping blobs joined to
-long-occupied cells is the one that matters there; the free-space evidence of the confirmation
-(entered, left behind) removes some of the false tracks that remain.
+What each mechanism is worth, on the simulated moving robot (``evgrid.sim.moving_eval``), on the
+moving leg_tracker bag (``evgrid run`` and ``docs/score_moving.py``) and on the CARMEN log, is in
+the README ("Moving objects as tracks" and "A moving robot, simulated"). In short: dropping
+blobs joined to long-occupied cells is what keeps the bag's and the CARMEN log's false tracks
+down, while in the simulation it loses most walkers (their smeared trail becomes "structure"),
+where ``"cut_moving"`` finds them; ``track_min_displacement`` 0.5 m and ``track_report_missed``
+2 remove false tracks on all three.
 
 Why not norfair, stonesoup or motpy: here the association and the confirmation read per-cell
 evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes,
@@ -64,6 +82,7 @@ records out; no file is read or written.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -114,11 +133,15 @@ class TrackerParams:
         0.95, help="tracks: decay per step of the long-occupied memory, in (0, 1)")
     track_static_margin: float = option(
         0.2, help="tracks: metres from long-occupied cells within which a blob is structure")
-    track_touching: Literal["drop", "cut"] = option(
+    track_touching: Literal["drop", "cut", "cut_moving"] = option(
         "drop", help="tracks: a blob within the margin of long-occupied cells is dropped whole, "
-        "or only cut at the margin")
+        "only cut at the margin, or cut and kept only when what is left entered free space")
     track_free_steps: int = option(
         2, help="tracks: consecutive free steps after which a cell is confidently free")
+    track_fresh_steps: int = option(
+        0, help="tracks: steps a cell entered from confidently free space stays out of the "
+        "long-occupied memory while it stays occupied (a walker's own trail is no structure; "
+        "0: off)")
     track_link_distance: float = option(
         0.35, help="tracks: occupied cells nearer than this (metres) join one blob (a person's "
         "legs)")
@@ -143,7 +166,7 @@ class TrackerParams:
     track_min_hits: int = option(
         3, help="tracks: measurements a track needs before it is confirmed")
     track_min_displacement: float = option(
-        0.3, help="tracks: metres a track must move from its birth to be confirmed")
+        0.5, help="tracks: metres a track must move from its birth to be confirmed")
     track_min_speed: float = option(
         0.3, help="tracks: speed (m/s) below which a track is not moving")
     track_min_free_steps: int = option(
@@ -157,6 +180,13 @@ class TrackerParams:
         5, help="tracks: consecutive updates below the minimum speed that end a confirmed track")
     track_max_tentative_steps: int = option(
         15, help="tracks: steps a track may stay unconfirmed before it ends")
+    track_report_missed: int = option(
+        2, help="tracks: a confirmed track is reported through at most this many consecutive "
+        "missed steps (it coasts on, unreported, to track_max_missed)")
+    track_backfill_steps: int = option(
+        0, help="tracks: offline only: when a track is confirmed, also report its last this many "
+        "measured steps before (Tracker.backfill; evgrid run writes them to tracks.csv, the "
+        "node publishes the present only; 0: off)")
     track_max_range: float | None = option(
         None, help="tracks: ignore blobs farther than this from the sensor, metres "
         "(default: no limit)")
@@ -180,8 +210,9 @@ class TrackerParams:
             raise ParameterError(
                 f"track_static_decay must be in (0, 1), got {self.track_static_decay!r}"
             )
-        counts = ("track_free_steps", "track_min_hits", "track_min_free_steps", "track_max_missed",
-                  "track_stop_steps", "track_max_tentative_steps")
+        counts = ("track_free_steps", "track_fresh_steps", "track_report_missed",
+                  "track_backfill_steps", "track_min_hits", "track_min_free_steps",
+                  "track_max_missed", "track_stop_steps", "track_max_tentative_steps")
         for name in counts:
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
@@ -272,6 +303,7 @@ class _State:
     max_displacement: float = 0.0
     vacated: float = 0.0
     history: deque = field(default_factory=lambda: deque(maxlen=_HISTORY))
+    past: list = field(default_factory=list)  # (update, stamp, Track): measured, tentative
 
     def record(self) -> Track:
         x, y, vx, vy = (float(v) for v in self.mean)
@@ -314,9 +346,12 @@ class Tracker:
         self._geometry: GridGeometry | None = None
         self._free_run: np.ndarray | None = None
         self._occupied_weight: np.ndarray | None = None
+        self._fresh_run: np.ndarray | None = None
         self._stamp: float | None = None
         self.measurements: list[Measurement] = []
         self.ended: list[Track] = []
+        self.backfill: list[tuple[int, float, Track]] = []
+        self._updates = 0
         if not hasattr(self, "_next_id"):
             self._next_id = 1
 
@@ -339,8 +374,7 @@ class Tracker:
         previous = self._geometry
         self._geometry = geometry
         if previous is None or self._free_run is None:
-            self._free_run = np.zeros(geometry.shape, np.int32)
-            self._occupied_weight = np.zeros(geometry.shape, np.float32)
+            self._start_memories(geometry)
             return
         if previous == geometry:
             return
@@ -349,13 +383,18 @@ class Tracker:
         whole = abs(drow - round(drow)) < 1e-6 and abs(dcol - round(dcol)) < 1e-6
         if (previous.shape == geometry.shape and previous.resolution == geometry.resolution
                 and previous.frame_id == geometry.frame_id and whole):
-            self._free_run = shift_array(self._free_run, int(round(drow)), int(round(dcol)),
-                                         fill=0)
-            self._occupied_weight = shift_array(self._occupied_weight, int(round(drow)),
-                                                int(round(dcol)), fill=0.0)
+            rows, cols = int(round(drow)), int(round(dcol))
+            assert self._occupied_weight is not None and self._fresh_run is not None
+            self._free_run = shift_array(self._free_run, rows, cols, fill=0)
+            self._occupied_weight = shift_array(self._occupied_weight, rows, cols, fill=0.0)
+            self._fresh_run = shift_array(self._fresh_run, rows, cols, fill=0)
         else:  # a new lattice: the memories start over, the tracks (in metres) go on
-            self._free_run = np.zeros(geometry.shape, np.int32)
-            self._occupied_weight = np.zeros(geometry.shape, np.float32)
+            self._start_memories(geometry)
+
+    def _start_memories(self, geometry: GridGeometry) -> None:
+        self._free_run = np.zeros(geometry.shape, np.int32)
+        self._occupied_weight = np.zeros(geometry.shape, np.float32)
+        self._fresh_run = np.zeros(geometry.shape, np.int32)
 
     # -- measurements -----------------------------------------------------------------------
 
@@ -370,11 +409,13 @@ class Tracker:
         assert self._occupied_weight is not None  # step() has called _follow()
         static = np.argwhere(self._occupied_weight >= p.track_static_weight)
         near = np.zeros(len(cells), bool)
+        removed = np.zeros((0, 2), np.int64)
         if len(static):
             margin = p.track_static_margin / res + 1e-9
             distance, _ = cKDTree(static).query(cells, k=1, distance_upper_bound=margin + 1.0)
             near = distance <= margin
-            if p.track_touching == "cut":
+            if p.track_touching != "drop":
+                removed = cells[near]
                 cells, near = cells[~near], near[~near]
                 if len(cells) == 0:
                     return []
@@ -405,6 +446,13 @@ class Tracker:
                 flag_near |= padded[rows + dr, cols + dc]
         flagged = np.bincount(blob, weights=flag_near, minlength=count)
         entered = np.bincount(blob, weights=was_free[rows, cols], minlength=count)
+        if p.track_touching == "cut_moving" and len(removed):
+            # a blob cut at the margin is kept only when what is left entered free space
+            reach = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
+            gap, _ = cKDTree(removed).query(cells, k=1, distance_upper_bound=reach + 1.0)
+            was_cut = np.zeros(count, bool)
+            was_cut[blob[gap <= reach]] = True
+            keep &= ~was_cut | (entered > 0)
         mean_row = np.bincount(blob, weights=rows, minlength=count) / np.maximum(size, 1)
         mean_col = np.bincount(blob, weights=cols, minlength=count) / np.maximum(size, 1)
         xs, ys = geometry.cell_to_world(mean_row, mean_col)
@@ -490,8 +538,16 @@ class Tracker:
         self.measurements = measurements
         # the memories take this step after it was measured against them
         self._free_run = np.where(free, self._free_run + 1, 0).astype(np.int32)
+        # a cell entered from confident free space stays out of the structure memory for
+        # track_fresh_steps steps while it stays occupied (what a walker leaves behind)
+        assert self._fresh_run is not None  # _follow set it
+        self._fresh_run = np.where(occupied & was_free, 1,
+                                   np.where(occupied & (self._fresh_run > 0),
+                                            self._fresh_run + 1, 0)).astype(np.int32)
+        counted = occupied & ~((self._fresh_run > 0)
+                               & (self._fresh_run <= p.track_fresh_steps))
         weight = self._occupied_weight
-        self._occupied_weight = (p.track_static_decay * weight + occupied).astype(np.float32)
+        self._occupied_weight = (p.track_static_decay * weight + counted).astype(np.float32)
 
         for track in self._tracks:
             track.age += 1
@@ -515,7 +571,13 @@ class Tracker:
             self._tracks.append(self._birth(m))
             self._tracks[-1].history.append(self._blob_keys[mi])
         self._confirm_and_end()
-        return [t.record() for t in self._tracks if t.confirmed]
+        if p.track_backfill_steps:
+            for track in self._tracks:
+                if not track.confirmed and track.missed == 0:
+                    track.past.append((self._updates, stamp, track.record()))
+        self._updates += 1
+        return [t.record() for t in self._tracks
+                if t.confirmed and t.missed <= p.track_report_missed]
 
     def _predict(self, track: _State, dt: float) -> None:
         q = self.params.track_process_noise
@@ -594,6 +656,7 @@ class Tracker:
         p = self.params
         kept = []
         self.ended = []
+        self.backfill = []
         for track in self._tracks:
             speed = math.hypot(track.mean[2], track.mean[3])
             if (not track.confirmed and track.hits >= p.track_min_hits
@@ -602,6 +665,11 @@ class Tracker:
                     and track.free_steps >= p.track_min_free_steps
                     and track.vacated >= p.track_min_vacated):
                 track.confirmed = True
+                if p.track_backfill_steps:
+                    self.backfill.extend(
+                        (self._updates - update, stamp, dataclasses.replace(record, confirmed=True))
+                        for update, stamp, record in track.past[-p.track_backfill_steps:])
+                track.past = []
                 track.slow_steps = 0
             over = (track.missed > p.track_max_missed
                     or (track.confirmed and track.slow_steps >= p.track_stop_steps)

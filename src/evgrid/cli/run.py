@@ -473,6 +473,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
         objects_stamp: list[float] = []
         n_objects = {"recently_occupied": 0, "recently_free": 0}
         step_tracks, frame_tracks, track_ids = [], [], set()
+        track_rows: list[tuple[int, int, list]] = []  # (step, track id, tracks.csv row)
+        seen_steps: dict[int, np.ndarray] = {}  # step: the fixed frame to the first sensor's
         bag_path = tmp / _FORMAT_NAMES[fmt]
         bag_formats: dict[str, OutputFormat] = {
             "bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"
@@ -502,12 +504,18 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                     if obj.kind == "recently_occupied":
                         objects_xy.append((obj.x, obj.y))
                         objects_stamp.append(stamp)
-                for track in step.tracks:
-                    sx, sy = transform_points(to_sensor, [[track.x, track.y]])[0]
-                    track_writer.writerow([f"{stamp:.9f}", step.step, track.id, f"{track.x:.4f}",
-                                           f"{track.y:.4f}", f"{track.vx:.4f}",
-                                           f"{track.vy:.4f}", f"{sx:.4f}", f"{sy:.4f}",
-                                           track.age])
+                # rows are sorted at the end: backfilled rows (track_backfill_steps) belong to
+                # earlier steps
+                seen_steps[step.step] = to_sensor
+                placed = [(0, stamp, track) for track in step.tracks] + list(step.backfill)
+                for back, track_stamp, track in placed:
+                    number = step.step - back
+                    into_sensor = seen_steps[number]
+                    sx, sy = transform_points(into_sensor, [[track.x, track.y]])[0]
+                    track_rows.append((number, track.id, [
+                        f"{track_stamp:.9f}", number, track.id, f"{track.x:.4f}",
+                        f"{track.y:.4f}", f"{track.vx:.4f}", f"{track.vy:.4f}", f"{sx:.4f}",
+                        f"{sy:.4f}", track.age]))
                     track_ids.add(track.id)
                 step_tracks.append(step.tracks)
                 paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
@@ -521,6 +529,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                                               step.recently_occupied, step.recently_free,
                                               geo.extent, item.clock_pose))
                     frame_tracks.append(step.tracks)
+            track_writer.writerows(row for _, _, row in sorted(track_rows, key=lambda r: r[:2]))
         viz.save_run_gif(tmp / "run.gif", frames, recording=run.path.name,
                          frame_id=loaded.fixed_frame, n_steps=len(pairs), first_stamp=stamps[0],
                          tracks=frame_tracks, fps=10)
@@ -553,7 +562,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "occupied_per_step": float(occ.mean()),
             "objects": n_objects,
             "tracks": {"confirmed": len(track_ids),
-                       "rows": int(sum(len(t) for t in step_tracks))},
+                       "rows": len(track_rows)},
             **({"scan_matching": run.scan_matching} if run.scan_matching is not None else {}),
             "outputs": list(folder.outputs),
         }

@@ -61,6 +61,7 @@ from evgrid.transforms import compose, inverse, transform_points
 
 __all__ = [
     "CONFIGS",
+    "TRACKS_BEFORE",
     "MovingConfig",
     "MovingScore",
     "config",
@@ -141,6 +142,12 @@ class MovingConfig:
 PLAIN = {"no_return_range": math.inf, "hit_margin": 0.0, "grazing_angle": 90.0, "deskew": False}
 
 
+#: The tracker's settings before the cut-and-keep rule (``track_touching="cut_moving"``): what
+#: the README's first tracks rows measured.
+TRACKS_BEFORE = {"track_touching": "drop", "track_min_displacement": 0.3,
+                 "track_report_missed": 3}
+
+
 def _plain(**changes) -> dict:
     return {**PLAIN, **changes}
 
@@ -186,6 +193,24 @@ CONFIGS: tuple[MovingConfig, ...] = (
                  tracking=True),
     MovingConfig("defaults + scan matching, tracks", "defaults, --scan-matching, tracks",
                  poses="scan matching", tracking=True),
+    MovingConfig("defaults, tracks, drop whole", "defaults, tracks as before 2026-12: blobs "
+                 "near structure dropped whole, 0.3 m to confirm, reported through 3 misses",
+                 tracking=True, tracker=TRACKS_BEFORE),
+    MovingConfig("defaults, tracks, cut and keep", "defaults, tracks, blobs near structure cut "
+                 "at the margin and kept when what is left entered free space", tracking=True,
+                 tracker={"track_touching": "cut_moving"}),
+    MovingConfig("defaults + scan matching, tracks, cut and keep", "defaults, --scan-matching, "
+                 "tracks, cut and keep", poses="scan matching", tracking=True,
+                 tracker={"track_touching": "cut_moving"}),
+    MovingConfig("defaults, tracks, fresh 4", "defaults, tracks, cells entered from free space "
+                 "kept out of the structure memory for 4 steps", tracking=True,
+                 tracker={"track_fresh_steps": 4}),
+    MovingConfig("defaults, tracks, backfill 2", "defaults, tracks, offline: 2 measured steps "
+                 "before each confirmation written too", tracking=True,
+                 tracker={"track_backfill_steps": 2}),
+    MovingConfig("defaults + scan matching, tracks, backfill 2", "defaults, --scan-matching, "
+                 "tracks, offline backfill of 2 steps", poses="scan matching", tracking=True,
+                 tracker={"track_backfill_steps": 2}),
 )
 
 
@@ -327,6 +352,7 @@ class _Tally:
         self.people: list[np.ndarray] = []
         self.walking: list[np.ndarray] = []
         self.objects = self.static = self.steps = 0
+        self._placed: list[tuple[int, np.ndarray]] = []  # per scored step: scan index, pose
         self.static_free: float = 0  # NaN where it is not measured
 
     def add(self, run: MovingRun, k: int, ro, rf, geometry, pose, min_cells: int) -> None:
@@ -343,20 +369,26 @@ class _Tally:
         self.static_free += _on_static(run, _components(rf, min_cells), geometry, to_world)
         self.steps += 1
 
-    def add_tracks(self, run: MovingRun, k: int, tracks, pose) -> None:
-        """A step's confirmed tracks as detections (positions in the fixed frame)."""
-        points = np.array([[t.x, t.y] for t in tracks]).reshape(-1, 2)
-        to_sensor = inverse(pose)
-        self.detections.append(transform_points(to_sensor, points))
+    def add_tracks(self, run: MovingRun, k: int, tracks, pose, backfill=()) -> None:
+        """A step's confirmed tracks as detections (positions in the fixed frame), and the
+        ``(steps back, stamp, Track)`` of :attr:`evgrid.tracks.Tracker.backfill` as detections
+        of those earlier steps."""
         truth = run.people[k]
         seen = truth.visible(self.min_beams)
         self.people.append(truth.sensor[seen])
         self.walking.append(truth.walking[seen])
-        world = transform_points(compose(run.laser_poses[k], to_sensor), points)
-        self.objects += len(points)
-        self.static += int((run.static_distance(world) <= TRACK_ON_STATIC).sum())
-        self.static_free = math.nan
+        self.detections.append(np.zeros((0, 2)))
+        self._placed.append((k, pose))
         self.steps += 1
+        self.static_free = math.nan
+        for back, record in [(0, t) for t in tracks] + [(b, t) for b, _, t in backfill]:
+            index = len(self.detections) - 1 - back
+            scan, at = self._placed[index]
+            point = transform_points(inverse(at), [[record.x, record.y]])
+            self.detections[index] = np.vstack((self.detections[index], point))
+            world = transform_points(run.laser_poses[scan], point)
+            self.objects += 1
+            self.static += int((run.static_distance(world) <= TRACK_ON_STATIC).sum())
 
     def score(self, name: str, seconds: float) -> MovingScore:
         per = 1.0 / max(self.steps, 1)
@@ -443,12 +475,12 @@ def run_configs(
                     d = detections[c.method]
                     state, ro, rf = d.state, d.recently_occupied, d.recently_free
                 if c.tracking and c.method == "conflict_pair" and not c.tracker:
-                    tracks = out.tracks  # the pipeline's own tracker, as evgrid run's
-                    tallies[c.name].add_tracks(run, k, tracks, pose)
+                    # the pipeline's own tracker, as evgrid run's
+                    tallies[c.name].add_tracks(run, k, out.tracks, pose, out.backfill)
                 elif c.tracking:
                     tracks = trackers[c.name].update(scan.stamp, geometry, state, ro,
                                                      sensor_pose=pose)
-                    tallies[c.name].add_tracks(run, k, tracks, pose)
+                    tallies[c.name].add_tracks(run, k, tracks, pose, trackers[c.name].backfill)
                 else:
                     tallies[c.name].add(run, k, ro, rf, geometry, pose, params.min_object_cells)
                 if on_step is not None:
