@@ -54,10 +54,9 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    free space behind, the sliding end of a wall leaves wall. A confirmed track stays so.
 7. **Ends.** A track without a blob coasts on its prediction and ends after
    ``track_max_missed`` consecutive misses; while it coasts it is reported for
-   ``track_report_missed`` misses only (a prediction that no blob supports is a guess, and
-   half of those rows were false on the moving bag). A confirmed track slower than
-   ``track_min_speed`` for ``track_stop_steps`` updates has stopped and ends; a tentative track
-   not confirmed within ``track_max_tentative_steps`` steps ends.
+   ``track_report_missed`` misses only (a prediction that no blob supports is a guess). A
+   confirmed track slower than ``track_min_speed`` for ``track_stop_steps`` updates has stopped
+   and ends; a tentative track not confirmed within ``track_max_tentative_steps`` steps ends.
 8. **Offline backfill.** :meth:`Tracker.update` returns the present only: a track is reported
    from the step it is confirmed on (the node publishes these). With
    ``track_backfill_steps = n > 0``, the step that confirms a track also puts its last ``n``
