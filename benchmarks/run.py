@@ -235,13 +235,62 @@ def categorical_assembly() -> dict:
     In a fresh interpreter with an empty numba cache: numba shows no assembly for code it loaded
     from its cache.
     """
+    return _fresh("_categorical_assembly")
+
+
+def binary_assembly() -> dict:
+    """What LLVM made of the two-sensor binary kernel in float64 and float32 (fresh, as above)."""
+    return _fresh("_binary_assembly")
+
+
+def _fresh(function: str) -> dict:
     code = ("import json, sys; sys.path.insert(0, %r); import run; "
-            "print(json.dumps(run._categorical_assembly()))" % str(HERE))
+            "print(json.dumps(run.%s()))" % (str(HERE), function))
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                               check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _count_asm(asm: str, names) -> dict:
+    lines = [line.strip() for line in asm.splitlines()]
+    instructions = [line.split()[0] for line in lines if line and not line.startswith((".", "#"))
+                    and not line.endswith(":")]
+    counts = {
+        "instructions": len(instructions),
+        "on ymm (256-bit) registers": sum("ymm" in line for line in lines),
+        "on zmm (512-bit) registers": sum("zmm" in line for line in lines),
+        "on xmm (128-bit) registers": sum("xmm" in line for line in lines),
+    }
+    for name in names:
+        n = sum(1 for ins in instructions if ins == name)
+        if n:
+            counts[name] = n
+    return counts
+
+
+def _binary_assembly() -> dict:
+    from numba import njit
+
+    det = DynamicGridDetector(DetectorParams(decision="graded"))
+    out = {}
+    for dtype in ("float64", "float32"):
+        kernel = njit(cache=False, nogil=True, error_model="numpy")(kernels.binary_2.py_func)
+        constants = (det._constants if dtype == "float64"
+                     else _fastpath.float32_constants(det._constants))
+        m = np.full(64 * 4, 0.25, dtype)
+        kernel(m, m, m, np.empty(0, np.int8), kernels.PRIOR_MASSES, constants,
+               np.empty(64, np.int8), np.empty(64, np.bool_), m.copy(), True, 0, 64)
+        asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+        counts = _count_asm(asm, ("vdivpd", "vdivsd", "vdivps", "vdivss", "vmulpd", "vmulsd",
+                                  "vmulps", "vmulss", "vpermt2pd", "vpermt2ps", "vgatherqpd",
+                                  "vgatherdps"))
+        counts["vdivpd/vdivps on ymm"] = sum(
+            1 for line in asm.splitlines()
+            if line.strip().startswith(("vdivpd", "vdivps")) and "ymm" in line)
+        out[dtype] = counts
+    return out
 
 
 def _categorical_assembly() -> dict:
@@ -257,20 +306,10 @@ def _categorical_assembly() -> dict:
     x = np.zeros(64, np.uint8)
     kernel(x, x, x, tables.rows, tables.ranges, x.copy(), x.copy(), 0, 64)
     asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
-    lines = [line.strip() for line in asm.splitlines()]
-    instructions = [line.split()[0] for line in lines if line and not line.startswith((".", "#"))
-                    and not line.endswith(":")]
-    counts = {
-        "instructions": len(instructions),
-        "on ymm (256-bit) registers": sum("ymm" in line for line in lines),
-        "on zmm (512-bit) registers": sum("zmm" in line for line in lines),
-        "on xmm (128-bit) registers": sum("xmm" in line for line in lines),
-    }
-    for name in ("vpcmpeqb", "vpcmpub", "vpcmpnleub", "vpminub", "vpmaxub", "vpblendvb",
-                 "vmovdqu8", "vpternlogq", "vpternlogd", "vpsubb", "vpaddb", "vpshufb"):
-        n = sum(1 for ins in instructions if ins == name)
-        if n:
-            counts[name] = n
+    counts = _count_asm(asm, ("vpcmpeqb", "vpcmpub", "vpcmpnleub", "vpminub", "vpmaxub",
+                              "vpblendvb", "vmovdqu8", "vpternlogq", "vpternlogd", "vpsubb",
+                              "vpaddb", "vpshufb"))
+    lines = asm.splitlines()
     counts["masked byte ops ({k1..k7})"] = sum(bool(re.search(r"\{%k[1-7]\}", line)) for line in lines)
     return counts
 
@@ -330,19 +369,23 @@ def measure_float(rng, sides, repeats, n, *, twin_max_side, dtype="float64"):
 
 
 def measure_float32_agreement(rng, n, side=512, steps=10):
-    """float32 masses against float64 over a sequence: same decisions, largest mass difference."""
+    """float32 masses against float64 over a sequence: same decisions, cells within 1e-5 in
+    every mass, largest mass difference."""
     frame = evgrid.BINARY if n == 2 else FOUR
     sequence = [mass_inputs(rng, side, n) for _ in range(steps)]
     dets = {dt: DynamicGridDetector(DetectorParams(decision="graded", dtype=dt), frame=frame)
             for dt in ("float64", "float32")}
-    same, cells, worst = 0, 0, 0.0
+    same, close, cells, worst = 0, 0, 0, 0.0
     for masses in sequence:
         r64 = dets["float64"].step(masses)
         r32 = dets["float32"].step([m.astype(np.float32) for m in masses])
         same += int(((r64.state == r32.state) & (r64.dynamic == r32.dynamic)).sum())
+        diff = np.abs(r64.posterior - r32.posterior).max(axis=-1)
+        close += int((diff <= 1e-5).sum())
         cells += r64.state.size
-        worst = max(worst, float(np.abs(r64.posterior - r32.posterior).max()))
-    return {"side": side, "steps": steps, "same_fraction": same / cells, "max_mass_diff": worst}
+        worst = max(worst, float(diff.max()))
+    return {"side": side, "steps": steps, "same_fraction": same / cells,
+            "close_fraction": close / cells, "max_mass_diff": worst}
 
 
 def measure_binary_fold(rng, side, repeats):
@@ -618,16 +661,35 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "`evgrid._kernels.detector.categorical_2.inspect_asm(...)`, counted:", "",
                   "| | count |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in asm.items()]
+    basm = results.get("binary_assembly")
+    if basm:
+        keys = list(dict.fromkeys(k for counts in basm.values() for k in counts))
+        lines += ["", "### What the compiler made of the binary kernel", "",
+                  "`evgrid._kernels.detector.binary_2.inspect_asm(...)` (graded, the posterior "
+                  "carried over), counted: the six specialised cell loops (one per prior mode "
+                  "and posterior write) of one compilation; a packed division (`vdivpd`, "
+                  "`vdivps`) divides 4 float64 or 8 float32 cells at once on ymm registers.", "",
+                  "| | float64 | float32 |", "|---|---|---|"]
+        lines += [f"| {k} | {basm.get('float64', {}).get(k, 0)} | "
+                  f"{basm.get('float32', {}).get(k, 0)} |" for k in keys]
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
                   "`DetectorParams(dtype=\"float32\")` against the float64 default on the same "
-                  "inputs (graded decision, a sequence of steps, the posterior carried over):", "",
+                  "inputs (graded decision, a sequence of steps, the posterior carried over). The "
+                  "binary kernel computes in float32, with every threshold's slack widened by "
+                  f"{_fastpath.FLOAT32_SLACK:g} (`_fastpath.float32_constants`); the frame kernel "
+                  "computes in float64. A cell whose step-3 outcome differs (a value within the "
+                  "slack of a threshold) differs in its masses by up to 1, and the difference is "
+                  "carried over with its posterior:", "",
                   "| frame | grid × steps | cells with the same state and dynamic flag | "
-                  "largest mass difference |", "|---|---|---|---|"]
+                  "cells within 1e-5 in every mass | largest mass difference |",
+                  "|---|---|---|---|---|"]
         for frame, r in agree.items():
+            close = r.get("close_fraction")
+            close_text = "" if close is None else f"{close * 100:.4f} %"
             lines.append(f"| {frame} | {r['side']}² × {r['steps']} | {r['same_fraction'] * 100:.4f} % | "
-                         f"{r['max_mass_diff']:.2g} |")
+                         f"{close_text} | {r['max_mass_diff']:.2g} |")
     fold = results.get("binary_fold")
     if fold:
         lines += ["", "### Binary frame with 1 or 3 sensors: `binary_step` or the frame kernel", "",
@@ -812,6 +874,7 @@ def main(argv=None) -> int:
     log("categorical path")
     results["categorical"] = measure_categorical(rng, (160, 1024, 4096), repeats)
     results["categorical_assembly"] = categorical_assembly()
+    results["binary_assembly"] = binary_assembly()
     results["twin_categorical"] = {"side": 1024, "time_s": measure_twin_categorical(rng, 1024, 3)}
     float_sides = (160, 1024) if args.quick else (160, 1024, 4096)
     for dtype in ("float64", "float32"):

@@ -11,12 +11,14 @@ import itertools
 import platform
 import re
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
 import pytest
 
 import evgrid
 from evgrid import DetectorParams, DynamicGridDetector, Frame
+from evgrid import _fastpath
 from evgrid._kernels import detector as kernels
 from evgrid.algorithm import algorithm1, categorical_posterior
 from evgrid.errors import InputFormatError, MassError
@@ -472,14 +474,21 @@ def test_kernels_are_cached_on_disk():
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 assembly")
 def test_binary_kernel_is_vectorised():
     # A fresh compilation (numba shows no assembly for code loaded from its cache): the cell
-    # loop must use packed double divisions (divpd / vdivpd), not only scalar ones.
-    kernel = numba.njit(nogil=True, error_model="numpy")(kernels.binary_2.py_func)
+    # loop must use packed divisions (divpd / vdivpd), not only scalar ones; in float32, packed
+    # single divisions, 8 lanes wide where the CPU has AVX2.
     det = DynamicGridDetector(DetectorParams(decision="graded"))
-    m = np.full(64 * 4, 0.25)
-    kernel(m, m, m, np.empty(0, np.int8), kernels.PRIOR_MASSES, det._constants,
-           np.empty(64, np.int8), np.empty(64, np.bool_), m.copy(), True, 0, 64)
-    asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
-    assert re.search(r"\bv?divpd\b", asm)
+    for dtype, constants, packed in (
+        (np.float64, det._constants, r"\bv?divpd\b"),
+        (np.float32, _fastpath.float32_constants(det._constants), r"\bv?divps\b"),
+    ):
+        kernel = numba.njit(nogil=True, error_model="numpy")(kernels.binary_2.py_func)
+        m = np.full(64 * 4, 0.25, dtype)
+        kernel(m, m, m, np.empty(0, np.int8), kernels.PRIOR_MASSES, constants,
+               np.empty(64, np.int8), np.empty(64, np.bool_), m.copy(), True, 0, 64)
+        asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+        assert re.search(packed, asm), dtype
+        if dtype == np.float32 and llvm.get_host_cpu_features().get("avx2"):
+            assert re.search(r"\bvdivps\s+[^\n]*%[yz]mm", asm)
 
 
 @pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
@@ -505,7 +514,7 @@ def test_binary_2_matches_the_general_binary_kernel_in_every_mode(rng, temporal_
                 else:
                     n_bad = kernels.binary_step((m0, m1), prior, prior_state, mode, det._constants,
                                                 state, dynamic, posterior, write, lo, hi)
-                outs.append((state, dynamic, posterior, n_bad))
+                outs.append((state, dynamic, posterior, bool(n_bad)))
             for a, b in zip(*outs):
                 np.testing.assert_array_equal(a, b)
             assert outs[0][2][:lo].sum() == 0 and outs[0][2][hi:].sum() == 0

@@ -80,6 +80,26 @@ def kernel_constants(
     )
 
 
+#: The least slack of a threshold comparison computed in float32: about 8 units of float32's
+#: rounding at 1 (2**-23 = 1.2e-7), a few times what a binary step's arithmetic can lose.
+FLOAT32_SLACK = 1e-6
+
+
+def float32_constants(constants: KernelConstants) -> KernelConstants:
+    """``constants`` for a kernel computing in float32: float32 values, every threshold's slack
+    widened by :data:`FLOAT32_SLACK`, so that float32 rounding of an exact value never flips a
+    decision (the tolerance does the same for float64). The mass checks' ``atol`` is kept."""
+    c, slack = constants, FLOAT32_SLACK
+    sign = 1.0 if c.liu else -1.0  # Liu: eps + tol; the paper: eps - tol
+    f = np.float32
+    return KernelConstants(
+        alpha_pred=f(c.alpha_pred), eps0=f(c.eps0 + sign * slack), eps1=f(c.eps1 + sign * slack),
+        eta0=f(c.eta0 + slack), eta1=f(c.eta1 + slack), delta0=f(c.delta0 + slack),
+        delta1=f(c.delta1 + slack), half_tol=f(c.half_tol + slack), liu=c.liu,
+        observed=c.observed, observe_below=f(c.observe_below - slack), atol=c.atol,
+    )
+
+
 class OutputPool:
     """Output arrays of earlier steps, handed out again once nothing else references them.
 
@@ -315,7 +335,8 @@ def fused_float_step(
     pool : OutputPool
     threads : int
     dtype : float64 or float32
-        Of the masses in and the posterior out (the kernels compute in float64).
+        Of the masses in and the posterior out (the binary kernel of two sensors computes in
+        float32 for float32, see :func:`float32_constants`; the others in float64).
 
     Returns
     -------
@@ -324,7 +345,7 @@ def fused_float_step(
     posterior : (H, W, 2**n) ``dtype`` or None
         For ``graded``.
     n_bad : int
-        Number of sensor cells that fail the mass checks (the outputs are then meaningless).
+        Nonzero when some sensor cell fails the mass checks (the outputs are then meaningless).
     """
     size = 1 << n
     shape = masses[0].shape[:2]
@@ -386,7 +407,10 @@ def float_kernel(
     out_posterior = no_masses if posterior is None else posterior
     out = (state, dynamic, out_posterior, posterior is not None)
     if n == 2 and len(sensors) == 2:
-        # Flattened: binary_2 indexes a cell's masses at unsigned constant offsets (vectorised).
+        # Flattened: binary_2 indexes a cell's masses at unsigned constant offsets (vectorised);
+        # with float32 masses it computes in float32 (twice the cells per vector).
+        if np.dtype(dtype) == np.float32:
+            constants = float32_constants(constants)
         return "binary", _kernels.binary_2, (
             sensors[0].reshape(-1), sensors[1].reshape(-1), masses_in.reshape(-1), state_in, mode,
             constants, state, dynamic, out_posterior.reshape(-1), posterior is not None)

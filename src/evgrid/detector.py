@@ -97,9 +97,12 @@ class DetectorParams:
     dtype : {"float64", "float32"}
         Of the float masses the compiled kernels read (float mass inputs of another dtype are
         converted) and of the graded posterior they store. ``"float32"`` halves the bytes a
-        cell moves; the kernels still compute in float64, so the masses agree with float64 to
-        float32's rounding (about 1e-7) and a decision can differ only where a value lies within
-        that of a threshold (``benchmarks/RESULTS.md`` measures how often).
+        cell moves. The binary kernel of two sensors then computes in float32 (twice the cells
+        per vector), with every threshold's slack widened to cover float32's rounding
+        (``evgrid._fastpath.FLOAT32_SLACK``); the other kernels compute in float64. The masses
+        agree with float64 to float32's rounding (about 1e-7) and a decision can differ where a
+        value lies within that slack of a threshold (``benchmarks/RESULTS.md`` measures how
+        often).
     threads : int, optional
         Threads the compiled kernels run on, over blocks of grid rows. ``None``: numba's thread
         count (``NUMBA_NUM_THREADS``, by default the machine's cores); larger counts are capped

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import literal_unroll, njit
+from numba.extending import overload
 
 #: Packed-entry layout of the categorical tables.
 STATE_MASK = 0x0F
@@ -38,6 +39,22 @@ _TOTAL = 1e-12
 PRIOR_VACUOUS = 0  # the first step (convention 7)
 PRIOR_STATE = 1  # categorical decision: the previous state says it all (convention 4)
 PRIOR_MASSES = 2  # graded decision: the stored posterior
+
+
+def _like(value, x):
+    """``value`` in the float type of ``x``: compiled code only (numba types a float literal as
+    float64, and float64 with float32 as float64)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_like, inline="always")
+def _like_overload(value, x):
+    target = x
+
+    def impl(value, x):
+        return target(value)
+
+    return impl
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,19 +212,21 @@ def _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2):
 
 @njit(cache=True, inline="always")
 def _pignistic2(e, f, o, u):
-    half = 0.5 * u
-    denom = 1.0 - e
-    empty = denom <= _TOTAL
-    inverse = 1.0 / (1.0 if empty else denom)
+    # In the float type of the masses (float64, or float32 in binary_2).
+    one, half_ = _like(1.0, e), _like(0.5, e)
+    half = half_ * u
+    denom = one - e
+    empty = denom <= _like(_TOTAL, e)
+    inverse = one / (one if empty else denom)
     bf, bo = (f + half) * inverse, (o + half) * inverse
-    return (0.5 if empty else bf), (0.5 if empty else bo)
+    return (half_ if empty else bf), (half_ if empty else bo)
 
 
 @njit(cache=True, inline="always")
 def _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2):
     pf1, po1 = _pignistic2(e1, f1, o1, u1)
     pf2, po2 = _pignistic2(e2, f2, o2, u2)
-    return 0.5 * (abs(pf1 - pf2) + abs(po1 - po2))
+    return _like(0.5, e1) * (abs(pf1 - pf2) + abs(po1 - po2))
 
 
 @njit(cache=True, inline="always")
@@ -227,12 +246,14 @@ def _mass_bad(m, atol, k_size):
 
 @njit(cache=True, inline="always")
 def _normalise2(c0, c1, c2, c3):
-    # Branch-free (selects), so that the cell loop has no unpredictable jumps.
-    denom = 1.0 - c0
-    total = denom <= _TOTAL
-    inverse = 1.0 / (1.0 if total else denom)  # one division, as evgrid.algorithm.normalise
+    # Branch-free (selects), so that the cell loop has no unpredictable jumps; in the float
+    # type of the masses.
+    zero, one = _like(0.0, c0), _like(1.0, c0)
+    denom = one - c0
+    total = denom <= _like(_TOTAL, c0)
+    inverse = one / (one if total else denom)  # one division, as evgrid.algorithm.normalise
     a1, a2, a3 = c1 * inverse, c2 * inverse, c3 * inverse
-    return 0.0, (0.0 if total else a1), (0.0 if total else a2), (1.0 if total else a3)
+    return zero, (zero if total else a1), (zero if total else a2), (one if total else a3)
 
 
 @njit(cache=True, nogil=True)
@@ -278,12 +299,14 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
     for i in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index test
         # Step 1: perception, eqs. (6)-(7) (convention 8 for S sensors).
         m = sensors[0]
-        e, f, o, u = m[i, 0], m[i, 1], m[i, 2], m[i, 3]
+        e, f = np.float64(m[i, 0]), np.float64(m[i, 1])  # float32 masses: computed in float64
+        o, u = np.float64(m[i, 2]), np.float64(m[i, 3])
         n_bad += _mass_bad(m[i], atol, 4)
         for s in range(1, n_sensors):
             q = sensors[s]
             n_bad += _mass_bad(q[i], atol, 4)
-            e, f, o, u = _conjunctive2(e, f, o, u, q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+            e, f, o, u = _conjunctive2(e, f, o, u, np.float64(q[i, 0]), np.float64(q[i, 1]),
+                                       np.float64(q[i, 2]), np.float64(q[i, 3]))
         k_perc = e if n_sensors > 1 else 0.0
         pe, pf, po, pu = _normalise2(e, f, o, u)
         dif_perc = 0.0
@@ -294,8 +317,9 @@ def binary_step(sensors, prior_masses, prior_state, prior_mode, const, state, dy
                 if const.observed and not (a[i, 3] < const.observe_below
                                            and b[i, 3] < const.observe_below):
                     continue
-                d = _difbetp2(a[i, 0], a[i, 1], a[i, 2], a[i, 3],
-                              b[i, 0], b[i, 1], b[i, 2], b[i, 3])
+                d = _difbetp2(np.float64(a[i, 0]), np.float64(a[i, 1]), np.float64(a[i, 2]),
+                              np.float64(a[i, 3]), np.float64(b[i, 0]), np.float64(b[i, 1]),
+                              np.float64(b[i, 2]), np.float64(b[i, 3]))
                 if d > dif_perc:
                     dif_perc = d
         # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
@@ -355,14 +379,15 @@ def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynami
     One loop per prior mode (and posterior write), each with that choice a constant, so that the
     cell body has no branch: selects only, no inner loop, and ``error_model="numpy"`` (no
     zero-division test). LLVM then vectorises the loop over cells (4 cells per 256-bit
-    register; see benchmarks/RESULTS.md for what the assembly shows). In the operation order of
-    :func:`evgrid.algorithm.algorithm1`, whose masses it reproduces bit for bit; no fast-math.
+    register in float64, 8 in float32; see benchmarks/RESULTS.md for what the assembly shows).
+    In the operation order of :func:`evgrid.algorithm.algorithm1`, whose masses it reproduces
+    bit for bit in float64; no fast-math. It computes in the float type of ``const``: float64,
+    or float32 with the float32 constants of :func:`evgrid._fastpath.float32_constants`.
 
     Parameters
     ----------
     m0, m1 : (N * 4,) float64 or float32
-        Discounted sensor masses (eq. 5), cell after cell (the (N, 4) arrays flattened);
-        computed in float64 either way.
+        Discounted sensor masses (eq. 5), cell after cell (the (N, 4) arrays flattened).
     prior_masses : (N * 4,) float64 or float32
         The stored posterior, flattened (``prior_mode == PRIOR_MASSES``); otherwise unused.
     prior_state, prior_mode, const, state, dynamic, write_posterior, lo, hi
@@ -373,7 +398,8 @@ def binary_2(m0, m1, prior_masses, prior_state, prior_mode, const, state, dynami
     Returns
     -------
     int
-        Number of sensor cells that fail the mass checks.
+        1 when some sensor cell fails the mass checks, else 0 (an OR over the cells: a count
+        would take an int64 lane per cell and cap float32 at 4 cells per vector).
     """
     if write_posterior:
         if prior_mode == PRIOR_MASSES:
@@ -399,40 +425,42 @@ def _binary_2_cells(m0, m1, prior_masses, prior_state, prior_mode, const, state,
                     posterior, write_posterior, lo, hi):
     # binary_2's loop; inlined at each of its call sites, where prior_mode and write_posterior
     # are constants that LLVM folds away.
-    alpha_pred, atol = const.alpha_pred, const.atol
-    keep_pred = 1.0 - alpha_pred
-    n_bad = 0
+    # Arithmetic in the constants' float type (float32 masses come with float32 constants),
+    # the mass checks included: a float32 sum of 4 float32 masses is within 2.4e-7 of 1 where
+    # the float64 sum is (a cell it flags wrongly is only re-checked by validate_masses).
+    alpha_pred, atol = const.alpha_pred, _like(const.atol, const.alpha_pred)
+    zero, one = _like(0.0, alpha_pred), _like(1.0, alpha_pred)
+    keep_pred = one - alpha_pred
+    bad = False  # an OR, not a count (see the docstring)
     for i in range(np.uint64(lo), np.uint64(hi)):
         j = _U4 * i
-        e1, f1 = np.float64(m0[j]), np.float64(m0[j + _U1])
-        o1, u1 = np.float64(m0[j + _U2]), np.float64(m0[j + _U3])
-        e2, f2 = np.float64(m1[j]), np.float64(m1[j + _U1])
-        o2, u2 = np.float64(m1[j + _U2]), np.float64(m1[j + _U3])
+        e1, f1, o1, u1 = m0[j], m0[j + _U1], m0[j + _U2], m0[j + _U3]
+        e2, f2, o2, u2 = m1[j], m1[j + _U1], m1[j + _U2], m1[j + _U3]
         ok = ((e1 >= -atol) & (f1 >= -atol) & (o1 >= -atol) & (u1 >= -atol)
-              & (abs(((e1 + f1) + o1) + u1 - 1.0) <= atol)
+              & (abs(((e1 + f1) + o1) + u1 - one) <= atol)
               & (e2 >= -atol) & (f2 >= -atol) & (o2 >= -atol) & (u2 >= -atol)
-              & (abs(((e2 + f2) + o2) + u2 - 1.0) <= atol))
-        n_bad += np.int64(not ok)
+              & (abs(((e2 + f2) + o2) + u2 - one) <= atol))
+        bad = bad | (not ok)
         # Step 1: perception, eqs. (6)-(7).
         k_perc, f, o, u = _conjunctive2(e1, f1, o1, u1, e2, f2, o2, u2)
         pe, pf, po, pu = _normalise2(k_perc, f, o, u)
         dif_perc = _difbetp2(e1, f1, o1, u1, e2, f2, o2, u2)
         # coverage="observed": only where both sensors observe the cell.
         seen = (u1 < const.observe_below) & (u2 < const.observe_below)
-        dif_perc = dif_perc if (seen | (not const.observed)) else 0.0
-        dif_perc = dif_perc if dif_perc > 0.0 else 0.0  # np.maximum(0, d)
+        dif_perc = dif_perc if (seen | (not const.observed)) else zero
+        dif_perc = dif_perc if dif_perc > zero else zero  # np.maximum(0, d)
         # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
         if prior_mode == PRIOR_MASSES:
-            r0, r1 = np.float64(prior_masses[j]), np.float64(prior_masses[j + _U1])
-            r2, r3 = np.float64(prior_masses[j + _U2]), np.float64(prior_masses[j + _U3])
+            r0, r1 = prior_masses[j], prior_masses[j + _U1]
+            r2, r3 = prior_masses[j + _U2], prior_masses[j + _U3]
         elif prior_mode == PRIOR_STATE:
             previous = prior_state[i]
-            r0 = 0.0
-            r1 = 1.0 if previous == 0 else 0.0
-            r2 = 1.0 if previous == 1 else 0.0
-            r3 = 1.0 if previous < 0 else 0.0
+            r0 = zero
+            r1 = one if previous == 0 else zero
+            r2 = one if previous == 1 else zero
+            r3 = one if previous < 0 else zero
         else:
-            r0, r1, r2, r3 = 0.0, 0.0, 0.0, 1.0
+            r0, r1, r2, r3 = zero, zero, zero, one
         de, df, do, du = r0 * keep_pred, r1 * keep_pred, r2 * keep_pred, r3 * keep_pred + alpha_pred
         t0, t1, t2, t3 = _conjunctive2(pe, pf, po, pu, de, df, do, du)
         dif_apost = _difbetp2(pe, pf, po, pu, de, df, do, du)
@@ -442,9 +470,9 @@ def _binary_2_cells(m0, m1, prior_masses, prior_state, prior_mode, const, state,
         keep = liu if const.liu else paper
         agree = (k_perc <= const.eta0) & (dif_perc <= const.eta1)
         a0, a1, a2, a3 = _normalise2(t0, t1, t2, t3)
-        g1 = a1 if keep else (pf if agree else 0.0)
-        g2 = a2 if keep else (po if agree else 0.0)
-        g3 = a3 if keep else (pu if agree else 1.0)
+        g1 = a1 if keep else (pf if agree else zero)
+        g2 = a2 if keep else (po if agree else zero)
+        g3 = a3 if keep else (pu if agree else one)
         # Step 4: decide; eq. (11) against delta.
         free = g1 > const.half_tol
         occupied = g2 > const.half_tol
@@ -456,7 +484,7 @@ def _binary_2_cells(m0, m1, prior_masses, prior_state, prior_mode, const, state,
             posterior[j + _U1] = g1
             posterior[j + _U2] = g2
             posterior[j + _U3] = g3
-    return n_bad
+    return np.int64(bad)
 
 
 # --------------------------------------------------------------------------------------------
