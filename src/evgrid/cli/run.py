@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import heapq
 import json
 import math
 import sys
@@ -744,6 +745,14 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
         # Track records; the GIF keeps the records of the frames it shows (at most gif_frames)
         step_tracks: list[np.ndarray] = []
         frame_tracks, track_ids, track_rows = [], set(), 0
+        # tracks.csv rows wait in a heap (step, id, row) only as long as a backfilled row
+        # (track_backfill_steps) may still come for their step: a tentative track's steps lie
+        # at most track_max_tentative_steps + 1 back
+        tracker = params.tracker
+        assert tracker is not None  # PipelineParams fills in the default tracker
+        horizon = tracker.track_max_tentative_steps + 2 if tracker.track_backfill_steps else 0
+        pending: list[tuple[int, int, list]] = []
+        to_sensors: dict[int, np.ndarray] = {}  # step: fixed frame -> first sensor, for backfill
         bag_path = tmp / _FORMAT_NAMES[fmt]
         bag_formats: dict[str, OutputFormat] = {
             "bag": "rosbag1", "mcap": "mcap", "rosbag2": "rosbag2"
@@ -773,15 +782,21 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                     if obj.kind == "recently_occupied":
                         objects_xy.extend((obj.x, obj.y))
                         objects_stamp.append(stamp)
-                for track in step.tracks:
-                    sx, sy = transform_points(to_sensor, [[track.x, track.y]])[0]
-                    track_writer.writerow([f"{stamp:.9f}", step.step, track.id, f"{track.x:.4f}",
-                                           f"{track.y:.4f}", f"{track.vx:.4f}",
-                                           f"{track.vy:.4f}", f"{sx:.4f}", f"{sy:.4f}",
-                                           track.age])
+                to_sensors[step.step] = to_sensor
+                to_sensors.pop(step.step - horizon - 1, None)
+                placed = [(0, stamp, track) for track in step.tracks] + list(step.backfill)
+                for back, track_stamp, track in placed:
+                    number = step.step - back
+                    sx, sy = transform_points(to_sensors[number], [[track.x, track.y]])[0]
+                    heapq.heappush(pending, (number, track.id, [
+                        f"{track_stamp:.9f}", number, track.id, f"{track.x:.4f}",
+                        f"{track.y:.4f}", f"{track.vx:.4f}", f"{track.vy:.4f}", f"{sx:.4f}",
+                        f"{sy:.4f}", track.age]))
                     track_ids.add(track.id)
+                    track_rows += 1
+                while pending and pending[0][0] <= step.step - horizon:
+                    track_writer.writerow(heapq.heappop(pending)[2])
                 step_tracks.append(_track_block(step.tracks))
-                track_rows += len(step.tracks)
                 paste(canvas_state, canvas, step.state, geo, where=step.state >= 0)
                 paste(flag_counts, canvas, step.recently_occupied, geo, add=True)
                 stamps.append(stamp)
@@ -793,6 +808,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                                               step.recently_occupied, step.recently_free,
                                               geo.extent, item.clock_pose))
                     frame_tracks.append(step.tracks)
+            while pending:
+                track_writer.writerow(heapq.heappop(pending)[2])
         viz.save_run_gif(tmp / "run.gif", frames, recording=run.path.name,
                          frame_id=loaded.fixed_frame, n_steps=len(pairs), first_stamp=stamps[0],
                          tracks=frame_tracks, fps=10)
