@@ -28,7 +28,7 @@ in the majority of steps) this cuts the flags per wall cell and step from 3.2 %
 (``sensor_grid="scan"``) to 1.1 % with the plain inverse sensor model, while 87 % of the steps
 (90 % with raw scans) still have a recently occupied object more than 0.3 m from any wall: the
 walking people. The laser model's defaults (``hit_margin`` and the others below; see
-``docs/REAL_DATA.md``) cut them further, to 0.32 % and 0.24 % (86 % of the steps with a mover).
+``docs/REAL_DATA.md``) cut them further, to 0.22 % and 0.09 % (86 % of the steps with a mover).
 ``sensor_grid="scan"`` passes each scan grid as it is.
 """
 
@@ -97,7 +97,7 @@ class PipelineParams:
         Cap on the beams' use, metres (``None``: each scan's ``range_max``).
     no_return : {"free", "ignore"}
         What a beam without a return does (:func:`evgrid.sensors.scan_to_grid`).
-    no_return_range, silent_window, hit_margin, grazing_angle, deskew
+    no_return_range, silent_window, silent_turn, dropout_gap, hit_margin, grazing_angle, deskew
         The laser model for real lasers (:func:`evgrid.sensors.scan_to_grid`,
         :class:`evgrid.sensors.SilentBeams`); each field's help says what it does.
     """
@@ -135,6 +135,14 @@ class PipelineParams:
     silent_window: int | None = option(
         None, help="beams with no return in any of the last N scans clear nothing (a silent "
         "sector); default off")
+    silent_turn: float | None = option(
+        45.0, metavar="DEG", help="beams with no return while the sensor turned through DEG "
+        "degrees clear nothing (a sector that never returns, such as the robot's own frame; "
+        "inf: off)")
+    dropout_gap: int = option(
+        5, metavar="BEAMS", help="a run of at most this many beams without a return between two "
+        "returns is a dropout: it clears only up to max(hit_margin, resolution) before the "
+        "nearer return (0: off)")
     hit_margin: float = option(
         0.075, help="metres around each return of a scan where that scan marks nothing free "
         "(0: off)")
@@ -196,10 +204,16 @@ class PipelineParams:
             raise ParameterError(
                 f"silent_window must be an integer >= 1 scans or None, got {self.silent_window!r}"
             )
+        if self.silent_turn is not None:
+            value = float(self.silent_turn)
+            if not value > 0.0:  # NaN too
+                raise ParameterError(
+                    f"silent_turn must be > 0 degrees, inf or None (off), got {self.silent_turn!r}")
+            object.__setattr__(self, "silent_turn", value if math.isfinite(value) else None)
         # the laser model's own checks, at construction rather than at the first scan
         scan_to_grid(Scan(np.array([1.0]), 0.0, 0.1, 0.1, 2.0), GridGeometry(1.0, (1, 1)),
                      (0, 0, 0), no_return_range=self.no_return_range, hit_margin=self.hit_margin,
-                     grazing_angle=self.grazing_angle)
+                     grazing_angle=self.grazing_angle, dropout_gap=self.dropout_gap)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -347,8 +361,9 @@ class Pipeline:
         self.tracker.reset()
         self._window: RollingWindow | None = None
         self._memories: list[HitMissMemory] | None = None
-        self._silent = ([SilentBeams(self.params.silent_window) for _ in self.params.sensors]
-                        if self.params.silent_window is not None else None)
+        p = self.params
+        self._silent = ([SilentBeams(p.silent_window, turn=p.silent_turn) for _ in p.sensors]
+                        if p.silent_window is not None or p.silent_turn is not None else None)
         self._grid_geometry: GridGeometry | None = None
         self.n_steps = 0
         self.n_resets = 0  # times step_grids had to start over on a new grid geometry
@@ -453,10 +468,12 @@ class Pipeline:
                 grid = np.full(geometry.shape, -1, dtype=np.int8)
             else:
                 assert pose is not None  # step() refuses a scan without a pose
-                silent = self._silent[i].update(scan) if self._silent is not None else None
+                silent = (self._silent[i].update(scan, heading=pose[2])
+                          if self._silent is not None else None)
                 grid = scan_to_grid(scan, geometry, pose, max_range=p.max_range,
                                     no_return=p.no_return, no_return_range=p.no_return_range,
-                                    silent=silent, hit_margin=p.hit_margin,
+                                    silent=silent, dropout_gap=p.dropout_gap,
+                                    hit_margin=p.hit_margin,
                                     grazing_angle=p.grazing_angle, end_pose=ends[i])
             if self._memories is not None:
                 grid = self._memories[i].update(grid)
