@@ -33,6 +33,10 @@ _VALUE_CODE = np.full(256, INVALID, dtype=np.uint8)  # -1/0/100 (as uint8) -> ca
 _VALUE_CODE[CODE_VALUE.view(np.uint8)] = (0, 1, 2)
 
 
+#: A kernel constant: a Python float (float64 kernels) or np.float32 (float32 kernels).
+Real = float | np.float32
+
+
 class KernelConstants(NamedTuple):
     """Every scalar a fused float kernel reads, with the tolerance folded in.
 
@@ -40,24 +44,24 @@ class KernelConstants(NamedTuple):
     """
 
     #: Discount rate of the prediction, eq. (8).
-    alpha_pred: float
+    alpha_pred: Real
     #: ``epsilon - tol`` (paper) or ``epsilon + tol`` (Liu): step 3's test.
-    eps0: float
-    eps1: float
+    eps0: Real
+    eps1: Real
     #: ``eta + tol``: the sensors agree.
-    eta0: float
-    eta1: float
+    eta0: Real
+    eta1: Real
     #: ``delta + tol``: eq. (11)'s test.
-    delta0: float
-    delta1: float
+    delta0: Real
+    delta1: Real
     #: ``0.5 + tol``: the decision level of step 4.
-    half_tol: float
+    half_tol: Real
     #: Step 3's reading (convention 3): Liu's "in conflict".
     liu: bool
     #: ``coverage="observed"``: DifBetP_perc only over pairs of sensors that both observe a cell.
     observed: bool
     #: ``1 - tol``: a sensor observes a cell where its ``m(Omega)`` is below this.
-    observe_below: float
+    observe_below: Real
     #: Tolerance of the mass checks (validate_masses').
     atol: float
 
