@@ -410,14 +410,15 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
     scores = moving_eval.run_configs(run, [moving_eval.config(n) for n in names])
     now, before, cut, backfill = (s.people for s in scores)
     assert now.walking == 112
-    # measured: recall 0.39, precision 0.77, 0.14 false per scan
-    assert now.recall >= 0.3 and now.precision >= 0.65 and now.false_per_scan <= 0.25
-    # the settings before (0.3 m to confirm, reported through 3 misses): 0.31 false per scan
+    # measured (laser model with dropout_gap 5 and silent_turn 45, the defaults since dc6df74):
+    # recall 0.29 (32 found), precision 0.97, 0.011 false per scan
+    assert now.recall >= 0.25 and now.precision >= 0.9 and now.false_per_scan <= 0.05
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.022 false per scan
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # here a walker's blob often touches cells the short memory holds for structure (its own
-    # smeared trail): cutting it at the margin keeps it. Measured: recall 0.83, precision 0.73
+    # smeared trail): cutting it at the margin keeps it. Measured: recall 0.80, precision 0.96
     assert cut.recall >= 0.75 and cut.recall > 1.8 * now.recall and cut.precision >= 0.6
-    # offline backfill of 2 steps: 50 found against 44
+    # offline backfill of 2 steps: 36 found against 32
     assert backfill.found > now.found
     assert now.near_standing == cut.near_standing == 0
 
