@@ -149,12 +149,23 @@ def soak_detector(decision: str, steps: int, side: int, *, full_every: int = 10,
     }
 
 
-def _malformed_scans(count: int, seed: int = 1):
-    """LaserScans a broken driver, a damaged bag or a hostile publisher could send."""
+def _valid_scan(stamp: float):
+    """A well-formed 100-beam LaserScan on frame ``laser`` (ranges left empty)."""
     from sensor_msgs.msg import LaserScan
 
     from evgrid.ros.convert import seconds_to_time
 
+    msg = LaserScan()
+    msg.header.stamp = seconds_to_time(stamp)
+    msg.header.frame_id = "laser"
+    msg.angle_min, msg.angle_increment = -0.5, 0.01
+    msg.angle_max = msg.angle_min + 99 * 0.01
+    msg.range_min, msg.range_max = 0.05, 4.0
+    return msg
+
+
+def _malformed_scans(count: int, seed: int = 1):
+    """LaserScans a broken driver, a damaged bag or a hostile publisher could send."""
     rng = np.random.default_rng(seed)
     kinds = ("nan_increment", "zero_increment", "inf_increment", "huge_beam_count", "no_ranges",
              "nan_range_max", "negative_range_max", "range_min_above_max", "inf_angle_min",
@@ -163,12 +174,7 @@ def _malformed_scans(count: int, seed: int = 1):
     for k in range(count):
         kind = kinds[k % len(kinds)]
         counts[kind] += 1
-        msg = LaserScan()
-        msg.header.stamp = seconds_to_time(100.0 + 0.01 * k)
-        msg.header.frame_id = "laser"
-        msg.angle_min, msg.angle_increment = -0.5, 0.01
-        msg.angle_max = msg.angle_min + 99 * 0.01
-        msg.range_min, msg.range_max = 0.05, 4.0
+        msg = _valid_scan(100.0 + 0.01 * k)
         ranges = rng.uniform(0.1, 4.0, 100)
         if kind == "nan_increment":
             msg.angle_increment = float("nan")
@@ -227,17 +233,8 @@ def soak_node(count: int) -> dict:
             node._on_sensor(0, msg)
         flood_s = time.perf_counter() - start
         before = node.stats.processed
-        from sensor_msgs.msg import LaserScan
-
-        from evgrid.ros.convert import seconds_to_time
-
         for k in range(20):  # valid scans after the flood, at a sensor's pace
-            msg = LaserScan()
-            msg.header.stamp = seconds_to_time(1000.0 + 0.1 * k)
-            msg.header.frame_id = "laser"
-            msg.angle_min, msg.angle_increment = -0.5, 0.01
-            msg.angle_max = msg.angle_min + 99 * 0.01
-            msg.range_min, msg.range_max = 0.05, 4.0
+            msg = _valid_scan(1000.0 + 0.1 * k)
             msg.ranges = [1.5] * 100
             node._on_sensor(0, msg)
             time.sleep(0.05)
