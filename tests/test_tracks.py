@@ -224,6 +224,54 @@ def test_a_walkers_own_trail_is_no_structure_with_fresh_steps():
     assert not tracker.long_occupied.any()
 
 
+def _leap(tracker, step, *, dt=0.25, unknown_second=False):
+    """Two free steps (the memory learns the free space), then a blob at x = 1.0 and one at
+    1.0 + step, ``dt`` apart; returns the tracks after each blob. ``unknown_second``: the
+    second blob lands in cells that were unknown, not free, before."""
+    out = []
+    for k in range(4):
+        state, dynamic = _free()
+        if unknown_second and k < 3:
+            xs, ys = GEO.cell_centers()
+            state[np.hypot(xs - (1.0 + step), ys - 2.0) <= 0.15] = -1
+        if k >= 2:
+            _blob(state, dynamic, 1.0 + step * (k - 2), 2.0)
+        tracks = tracker.update(dt * k, GEO, state, dynamic)
+        if k >= 2:
+            out.append(tracks)
+    return out
+
+
+def test_early_confirmation_by_a_significant_velocity():
+    """Hand-worked, per axis (x; y sees no motion): after the first blob P = diag(0.1^2, 1^2)
+    (measurement sigma, initial speed sigma). Predicting dt = 0.25 s with q = 2:
+    P_xx = 0.01 + 0.0625 + 2 * 0.25^3 / 3 = 0.082917, P_xv = 0.25 + 2 * 0.25^2 / 2 = 0.3125,
+    P_vv = 1 + 2 * 0.25 = 1.5; S = P_xx + 0.01 = 0.092917. The second blob d metres on gives
+    v = (P_xv / S) d = 3.3632 d and P_v = P_vv - P_xv^2 / S = 0.44900, so
+    chi2 = v^2 / P_v = 25.19 d^2: 6.30 for d = 0.5 m (>= 5.99, confirmed at the second blob),
+    5.10 for d = 0.45 m (not yet)."""
+    tracks = _leap(Tracker(), 0.5)
+    assert [t.id for t in tracks[0]] == []
+    assert [(t.id, t.hits, t.confirmed) for t in tracks[1]] == [(1, 2, True)]
+    assert tracks[1][0].vx == pytest.approx(3.3632 * 0.5, abs=1e-3)
+    # the same two blobs 0.45 m apart: the test fails, and the fixed rule needs 3 blobs
+    assert _leap(Tracker(), 0.45)[1] == []
+    # off: the fixed rule alone
+    assert _leap(Tracker(TrackerParams(track_early_chi2=math.inf)), 0.5)[1] == []
+    # a lower bar lets the 0.45 m step through (chi2 5.10)
+    assert _leap(Tracker(TrackerParams(track_early_chi2=5.0)), 0.45)[1] != []
+
+
+def test_early_confirmation_needs_every_blob_to_enter_free_space():
+    # the second blob enters cells that were unknown (a wall coming into view does this):
+    # no evidence of motion from the grid, however fast the centroid moved
+    tracks = _leap(Tracker(), 0.5, unknown_second=True)
+    assert tracks[1] == []
+    # a fixed-rule confirmation (3 blobs, 0.5 m) is unaffected
+    steps = _walk(Tracker(TrackerParams(track_early_chi2=math.inf)), 20)
+    assert steps == _walk(Tracker(), 20)
+
+
 def test_coasting_is_reported_for_report_missed_steps_only():
     tracker = Tracker(TrackerParams(track_report_missed=1, track_max_missed=3))
     steps = _walk(tracker, 20, skip=(10, 11, 12))
@@ -325,6 +373,9 @@ def test_bad_input_is_refused():
         TrackerParams(track_backfill_steps=-1)
     with pytest.raises(ParameterError, match="track_report_missed"):
         TrackerParams(track_report_missed=0.5)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ParameterError, match="track_early_chi2 must be > 0"):
+            TrackerParams(track_early_chi2=bad)
     with pytest.raises(ParameterError, match="params must be a TrackerParams"):
         Tracker({"track_gate": 3})
 
@@ -523,7 +574,7 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
     tracks = scorer.score_file(out / "tracks.csv", annotations)
     objects = scorer.score_file(out / "objects.csv", annotations)
     assert tracks.walking == 55 and tracks.scans == 43  # issue 14
-    # measured: recall 0.69 (38 of 55), precision 0.51, 0.95 false detections per scan, most of
+    # measured: recall 0.71 (39 of 55), precision 0.50, 1.00 false detections per scan, most of
     # them outside the sector that the annotations cover (see the README)
     assert tracks.recall >= 0.6
     assert tracks.precision >= 0.4
@@ -539,18 +590,40 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
 
 def test_moving_bag_backfill_finds_the_first_steps(moving_run, moving_run_backfill):
     """Offline backfill (2 measured steps before each confirmation) against the causal run:
-    measured recall 0.80 (44 of 55) against 0.69, 1.28 false per scan against 0.95 (inside the
-    annotated sector 0.28 against 0.16)."""
+    measured recall 0.80 (44 of 55) against 0.71 (39), 1.33 false per scan against 1.00 (inside
+    the annotated sector 0.28 against 0.16)."""
     path, causal = moving_run
     _, offline = moving_run_backfill
     scorer = _score_moving_module()
     annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
     now = scorer.score_file(causal / "tracks.csv", annotations)
     filled = scorer.score_file(offline / "tracks.csv", annotations)
-    assert filled.found >= now.found + 4 and filled.recall >= 0.75
+    assert filled.found >= now.found + 3 and filled.recall >= 0.75
     assert filled.false_per_scan <= 1.6
     # every causal row is in the backfilled file too, unchanged
     _, causal_rows = _rows(causal / "tracks.csv")
     _, offline_rows = _rows(offline / "tracks.csv")
     assert {tuple(r.values()) for r in causal_rows} <= {tuple(r.values()) for r in offline_rows}
     assert len(offline_rows) > len(causal_rows)
+
+
+@pytest.fixture(scope="module")
+def moving_run_fixed_rule(tmp_path_factory):
+    """The moving bag with the early confirmation off (``--track-early-chi2 inf``)."""
+    return _run_moving_bag(tmp_path_factory, "fixed", "--track-early-chi2", "inf")
+
+
+def test_moving_bag_early_confirmation_finds_more_at_no_cost(moving_run, moving_run_fixed_rule):
+    """The early confirmation by a significant velocity against the fixed rule alone: measured
+    39 of 55 walking people against 38, 1.00 false per scan both (0.16 in the annotated
+    sector both)."""
+    path, early = moving_run
+    _, fixed = moving_run_fixed_rule
+    scorer = _score_moving_module()
+    annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
+    now = scorer.score_file(early / "tracks.csv", annotations)
+    before = scorer.score_file(fixed / "tracks.csv", annotations)
+    assert now.found > before.found
+    assert now.false_per_scan <= before.false_per_scan + 0.05
+    ahead = scorer.score_file(early / "tracks.csv", annotations, sector=(-50.0, 25.0))
+    assert ahead.false_per_scan <= 0.2

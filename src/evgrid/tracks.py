@@ -52,6 +52,17 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    blob entered free space in ``track_min_free_steps`` steps, and at least ``track_min_vacated``
    of the cells its blob held in its last steps (and holds no more) are free now: a person leaves
    free space behind, the sliding end of a wall leaves wall. A confirmed track stays so.
+   **Early confirmation by evidence** (``track_early_chi2``): a track whose *every* blob
+   entered confident free space, whose cells left behind are free (``track_min_vacated``) and
+   that moves at ``track_min_speed`` or more confirms from its second measurement on, before
+   ``track_min_hits`` and ``track_min_displacement`` are reached, when the filter's velocity is
+   significantly non-zero: ``v^T P_v^-1 v >= track_early_chi2``, ``P_v`` being the velocity
+   block of the Kalman covariance (a chi-square test with 2 degrees of freedom; 5.99 is its
+   95 % point). The test weighs the motion against the filter's own uncertainty, so it needs
+   more displacement over fewer or closer steps: with the defaults, a second blob 0.25 s after
+   the first passes it from 0.49 m away (2 m/s), not from 0.45 m; over three steps less
+   suffices. A doubtful track (a blob with no free-space entry) waits for the fixed rule.
+   ``inf`` turns it off.
 7. **Ends.** A track without a blob coasts on its prediction and ends after
    ``track_max_missed`` consecutive misses; while it coasts it is reported for
    ``track_report_missed`` misses only (a prediction that no blob supports is a guess). A
@@ -173,6 +184,10 @@ class TrackerParams:
     track_min_vacated: float = option(
         0.5, help="tracks: fraction of the cells a track's blob held in its last steps, and "
         "holds no more, that must be free now to confirm it")
+    track_early_chi2: float = option(
+        5.99, help="tracks: a track whose every blob entered free space confirms after 2 "
+        "measurements when its velocity v is significantly non-zero, v^T P_v^-1 v >= this "
+        "(chi-square, 2 degrees of freedom; 5.99: the 95 percent point; inf: off)")
     track_max_missed: int = option(
         3, help="tracks: consecutive steps without a blob after which a track ends")
     track_stop_steps: int = option(
@@ -216,6 +231,9 @@ class TrackerParams:
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ParameterError(f"{name} must be an integer >= 0, got {value!r}")
+        early = self.track_early_chi2
+        if not (isinstance(early, (int, float)) and early > 0 and not math.isnan(early)):
+            raise ParameterError(f"track_early_chi2 must be > 0 (inf: off), got {early!r}")
         limit = self.track_max_range
         if limit is not None and not (math.isfinite(limit) and limit > 0):
             raise ParameterError(f"track_max_range must be > 0 metres or None, got {limit!r}")
@@ -658,11 +676,16 @@ class Tracker:
         self.backfill = []
         for track in self._tracks:
             speed = math.hypot(track.mean[2], track.mean[3])
-            if (not track.confirmed and track.hits >= p.track_min_hits
-                    and track.max_displacement >= p.track_min_displacement
-                    and speed >= p.track_min_speed
-                    and track.free_steps >= p.track_min_free_steps
-                    and track.vacated >= p.track_min_vacated):
+            moving = (not track.confirmed and speed >= p.track_min_speed
+                      and track.vacated >= p.track_min_vacated)
+            fixed = (track.hits >= p.track_min_hits
+                     and track.max_displacement >= p.track_min_displacement
+                     and track.free_steps >= p.track_min_free_steps)
+            if moving and not fixed and math.isfinite(p.track_early_chi2):
+                fixed = (track.hits >= 2 and track.missed == 0
+                         and track.free_steps >= track.hits
+                         and _velocity_chi2(track) >= p.track_early_chi2)
+            if moving and fixed:
                 track.confirmed = True
                 if p.track_backfill_steps:
                     self.backfill.extend(
@@ -678,6 +701,12 @@ class Tracker:
             else:
                 kept.append(track)
         self._tracks = kept
+
+
+def _velocity_chi2(track: _State) -> float:
+    """``v^T P_v^-1 v``: how far the filtered velocity is from zero, in its own uncertainty."""
+    velocity = track.mean[2:]
+    return float(velocity @ np.linalg.solve(track.cov[2:, 2:], velocity))
 
 
 def track_ids_for(points, tracks, *, radius: float = 0.5) -> list[int | None]:
