@@ -17,7 +17,7 @@ import random
 from collections.abc import Mapping
 from pathlib import Path
 
-from evgrid.errors import EvgridError
+from evgrid.errors import EvgridError, ParameterError
 
 __all__ = [
     "LOCALHOST_PROFILE",
@@ -56,7 +56,7 @@ def require_ros() -> None:
 
 
 def localhost_environment(
-    domain_id: int | None = None, *, base: Mapping[str, str] | None = None
+    domain_id: int | str | None = None, *, base: Mapping[str, str] | None = None
 ) -> dict[str, str]:
     """Environment variables that keep ROS 2 / Fast DDS traffic on 127.0.0.1.
 
@@ -65,8 +65,9 @@ def localhost_environment(
 
     Parameters
     ----------
-    domain_id : int, optional
-        ``ROS_DOMAIN_ID`` (0..101); ``None`` picks a random one in 10..99 so that concurrent
+    domain_id : int or str, optional
+        ``ROS_DOMAIN_ID``, a whole number 0..101 (a text such as the environment's value is
+        read as one); ``None`` picks a random one in 10..99 so that concurrent
         test runs on one machine do not see each other.
     base : mapping, optional, keyword-only
         Environment to extend (default: a copy of ``os.environ``).
@@ -79,6 +80,11 @@ def localhost_environment(
         at :data:`LOCALHOST_PROFILE` (the deprecated ``FASTRTPS_DEFAULT_PROFILES_FILE`` is
         removed: rmw_fastrtps would prefer it).
 
+    Raises
+    ------
+    ParameterError
+        ``domain_id`` is not a whole number 0..101.
+
     Examples
     --------
     >>> env = localhost_environment(42, base={})
@@ -87,12 +93,13 @@ def localhost_environment(
     """
     if domain_id is None:
         domain_id = random.SystemRandom().randint(10, 99)
-    if not 0 <= int(domain_id) <= 101:
-        raise EvgridError(f"ROS_DOMAIN_ID must be in 0..101, got {domain_id!r}")
+    text = str(domain_id).strip()
+    if not (text.isdigit() and 0 <= int(text) <= 101) or isinstance(domain_id, bool):
+        raise ParameterError(f"ROS_DOMAIN_ID must be a whole number 0..101, got {domain_id!r}")
     env = dict(os.environ if base is None else base)
     env.update({
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "ROS_DOMAIN_ID": str(int(domain_id)),
+        "ROS_DOMAIN_ID": str(int(text)),
         "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
         "FASTDDS_DEFAULT_PROFILES_FILE": str(LOCALHOST_PROFILE),
     })

@@ -14,7 +14,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from evgrid.errors import InputFormatError, ParameterError
+from evgrid.errors import InputFormatError
+from evgrid.io.playback import PlaybackParams
 from evgrid.ros.convert import message_class, to_ros
 
 __all__ = ["BagPlayer", "PlayStats"]
@@ -55,11 +56,11 @@ class BagPlayer:
         Topics to publish (default: every topic whose type rclpy has). Naming a topic that is
         not in the recording, or whose type is not installed, is an error.
     rate : float, keyword-only
-        Speed factor (> 0): 2 plays twice as fast.
+        Speed factor (finite, > 0): 2 plays twice as fast.
     start : float, keyword-only
-        Skip the first ``start`` seconds of the recording.
+        Skip the first ``start`` seconds of the recording (finite, >= 0).
     duration : float, optional, keyword-only
-        Play only this many seconds (of recording time) after ``start``.
+        Play only this many seconds (of recording time) after ``start`` (finite, > 0).
     clock : bool, keyword-only
         Also publish ``/clock`` (rosgraph_msgs/Clock) with the recording time, for nodes that
         run with ``use_sim_time``.
@@ -71,7 +72,8 @@ class BagPlayer:
     InputFormatError
         The recording cannot be read, a named topic is missing or has no rclpy type.
     ParameterError
-        A bad rate, start or duration.
+        A bad rate, start or duration: the checks of :class:`evgrid.io.playback.PlaybackParams`,
+        the same as ``evgrid replay``'s.
     """
 
     def __init__(
@@ -90,22 +92,18 @@ class BagPlayer:
 
         from evgrid.io.bag import Recording
 
-        if not (rate > 0 and rate < float("inf")):
-            raise ParameterError(f"rate must be a finite number > 0, got {rate!r}")
-        if not start >= 0:
-            raise ParameterError(f"start must be >= 0 seconds, got {start!r}")
-        if duration is not None and not duration > 0:
-            raise ParameterError(f"duration must be > 0 seconds, got {duration!r}")
+        timing = PlaybackParams(rate=rate, start=start, duration=duration)
         self.node = node
         self.path = Path(path)
-        self.rate = float(rate)
+        self.rate = float(timing.rate)
         with Recording(self.path) as rec:
             available = rec.topics
             t0_ns = rec.start_ns
         # Integer nanoseconds end to end: seconds since the epoch as a float are ~100 ns coarse,
         # and a start rebuilt from them lands after the first message, which was then lost.
-        self._start_ns = t0_ns + int(round(start * 1e9))
-        self._stop_ns = None if duration is None else self._start_ns + int(round(duration * 1e9))
+        self._start_ns = t0_ns + int(round(timing.start * 1e9))
+        self._stop_ns = (None if timing.duration is None
+                         else self._start_ns + int(round(timing.duration * 1e9)))
         wanted = list(topics) if topics else sorted(available)
         missing = [t for t in wanted if t not in available]
         if missing:
