@@ -156,3 +156,77 @@ def test_read_without_ranges_is_the_same_index():
     np.testing.assert_array_equal(index.laser_poses, full.laser_poses)
     np.testing.assert_array_equal(index.odom, full.odom)
     np.testing.assert_array_equal(index.odometry_laser_poses(), full.odometry_laser_poses())
+
+
+# ODOM stamps that go back, by hand: the late line (stamp 101.5, written after 102.0) is 0.5 s
+# behind and sorted in; the stray one (105.0, written after 120.0) is 15 s behind and dropped,
+# as tf2's buffer refuses a transform older than its 10 s cache
+OUT_OF_ORDER = """PARAM robot_frontlaser_offset 0.0 nohost 0
+ODOM 0.0 0 0 0 0 0 100.0 host 100.0
+ODOM 1.0 0 0 0 0 0 101.0 host 101.0
+ODOM 2.0 0 0 0 0 0 102.0 host 102.0
+ODOM 1.6 0 0 0 0 0 101.5 host 101.5
+FLASER 180 {ranges} 0 0 0 0 0 0 101.75 host 101.75
+ODOM 3.0 0 0 0 0 0 120.0 host 120.0
+ODOM 50.0 0 0 0 0 0 105.0 host 105.0
+FLASER 180 {ranges} 0 0 0 0 0 0 111.0 host 111.0
+ODOM 4.0 0 0 0 0 0 121.0 host 121.0
+"""
+
+
+def test_odom_lines_out_of_order_are_sorted_in_or_dropped(tmp_path):
+    from evgrid.io.carmen import ODOM_CACHE_TIME, odom_out_of_order
+
+    path = tmp_path / "back.log"
+    path.write_text(OUT_OF_ORDER.format(ranges=_ranges()))
+    log = read_carmen(path)
+    assert ODOM_CACHE_TIME == 10.0
+    assert log.odom_late.nonzero()[0].tolist() == [3]
+    assert log.odom_dropped.nonzero()[0].tolist() == [5]
+    assert log.odom_order() == {"lines": 7, "late": 1, "dropped": 1, "cache_time": 10.0}
+    # scan at 101.75: between the sorted-in 1.6 at 101.5 and 2.0 at 102.0, halfway: 1.8;
+    # scan at 111.0: between 2.0 at 102 and 3.0 at 120, 9/18 of the way: 2.5 (sorting the
+    # stray line in instead would give 50 - 47 * 6/15 = 31.2)
+    np.testing.assert_allclose(log.odometry_laser_poses()[:, 0], [1.8, 2.5])
+    # the boundary: exactly cache_time behind is still sorted in
+    late, dropped = odom_out_of_order([5.0, 20.0, 10.0, 9.99])
+    assert late.tolist() == [False, False, True, False]
+    assert dropped.tolist() == [False, False, False, True]
+    assert [a.size for a in odom_out_of_order([])] == [0, 0]
+
+
+@pytest.mark.realdata
+def test_intel_odom_lines_out_of_order():
+    if not INTEL.exists():
+        pytest.skip("../shared/data is absent")
+    log = read_carmen(INTEL, ranges=False)
+    # measured: 1602 lines up to 0.9 s late (IPC jitter); the 910 dropped are the line after
+    # each FLASER line, stamped 0 (841) or a stray small value (69)
+    assert log.odom_order() == {"lines": 14541, "late": 1602, "dropped": 910,
+                                "cache_time": 10.0}
+    assert (log.odom_stamps[log.odom_dropped] == 0).sum() == 841
+    newest_above = np.maximum.accumulate(log.odom_stamps)[np.flatnonzero(log.odom_late) - 1]
+    assert (newest_above - log.odom_stamps[log.odom_late]).max() == pytest.approx(0.9, abs=0.01)
+
+
+def test_evgrid_run_counts_and_warns_about_odom_lines_out_of_order(tmp_path, capsys):
+    import json
+
+    from evgrid.cli import main
+
+    path = tmp_path / "back.log"
+    path.write_text(OUT_OF_ORDER.format(ranges=_ranges()))
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--odom", "ODOM", "--size", "10", "--out", str(out)]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines()
+                if line.startswith("warning:")]
+    assert warnings == ["warning: CARMEN ODOM: 2 of 7 lines are stamped before a line above "
+                        "them; 1 by at most 10 s are sorted in, 1 older ones are dropped (as "
+                        "tf2 does)"]
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["steps"] == 2
+    assert summary["odom_order"] == {"lines": 7, "late": 1, "dropped": 1, "cache_time": 10.0}
+    # the FLASER poses need no ODOM line: no count, no warning
+    assert main(["run", str(path), "--size", "10", "--out", str(tmp_path / "own")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert "odom_order" not in json.loads((tmp_path / "own" / "run.json").read_text())

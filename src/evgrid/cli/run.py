@@ -195,6 +195,7 @@ class _Loaded:
     end_poses: list | None = None  # per sensor: (N_k, 3) poses at the last beam (NaN: none)
     static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
     lag_odometry: Any = None  # the Odometry to measure each sensor's lag against, or None
+    odom_order: dict | None = None  # CARMEN --odom ODOM: CarmenLog.odom_order()
 
     @property
     def grid_inputs(self) -> bool:
@@ -354,8 +355,15 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
         )
     log = read_carmen(path, ranges=False)  # the index: stamps, poses and ODOM lines
     spec = SensorSpec("FLASER", frame="laser")
+    odom_order = None
     if stream.odom == "ODOM":
         poses, source = log.odometry_laser_poses(), "CARMEN ODOM lines (raw odometry)"
+        odom_order = log.odom_order()
+        if odom_order["late"] or odom_order["dropped"]:
+            print(f"warning: CARMEN ODOM: {odom_order['late'] + odom_order['dropped']} of "
+                  f"{odom_order['lines']} lines are stamped before a line above them; "
+                  f"{odom_order['late']} by at most {odom_order['cache_time']:g} s are sorted in, "
+                  f"{odom_order['dropped']} older ones are dropped (as tf2 does)", file=sys.stderr)
     else:
         poses, source = log.laser_poses, "CARMEN FLASER poses"
     stamps = log.stamps
@@ -368,7 +376,7 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
                 yield "FLASER", record.scan
 
     return _Loaded((spec,), [sensor], [poses], stream.fixed_frame or "map", source, messages,
-                   [_same], [0], [None])
+                   [_same], [0], [None], odom_order=odom_order)
 
 
 class _ScanStream:
@@ -831,6 +839,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "sensors": _sensor_summary(run),
             "fixed_frame": loaded.fixed_frame,
             "pose_source": loaded.pose_source,
+            **({"odom_order": loaded.odom_order} if loaded.odom_order is not None else {}),
             "steps": len(pairs),
             "first_stamp": float(stamps[0]),
             "last_stamp": float(stamps[-1]),

@@ -14,7 +14,14 @@ half-plane from -90° in steps of 1° (so 180 readings end at +89°); for other 
 are spread evenly over 180°. SICK scanners report "no return" as their maximum reading (81.83 m in
 the Intel log), so readings at or above ``max_range`` become ``+inf`` (REP 117: no return within
 range_max). Other lines (NEFF, SYNC, RLASER, comments) are skipped. Lines keep the file's order;
-their IPC stamps can go backwards (four times in the Intel log).
+their IPC stamps can go backwards (FLASER four times in the Intel log, ODOM 2512 times).
+
+ODOM lines out of order are handled as ROS's tf2 buffer handles late transforms
+(``tf2::TimeCache::insertData``): a line stamped at most :data:`ODOM_CACHE_TIME` before the
+newest line above it is sorted in by its stamp; an older one is dropped
+(:attr:`CarmenLog.odom_dropped`). In the Intel log the 1602 late lines are IPC jitter (at most
+0.9 s); the 910 dropped ones are the line that follows each FLASER line, which repeats the
+corrected pose with a stamp of 0 (841 of them) or another stray value (69: 1.51, 81.83, ...).
 """  # noqa: E501 -- the FLASER record format above is quoted verbatim, on one line
 
 from __future__ import annotations
@@ -33,7 +40,19 @@ from evgrid.errors import InputFormatError
 #: no-return value is 81.83 m).
 DEFAULT_MAX_RANGE = 80.0
 
-__all__ = ["CarmenLaser", "CarmenLog", "CarmenOdom", "iter_carmen", "read_carmen"]
+#: How far (s) an ODOM line's stamp may lie before the newest stamp above it and still be sorted
+#: in; older lines are dropped. tf2's rule, with its buffer's default cache time (10 s).
+ODOM_CACHE_TIME = 10.0
+
+__all__ = [
+    "ODOM_CACHE_TIME",
+    "CarmenLaser",
+    "CarmenLog",
+    "CarmenOdom",
+    "iter_carmen",
+    "odom_out_of_order",
+    "read_carmen",
+]
 
 
 @dataclass(frozen=True)
@@ -50,7 +69,8 @@ class CarmenLog:
     odom_poses : (N, 3) ndarray of float64
         FLASER's ``odom_x odom_y odom_theta``.
     odom_stamps : (M,) ndarray of float64
-        Stamps of the ODOM lines.
+        Stamps of the ODOM lines, in file order (they can go backwards:
+        :attr:`odom_dropped`).
     odom : (M, 3) ndarray of float64
         ``(x, y, theta)`` of the ODOM lines.
     params : dict of str to str
@@ -74,10 +94,36 @@ class CarmenLog:
             return self.scan_stamps
         return np.asarray([s.stamp for s in self.scans], dtype=np.float64)
 
+    @property
+    def odom_late(self) -> np.ndarray:
+        """``(M,)`` bool: ODOM lines stamped before a line above them, but by at most
+        :data:`ODOM_CACHE_TIME`: sorted in by :meth:`odometry_laser_poses`."""
+        return odom_out_of_order(self.odom_stamps)[0]
+
+    @property
+    def odom_dropped(self) -> np.ndarray:
+        """``(M,)`` bool: ODOM lines stamped more than :data:`ODOM_CACHE_TIME` before a line
+        above them: left out by :meth:`odometry_laser_poses`."""
+        return odom_out_of_order(self.odom_stamps)[1]
+
+    def odom_order(self) -> dict:
+        """How the ODOM lines' stamps keep their order, for a run's summary.
+
+        Returns
+        -------
+        dict
+            ``lines`` (ODOM lines), ``late`` (:attr:`odom_late`, sorted in), ``dropped``
+            (:attr:`odom_dropped`) and ``cache_time`` (:data:`ODOM_CACHE_TIME`, s).
+        """
+        late, dropped = odom_out_of_order(self.odom_stamps)
+        return {"lines": int(self.odom_stamps.size), "late": int(late.sum()),
+                "dropped": int(dropped.sum()), "cache_time": ODOM_CACHE_TIME}
+
     def odometry_laser_poses(self) -> np.ndarray:
         """The laser's pose at each scan from the raw ``ODOM`` lines, in the odometry's frame.
 
-        The ODOM poses are interpolated at each scan's stamp (held at the log's ends) and moved
+        The ODOM lines that are not :attr:`odom_dropped` are interpolated by stamp (late ones
+        sorted in) at each scan's stamp (held at the log's ends) and moved
         forward by ``PARAM robot_frontlaser_offset`` (metres ahead of the robot's centre, 0 when
         absent). In a corrected log these are the poses before correction: the pose source a
         robot without SLAM has.
@@ -102,9 +148,45 @@ class CarmenLog:
                 "PARAM robot_frontlaser_offset must be a number of metres, got "
                 f"{self.params['robot_frontlaser_offset']!r}"
             ) from None
-        robot = interpolate_poses(self.odom_stamps, self.odom, self.stamps, tolerance=np.inf,
-                                  what="CARMEN ODOM lines").reshape(-1, 3)
+        kept = ~self.odom_dropped
+        robot = interpolate_poses(self.odom_stamps[kept], self.odom[kept], self.stamps,
+                                  tolerance=np.inf, what="CARMEN ODOM lines").reshape(-1, 3)
         return np.array([compose(pose, (offset, 0.0, 0.0)) for pose in robot]).reshape(-1, 3)
+
+
+def odom_out_of_order(stamps, *, cache_time: float = ODOM_CACHE_TIME):
+    """Which stamps, in reading order, go back before the newest one above them.
+
+    tf2's rule for a late sample (``tf2::TimeCache::insertData``): one at most ``cache_time``
+    older than the newest sample so far is sorted in, an older one is refused. A stray stamp
+    in the past (the Intel log's 0) thus costs its own line only; one far in the future would,
+    as in tf2, drop the lines after it until their stamps catch up.
+
+    Parameters
+    ----------
+    stamps : (M,) array_like of float
+        Seconds, in reading order.
+    cache_time : float, keyword-only
+        Seconds, >= 0.
+
+    Returns
+    -------
+    late, dropped : (M,) ndarray of bool
+        ``late``: earlier than the newest stamp above, by at most ``cache_time``;
+        ``dropped``: by more.
+
+    Examples
+    --------
+    >>> late, dropped = odom_out_of_order([1.0, 3.0, 2.5, 30.0, 0.0, 29.5, 40.0, 20.0])
+    >>> late.nonzero()[0].tolist(), dropped.nonzero()[0].tolist()
+    ([2, 5], [4, 7])
+    """
+    stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    if stamps.size == 0:
+        return np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
+    newest_above = np.concatenate([[-np.inf], np.maximum.accumulate(stamps)[:-1]])
+    behind = newest_above - stamps
+    return (behind > 0) & (behind <= cache_time), behind > cache_time
 
 
 def _beam_geometry(count: int) -> tuple[float, float]:
