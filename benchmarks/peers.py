@@ -149,10 +149,12 @@ def torchbelief_step(sensor_masses, prior, *, alpha_pred, thresholds, n, tol=1e-
     keep = (k_temp < eps[0] - tol) & (dif_apost < eps[1] - tol)
     agree = (k_perc <= eta[0] + tol) & (dif_perc <= eta[1] + tol)
     vac = tb.vacuous(frame, k_perc.shape, dtype=perc.dtype)
-    fused = torch.where(keep[..., None], normalise(conj_t), torch.where(agree[..., None], perc, vac))
+    fused = torch.where(keep[..., None], normalise(conj_t),
+                        torch.where(agree[..., None], perc, vac))
     singletons = fused[..., [1 << k for k in range(n)]]
     decided = singletons > 0.5 + tol
     is_decided = decided.any(-1)
     state = torch.where(is_decided, decided.to(torch.int8).argmax(-1), -1).to(torch.int8)
-    dynamic = is_decided & (k_perc - k_temp <= delta[0] + tol) & (dif_perc - dif_apost <= delta[1] + tol)
+    dynamic = (is_decided & (k_perc - k_temp <= delta[0] + tol)
+               & (dif_perc - dif_apost <= delta[1] + tol))
     return state, dynamic, fused

@@ -28,6 +28,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import textwrap  # noqa: E402
 import time  # noqa: E402
+from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -36,12 +37,11 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-import evgrid  # noqa: E402
-from evgrid import DetectorParams, DynamicGridDetector, Frame  # noqa: E402
-from evgrid import _fastpath  # noqa: E402
-from evgrid._kernels import detector as kernels  # noqa: E402
-
 import peers  # noqa: E402
+
+import evgrid  # noqa: E402
+from evgrid import DetectorParams, DynamicGridDetector, Frame, _fastpath  # noqa: E402
+from evgrid._kernels import detector as kernels  # noqa: E402
 
 FOUR = Frame(("free", "human", "robot", "other"))
 CATEGORICAL_VALUES = np.array([-1, 0, 100], np.int8)
@@ -98,8 +98,8 @@ def machine() -> dict:
     except OSError:
         pass
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
-                                text=True, check=True).stdout.strip()
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                                capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
                                capture_output=True, text=True, check=True).stdout.strip()
         commit += " (+ uncommitted changes)" if dirty else ""
@@ -215,7 +215,7 @@ def measure_categorical(rng, sides, repeats):
             det = DynamicGridDetector(DetectorParams(threads=threads))
             det.step(grids)
             det.step(grids)
-            row[label] = median_time(lambda: det.step(grids), repeats, min_time=0.3)
+            row[label] = median_time(partial(det.step, grids), repeats, min_time=0.3)
         # The kernel alone, one thread, outputs preallocated (no page faults, no Python).
         tables = det._packed_tables()
         prev = det.step(grids).state.reshape(-1).view(np.uint8)
@@ -223,8 +223,8 @@ def measure_categorical(rng, sides, repeats):
         st, dy = np.empty_like(raw[0]), np.empty_like(raw[0])
         n = raw[0].size
         row["kernel_s"] = median_time(
-            lambda: kernels.categorical_2(raw[0], raw[1], prev, tables.rows, tables.ranges, st, dy,
-                                          0, n), repeats, min_time=0.3)
+            partial(kernels.categorical_2, raw[0], raw[1], prev, tables.rows, tables.ranges, st,
+                    dy, 0, n), repeats, min_time=0.3)
         rows.append(row)
     return rows
 
@@ -244,8 +244,8 @@ def binary_assembly() -> dict:
 
 
 def _fresh(function: str) -> dict:
-    code = ("import json, sys; sys.path.insert(0, %r); import run; "
-            "print(json.dumps(run.%s()))" % (str(HERE), function))
+    code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import run; "
+            f"print(json.dumps(run.{function}()))")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
@@ -310,7 +310,8 @@ def _categorical_assembly() -> dict:
                               "vpblendvb", "vmovdqu8", "vpternlogq", "vpternlogd", "vpsubb",
                               "vpaddb", "vpshufb"))
     lines = asm.splitlines()
-    counts["masked byte ops ({k1..k7})"] = sum(bool(re.search(r"\{%k[1-7]\}", line)) for line in lines)
+    masked = re.compile(r"\{%k[1-7]\}")
+    counts["masked byte ops ({k1..k7})"] = sum(bool(masked.search(line)) for line in lines)
     return counts
 
 
@@ -341,10 +342,11 @@ def measure_float(rng, sides, repeats, n, *, twin_max_side, dtype="float64"):
             repeats = 3
         row = {"side": side}
         for label, threads in (("step_s", 1), ("step_all_s", None)):
-            det = DynamicGridDetector(DetectorParams(decision="graded", dtype=dtype, threads=threads),
-                                      frame=frame)
+            det = DynamicGridDetector(
+                DetectorParams(decision="graded", dtype=dtype, threads=threads), frame=frame
+            )
             det.step(masses)
-            row[label] = median_time(lambda: det.step(masses), repeats, min_time=0.3)
+            row[label] = median_time(partial(det.step, masses), repeats, min_time=0.3)
         # The kernel alone, one thread, outputs preallocated.
         cells, size = side * side, 1 << n
         flat = [m.reshape(cells, size) for m in masses]
@@ -355,14 +357,11 @@ def measure_float(rng, sides, repeats, n, *, twin_max_side, dtype="float64"):
             flat, n=n, constants=det._constants, prior_state=None, prior_masses=prior,
             coarse=False, free_mask=det._free_mask, state=st, dynamic=dy, posterior=post,
             dtype=dtype)
-
-        def kern():
-            kernel(*args, 0, cells)
-
-        row["kernel_s"] = median_time(kern, repeats, min_time=0.3)
+        row["kernel_s"] = median_time(partial(kernel, *args, 0, cells), repeats, min_time=0.3)
         if side <= twin_max_side and dtype == "float64":
             prior_grid = det.posterior
-            row["twin_s"] = median_time(lambda: det._float_step(masses, prior_grid), max(3, repeats // 3))
+            row["twin_s"] = median_time(partial(det._float_step, masses, prior_grid),
+                                        max(3, repeats // 3))
         rows.append(row)
         del masses, det, flat, prior, st, dy, post
     return rows
@@ -407,12 +406,12 @@ def measure_binary_fold(rng, side, repeats):
         c, no_state = det._constants, np.empty(0, np.int8)
         weights, targets = _fastpath.subset_weights(2), _fastpath.coarse_targets(2, 1)
         out[n_sensors] = {
-            "binary_step": median_time(lambda: kernels.binary_step(
-                flat, prior, no_state, kernels.PRIOR_MASSES, c, st, dy, post, True, 0, cells),
-                repeats, min_time=0.3),
-            "frame, n = 2": median_time(lambda: kernels.frame(
-                flat, prior, no_state, kernels.PRIOR_MASSES, (0, 0), weights, False, targets, c,
-                st, dy, post, True, 0, cells), repeats, min_time=0.3),
+            "binary_step": median_time(partial(
+                kernels.binary_step, flat, prior, no_state, kernels.PRIOR_MASSES, c, st, dy, post,
+                True, 0, cells), repeats, min_time=0.3),
+            "frame, n = 2": median_time(partial(
+                kernels.frame, flat, prior, no_state, kernels.PRIOR_MASSES, (0, 0), weights, False,
+                targets, c, st, dy, post, True, 0, cells), repeats, min_time=0.3),
         }
     return {"side": side, "kernel_s": out}
 
@@ -451,7 +450,7 @@ def measure_torchbelief(rng, sides, repeats, n):
         kw = dict(alpha_pred=0.2, thresholds=det.thresholds, n=n)
         state, dynamic, _ = peers.torchbelief_step(t_masses, t_prior, **kw)
         agree = float(((state.numpy() == res.state) & (dynamic.numpy() == res.dynamic)).mean())
-        t = median_time(lambda: peers.torchbelief_step(t_masses, t_prior, **kw), repeats)
+        t = median_time(partial(peers.torchbelief_step, t_masses, t_prior, **kw), repeats)
         rows.append({"side": side, "time_s": t, "agree_fraction": agree})
     return {"rows": rows, "version": f"torch {torch.__version__}, torchbelief "
             + __import__("importlib.metadata").metadata.version("torchbelief")}
@@ -467,8 +466,8 @@ def measure_raycast(rng, repeats):
                             origin=(-max_range, -max_range))
     ranges = rng.uniform(0.5, max_range, n_beams)
     ranges[rng.random(n_beams) < 0.1] = np.inf  # some beams without a return
-    scan = Scan(ranges=ranges, angle_min=-3 * np.pi / 4, angle_increment=1.5 * np.pi / (n_beams - 1),
-                range_min=0.05, range_max=max_range)
+    scan = Scan(ranges=ranges, angle_min=-3 * np.pi / 4,
+                angle_increment=1.5 * np.pi / (n_beams - 1), range_min=0.05, range_max=max_range)
     pose = (0.0, 0.0, 0.1)
     scan_to_grid(scan, geometry, pose)
     t = median_time(lambda: scan_to_grid(scan, geometry, pose), repeats, min_time=0.5)
@@ -499,8 +498,8 @@ def measure_cold_start() -> dict:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         out = {}
         for label in ("empty cache", "warm cache"):
-            proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_COLD], env=env, capture_output=True,
-                                  text=True, check=True)
+            proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_COLD], env=env,
+                                  capture_output=True, text=True, check=True)
             out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
         out["cache files"] = sum(1 for _ in Path(cache).rglob("*.nbc"))
     return out
@@ -518,7 +517,8 @@ _SUBPROCESS_MEMORY = textwrap.dedent(
     else:
         det = DynamicGridDetector(DetectorParams(decision="graded"))
         tile = rng.dirichlet(np.ones(4), size=(256, 256))
-        grids = [np.ascontiguousarray(np.tile(tile, (side // 256, side // 256, 1))) for _ in range(2)]
+        grids = [np.ascontiguousarray(np.tile(tile, (side // 256, side // 256, 1)))
+                 for _ in range(2)]
     det.step(grids)
     inputs = sum(g.nbytes for g in grids)
     tracemalloc.start()
@@ -571,7 +571,8 @@ def measure_pipeline(bag: Path) -> dict:
         proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_PIPELINE.format(), *args],
                               capture_output=True, text=True)
         if proc.returncode != 0:
-            return {"skipped": "evgrid run failed: " + (proc.stderr.strip().splitlines() or ["?"])[-1]}
+            last = (proc.stderr.strip().splitlines() or ["?"])[-1]
+            return {"skipped": "evgrid run failed: " + last}
         result = json.loads(proc.stdout.strip().splitlines()[-1])
     result["command"] = "evgrid " + " ".join(a if a != out else "OUT" for a in args)
     return result
@@ -605,30 +606,33 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
              f"Produced by `python benchmarks/run.py{' --quick' if quick else ''}` on "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(results['started']))}; "
              f"{results['elapsed']:.0f} s. Medians over repeats; 1 thread and all {t} threads. "
-             "See `benchmarks/README.md` for what each row means.", "", "## Machine and versions", "",
-             "| | |", "|---|---|"]
+             "See `benchmarks/README.md` for what each row means.", "",
+             "## Machine and versions", "", "| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in results["machine"].items()]
     lines += ["", "## Memory bandwidth (the bound)", "",
               "Copy of a 256 MiB array, counted as bytes read + bytes written per second.", "",
               "| copy | GB/s |", "|---|---|",
-              f"| `np.copyto` (glibc memcpy, non-temporal stores), 1 thread | {bw['numpy'] / 1e9:.2f} |",
+              "| `np.copyto` (glibc memcpy, non-temporal stores), 1 thread | "
+              f"{bw['numpy'] / 1e9:.2f} |",
               f"| numba loop (`dst[i] = src[i]`, ordinary stores, as the kernels), 1 thread | "
               f"{bound_bw / 1e9:.2f} |",
-              f"| numba loop on {t} threads over row blocks (as the kernels) | {bound_all / 1e9:.2f} |",
+              f"| numba loop on {t} threads over row blocks (as the kernels) | "
+              f"{bound_all / 1e9:.2f} |",
               "",
-              "A path's **bound** is numba-loop bandwidth / bytes per cell (the kernels use ordinary "
-              "stores, like that loop): the 1-thread copy for 1-thread rates, the all-thread copy "
-              "for all-thread rates.", "",
-              "| path (2 sensors) | bytes per cell | bound, 1 thread, cells/s | bound, all threads |",
+              "A path's **bound** is numba-loop bandwidth / bytes per cell (the kernels use "
+              "ordinary stores, like that loop): the 1-thread copy for 1-thread rates, the "
+              "all-thread copy for all-thread rates.", "",
+              "| path (2 sensors) | bytes per cell | bound, 1 thread, cells/s | "
+              "bound, all threads |",
               "|---|---|---|---|"]
     for path, b in BYTES_PER_CELL.items():
         lines.append(f"| {path} | {b} | {_rate(bound_bw / b)} | {_rate(bound_all / b)} |")
     lines += ["", "## Detector step, cells/s", "",
               "`step` is `DynamicGridDetector.step` in a steady loop (the public call: checks, "
-              "output arrays from the detector's pool, kernel), with `DetectorParams(threads=1)` and "
-              f"with all {t} threads; `kernel` is the compiled kernel alone, one thread, outputs "
-              "preallocated. Fractions are of the path's bound (1-thread bound for 1-thread rates, "
-              "all-thread bound for all-thread rates).", "",
+              "output arrays from the detector's pool, kernel), with `DetectorParams(threads=1)` "
+              f"and with all {t} threads; `kernel` is the compiled kernel alone, one thread, "
+              "outputs preallocated. Fractions are of the path's bound (1-thread bound for "
+              "1-thread rates, all-thread bound for all-thread rates).", "",
               "| path | grid | step, 1 thread | cells/s | fraction of bound | step, all threads | "
               "cells/s | fraction of bound | speed-up | kernel cells/s (fraction) | NumPy twin "
               "cells/s | step / twin |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -651,7 +655,8 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                 twin = _rate(cells / twin_s)
                 ratio = f"{twin_s / row['step_s']:.0f}×"
             lines.append(
-                f"| {path} | {side}² | {_t(row['step_s'])} | {_rate(rate)} | {rate * b / bound_bw:.2f} | "
+                f"| {path} | {side}² | {_t(row['step_s'])} | {_rate(rate)} | "
+                f"{rate * b / bound_bw:.2f} | "
                 f"{_t(row['step_all_s'])} | {_rate(rate_all)} | {rate_all * b / bound_all:.2f} | "
                 f"{rate_all / rate:.2f}× | {_rate(krate)} ({krate * b / bound_bw:.2f}) | {twin} | "
                 f"{ratio} |")
@@ -688,18 +693,20 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
         for frame, r in agree.items():
             close = r.get("close_fraction")
             close_text = "" if close is None else f"{close * 100:.4f} %"
-            lines.append(f"| {frame} | {r['side']}² × {r['steps']} | {r['same_fraction'] * 100:.4f} % | "
+            lines.append(f"| {frame} | {r['side']}² × {r['steps']} | "
+                         f"{r['same_fraction'] * 100:.4f} % | "
                          f"{close_text} | {r['max_mass_diff']:.2g} |")
     fold = results.get("binary_fold")
     if fold:
         lines += ["", "### Binary frame with 1 or 3 sensors: `binary_step` or the frame kernel", "",
                   "Kernels alone, graded, one thread, "
                   f"{fold['side']}²: could `binary_step` be folded into the frame kernel compiled "
-                  "for n = 2 at no cost?", "", "| sensors | `binary_step` cells/s | frame kernel, n = 2, "
-                  "cells/s | frame / binary_step |", "|---|---|---|---|"]
+                  "for n = 2 at no cost?", "", "| sensors | `binary_step` cells/s | frame kernel, "
+                  "n = 2, cells/s | frame / binary_step |", "|---|---|---|---|"]
         for n_sensors, t in fold["kernel_s"].items():
             b, f = t["binary_step"], t["frame, n = 2"]
-            lines.append(f"| {n_sensors} | {_rate(fold['side'] ** 2 / b)} | {_rate(fold['side'] ** 2 / f)} | "
+            lines.append(f"| {n_sensors} | {_rate(fold['side'] ** 2 / b)} | "
+                         f"{_rate(fold['side'] ** 2 / f)} | "
                          f"{b / f:.2f} |")
     return lines
 
@@ -714,11 +721,13 @@ def report(results: dict, quick: bool) -> str:
     py = results["pyds"]
     pyds_rate = py["side"] ** 2 / py["time_s"]
     cat_rows = {r["side"]: r["side"] ** 2 / r["step_s"] for r in results["categorical"]}
-    lines += ["| peer | what | grid | cells/s | evgrid path | evgrid cells/s | evgrid / peer | agrees |",
+    lines += ["| peer | what | grid | cells/s | evgrid path | evgrid cells/s | evgrid / peer | "
+              "agrees |",
               "|---|---|---|---|---|---|---|---|"]
     for side, rate in cat_rows.items():
-        lines.append(f"| py-dempster-shafer {results['pyds_version']} | per-cell Algorithm 1, categorical "
-                     f"inputs (`benchmarks/peers.py`) | {py['side']}² | {_rate(pyds_rate)} | "
+        lines.append(f"| py-dempster-shafer {results['pyds_version']} | per-cell Algorithm 1, "
+                     "categorical inputs (`benchmarks/peers.py`) | "
+                     f"{py['side']}² | {_rate(pyds_rate)} | "
                      f"categorical {side}² | {_rate(rate)} | {rate / pyds_rate:,.0f}× | "
                      f"{'yes' if py['agrees'] else 'NO'} |")
     tb = results["torchbelief"]
@@ -733,18 +742,19 @@ def report(results: dict, quick: bool) -> str:
                     continue
                 rate = side ** 2 / row["time_s"]
                 our = side ** 2 / ours[side]["step_s"]
-                lines.append(f"| torchbelief ({tb[n_label]['version']}, CPU, 1 thread) | vectorised "
-                             f"Algorithm 1, graded {n_label} | {side}² | {_rate(rate)} | graded {n_label} "
-                             f"{side}² | {_rate(our)} | {our / rate:.1f}× | "
-                             f"{row['agree_fraction'] * 100:.2f} % of cells |")
-    lines += ["", "The NumPy twin (`evgrid.algorithm1`, plain vectorised NumPy) is in the step table above."]
+                lines.append(f"| torchbelief ({tb[n_label]['version']}, CPU, 1 thread) | "
+                             f"vectorised Algorithm 1, graded {n_label} | {side}² | "
+                             f"{_rate(rate)} | graded {n_label} {side}² | {_rate(our)} | "
+                             f"{our / rate:.1f}× | {row['agree_fraction'] * 100:.2f} % of cells |")
+    lines += ["", "The NumPy twin (`evgrid.algorithm1`, plain vectorised NumPy) is in the step "
+                  "table above."]
 
     # Ray casting, pipeline, memory, cold start.
     rc = results["raycast"]
     lines += ["", "## Ray casting", "",
               f"`evgrid.sensors.scan_to_grid`: one {rc['beams']}-beam scan, ranges uniform in "
-              f"0.5..30 m (10 % no return, cleared to 30 m), into a {rc['grid']}² grid at 0.05 m.", "",
-              "| time per scan | beams/s | target |", "|---|---|---|",
+              f"0.5..30 m (10 % no return, cleared to 30 m), into a {rc['grid']}² grid at 0.05 m.",
+              "", "| time per scan | beams/s | target |", "|---|---|---|",
               f"| {_t(rc['time_s'])} | {_rate(rc['beams'] / rc['time_s'])} | ≤ 1 ms: "
               f"{'met' if rc['time_s'] <= 1e-3 else 'MISSED'} |"]
     pl = results["pipeline"]
@@ -753,25 +763,28 @@ def report(results: dict, quick: bool) -> str:
         lines.append(f"Not measured: {pl['skipped']}.")
     else:
         lines += [f"`{pl['command']}` (two lasers, 10 Hz): {pl['steps']} steps.", "",
-                  "| per scan, `Pipeline.step` (median) | per scan, whole command (reading, writing, "
-                  "pictures) | steps/s of the whole command |", "|---|---|---|",
+                  "| per scan, `Pipeline.step` (median) | per scan, whole command (reading, "
+                  "writing, pictures) | steps/s of the whole command |", "|---|---|---|",
                   f"| {_t(pl['step_median_s'])} | {_t(pl['total_s'] / pl['steps'])} | "
                   f"{pl['steps'] / pl['total_s']:.0f} |"]
     lines += ["", "## Memory peak of one 4096² step", "",
-              "`tracemalloc` peak during one `step` (NumPy's allocations, inputs excluded), and the "
-              "process's peak RSS (`VmHWM`: interpreter, NumPy, numba and the inputs included).", "", "| path | inputs | step peak | max RSS |", "|---|---|---|---|"]
+              "`tracemalloc` peak during one `step` (NumPy's allocations, inputs excluded), and "
+              "the process's peak RSS (`VmHWM`: interpreter, NumPy, numba and the inputs "
+              "included).", "", "| path | inputs | step peak | max RSS |", "|---|---|---|---|"]
     for kind, m in results["memory"].items():
         if "skipped" in m:
             lines.append(f"| {kind} | not measured ({m['skipped']}) | | |")
             continue
-        lines.append(f"| {kind} | {m['inputs_bytes'] / 2**20:.0f} MiB | {m['step_peak_bytes'] / 2**20:.0f} MiB | "
+        lines.append(f"| {kind} | {m['inputs_bytes'] / 2**20:.0f} MiB | "
+                     f"{m['step_peak_bytes'] / 2**20:.0f} MiB | "
                      f"{m['max_rss_bytes'] / 2**20:.0f} MiB |")
     cs = results["cold_start"]
     lines += ["", "## JIT cold start", "",
-              "A fresh interpreter: `import evgrid`, then a first 160² step, with `NUMBA_CACHE_DIR` "
-              "pointing to an empty temporary folder, then again with the cache it left "
-              f"({cs['cache files']} compiled kernels). With a warm cache, the first step's time is "
-              "numba's one-off start-up in a process (its target registries: "
+              "A fresh interpreter: `import evgrid`, then a first 160² step, with "
+              "`NUMBA_CACHE_DIR` pointing to an empty temporary folder, then again with the cache "
+              "it left "
+              f"({cs['cache files']} compiled kernels). With a warm cache, the first step's time "
+              "is numba's one-off start-up in a process (its target registries: "
               "`numba.core.cpu.load_additional_registries` imports `numba.np.*`, ~0.4 s under "
               "cProfile), not compilation.", "",
               "| cache | import evgrid | first categorical step | first graded step |",
@@ -818,10 +831,12 @@ def report(results: dict, quick: bool) -> str:
     if 160 in cat:
         lines.append(f"| 160² step ≤ 100 µs | {_t(cat[160]['step_s'])} | "
                      f"{'yes' if cat[160]['step_s'] <= 1e-4 else 'no'} |")
-    lines.append(f"| 1081-beam scan ≤ 1 ms | {_t(rc['time_s'])} | {'yes' if rc['time_s'] <= 1e-3 else 'no'} |")
+    lines.append(f"| 1081-beam scan ≤ 1 ms | {_t(rc['time_s'])} | "
+                 f"{'yes' if rc['time_s'] <= 1e-3 else 'no'} |")
     if 4096 in cat:
         ratio = cat_rows[4096] / pyds_rate
-        lines.append(f"| categorical ≥ 1000× pyds | {ratio:,.0f}× (4096²) | {'yes' if ratio >= 1000 else 'no'} |")
+        lines.append(f"| categorical ≥ 1000× pyds | {ratio:,.0f}× (4096²) | "
+                     f"{'yes' if ratio >= 1000 else 'no'} |")
     # What bounds each path: a kernel whose in-cache rate (160², inputs in L1/L2) is no better
     # than its rate at 4096² (inputs in DRAM) is bound by its arithmetic, not by memory.
     for path in PATHS:
@@ -836,11 +851,12 @@ def report(results: dict, quick: bool) -> str:
             elif small_rate < 1.3 * big_rate:
                 kind = "arithmetic-bound (the in-cache rate is not higher than the DRAM one)"
             else:
-                kind = (f"slower out of cache yet at {fraction:.2f} of the bandwidth bound: arithmetic "
-                        "plus cache/TLB misses, not bandwidth")
+                kind = (f"slower out of cache yet at {fraction:.2f} of the bandwidth bound: "
+                        "arithmetic plus cache/TLB misses, not bandwidth")
             extra = big["step_s"] - big["kernel_s"]
             if extra > 0.05 * big["kernel_s"]:
-                overhead = (f"the step's extra time over the kernel at {big['side']}² ({_t(extra)}) "
+                overhead = (f"the step's extra time over the kernel at {big['side']}² "
+                            f"({_t(extra)}) "
                             "is the Python wrapper and any output array the pool could not reuse")
             else:
                 overhead = (f"the step costs the kernel's time at {big['side']}² (within 5 %): its "
@@ -858,8 +874,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats; no 4096² float grids")
     parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
-    parser.add_argument("--bag", type=Path,
-                        default=REPO / ".." / "shared" / "data" / "obstacle_detector" / "scans_demo.bag")
+    parser.add_argument(
+        "--bag", type=Path,
+        default=REPO / ".." / "shared" / "data" / "obstacle_detector" / "scans_demo.bag",
+    )
     args = parser.parse_args(argv)
     repeats = 5 if args.quick else 11
     rng = np.random.default_rng(2019)

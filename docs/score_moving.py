@@ -1,8 +1,9 @@
-"""Score ``evgrid run``'s detections on the annotated moving-robot bag: ``python docs/score_moving.py``.
+"""Score ``evgrid run``'s detections on the annotated moving-robot bag.
 
 ::
 
-    python docs/score_moving.py RUN_DIR [--bag BAG] [--kinds recently_occupied,recently_free] [--json]
+    python docs/score_moving.py RUN_DIR [--bag BAG] [--kinds recently_occupied,recently_free]
+                                [--json]
 
 The recording is ``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``
 (SOURCES.md §4). Its ``/ground_truth_people_tracks`` messages (``leg_tracker/Person``: ``pose``

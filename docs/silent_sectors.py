@@ -41,7 +41,8 @@ def main() -> int:
     runs = np.split(np.flatnonzero(never), np.flatnonzero(np.diff(np.flatnonzero(never)) > 1) + 1)
     print(f"{len(placed)} scans with a pose; beams that never return: " + ", ".join(
         f"{degrees[r[0]]:.1f}..{degrees[r[-1]]:.1f} deg ({len(r)})" for r in runs if len(r)))
-    for label, finder in (("window 10 scans", SilentBeams(10)), ("window 50 scans", SilentBeams(50)),
+    for label, finder in (("window 10 scans", SilentBeams(10)),
+                          ("window 50 scans", SilentBeams(50)),
                           ("turn 30 deg", SilentBeams(turn=30.0)),
                           ("turn 45 deg", SilentBeams(turn=45.0)),
                           ("turn 90 deg", SilentBeams(turn=90.0))):

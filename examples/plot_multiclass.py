@@ -13,10 +13,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import save
 
 import evgrid
 from evgrid.sensors import labels_to_masses, occupancy_to_masses
-from _common import save
 
 frame = evgrid.Frame(("free", "human", "robot", "other"))
 det = evgrid.DynamicGridDetector(evgrid.DetectorParams(agreement="coarse"), frame=frame)
@@ -44,7 +44,8 @@ for t, ax in enumerate(axes):
     ax.set_yticks([])
     if t == steps - 1:
         human = frame.elements.index("human") if hasattr(frame, "elements") else 1
-        print(f"step {t}: recently human cells {np.argwhere(res.dynamic & (res.state == human)).tolist()}")
+        cells = np.argwhere(res.dynamic & (res.state == human)).tolist()
+        print(f"step {t}: recently human cells {cells}")
 handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in [*colours, [1.0, 0.5, 0.8]]]
 fig.legend(handles, ["unknown", "free", "human", "robot", "other", "recently human"],
            loc="lower center", ncol=6, fontsize=8, frameon=False)

@@ -3,9 +3,9 @@
 Two sensors and a prediction on a tiny grid, stepped through ``DynamicGridDetector``. Cell (0, 0)
 is Table I's case II (both sensors see a person where the prediction says free: recently
 occupied); cell (0, 1) is case I (the laser sees it, the camera does not see the cell at all:
-the sensors disagree, so it is unknown and not dynamic, although m(empty) alone would flag it). The figure plots
-each cell's evolution ``<Delta m(empty), Delta DifBetP>`` (eq. 11) against the threshold delta of
-Section IV-C: a cell is dynamic when both components are below it.
+the sensors disagree, so it is unknown and not dynamic, although m(empty) alone would flag it).
+The figure plots each cell's evolution ``<Delta m(empty), Delta DifBetP>`` (eq. 11) against the
+threshold delta of Section IV-C: a cell is dynamic when both components are below it.
 
 Run: ``python examples/plot_table1.py [OUT.png]``
 """
@@ -15,9 +15,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import save
 
 import evgrid
-from _common import save
 
 det = evgrid.DynamicGridDetector(evgrid.DetectorParams(alpha_sensors=(0.05, 0.05), alpha_pred=0.2))
 laser = np.zeros((1, 3), np.int8)  # OccupancyGrid values: 0 free, 100 occupied, -1 unknown
@@ -39,7 +39,8 @@ ax.axvspan(-1.05, delta[0], ymin=0, ymax=(delta[1] + 1.05) / 2.1, color="tab:cya
            label=f"dynamic: both below delta = {delta}")
 for col, (label, marker) in enumerate(zip(labels, "o^s")):
     e = res.evolution[0, col]
-    ax.plot(*e, marker, ms=10, label=f"{label}: {'dynamic' if res.dynamic[0, col] else 'not dynamic'}")
+    verdict = "dynamic" if res.dynamic[0, col] else "not dynamic"
+    ax.plot(*e, marker, ms=10, label=f"{label}: {verdict}")
 ax.set(xlim=(-1.05, 1.05), ylim=(-1.05, 1.05), xlabel="evolution of m(empty)",
        ylabel="evolution of DifBetP", title="Table I through the API (eq. 11 against delta)")
 ax.axhline(0, color="0.8", lw=0.8)

@@ -13,9 +13,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from _common import save
 
 import evgrid
-from _common import save
 
 alphas = np.linspace(0.02, 0.48, 47)
 curves = {

@@ -13,10 +13,9 @@ pa = pytest.importorskip("pyarrow")
 import pyarrow.csv as pacsv  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
+from conftest import SHARED_DATA  # noqa: E402
 from evgrid.cli import main  # noqa: E402
 from evgrid.cli.batch import recording_names  # noqa: E402
-
-from conftest import SHARED_DATA  # noqa: E402
 
 STATIONARY = SHARED_DATA / "leg_tracker/demo_stationary_simple_environment.bag"
 MOVING = SHARED_DATA / "leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag"
@@ -72,8 +71,10 @@ def test_parquet_equals_the_concatenated_csv_files(batch_run):
         part = table.filter(pa.compute.equal(table["recording"], r["name"])).drop(["recording"])
         assert part.column_names == csv.column_names
         for name in csv.column_names:
-            assert part[name].to_pylist() == pytest.approx(csv[name].to_pylist()) \
-                if csv[name].type != pa.string() else part[name].to_pylist() == csv[name].to_pylist()
+            if csv[name].type == pa.string():
+                assert part[name].to_pylist() == csv[name].to_pylist()
+            else:
+                assert part[name].to_pylist() == pytest.approx(csv[name].to_pylist())
         expected_rows += csv.num_rows
         assert r["objects"] == csv.num_rows
     assert table.num_rows == expected_rows == summary["objects"] > 0
@@ -109,9 +110,9 @@ def test_a_killed_workers_task_is_retried(tmp_path):
     import argparse
 
     import cloudpickle
+    import test_batch as this
     from distributed import wait
 
-    import test_batch as this
     from evgrid.cli.batch import _client
 
     cloudpickle.register_pickle_by_value(this)  # the workers cannot import the test module

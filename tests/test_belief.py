@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference as ref
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import evgrid
+from conftest import random_masses
 from evgrid.belief import (
     BINARY,
     Frame,
@@ -22,11 +24,6 @@ from evgrid.belief import (
     validate_masses,
 )
 from evgrid.errors import MassError, ParameterError
-
-from conftest import random_masses
-import reference as ref
-
-
 
 # ---- frames ----------------------------------------------------------------------------------
 
@@ -143,7 +140,9 @@ def test_validate_masses_checks_the_frame():
 
 def _to_pyds(m, elements):
     pyds = pytest.importorskip("pyds")  # per test: the hand-worked and property tests never skip
-    return pyds.MassFunction({frozenset(s): v for s, v in ref.to_dict(m, elements).items() if s and v > 0})
+    return pyds.MassFunction(
+        {frozenset(s): v for s, v in ref.to_dict(m, elements).items() if s and v > 0}
+    )
 
 
 def _from_pyds(mf, elements):
@@ -217,7 +216,9 @@ def test_commonality_path_matches_reference_double_loop(ms):
     a, b = ms
     n = int(np.log2(a.size))
     elements = tuple(f"e{i}" for i in range(n))
-    expected = ref.to_array(ref.conjunctive(ref.to_dict(a, elements), ref.to_dict(b, elements)), elements)
+    expected = ref.to_array(
+        ref.conjunctive(ref.to_dict(a, elements), ref.to_dict(b, elements)), elements
+    )
     np.testing.assert_allclose(combine_conjunctive(a, b), expected, atol=1e-12)
     expected_d = ref.difbetp(ref.to_dict(a, elements), ref.to_dict(b, elements), elements)
     assert float(difbetp(a, b)) == pytest.approx(expected_d, abs=1e-12)

@@ -81,7 +81,7 @@ def test_demo_classes_reports_per_class_metrics(tmp_path, capsys):
     assert metrics["frame"] == ["free", "human", "robot", "other"]
     assert metrics["classifiers"]["camera"]["confusion"][0] == [0.9, 0.04, 0.06]
     assert list(metrics["methods"]) == list(baselines.CLASS_METHODS)
-    for name, scores in metrics["methods"].items():
+    for scores in metrics["methods"].values():
         for kind in ("recently_occupied", "recently_free"):  # the issue-3 contract keys stay
             assert set(scores[kind]) >= {"precision", "recall", "f1"}
         assert list(scores["per_class"]) == ["human", "robot", "other", "free"]

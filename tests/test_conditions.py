@@ -1,4 +1,4 @@
-"""Section IV-D's claim: the single delta test takes the explicit two-conditions rule's decisions."""
+"""Section IV-D's claim: the single delta test takes the two-conditions rule's decisions."""
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ def test_delta_test_equals_explicit_rule_on_random_categorical_inputs(rng, n, n_
         truth = rng.integers(-1, n, size=(12, 12))
         grids = []
         for s in range(n_sensors):
-            noisy = np.where(rng.random(truth.shape) < 0.25, rng.integers(-1, n, truth.shape), truth)
+            flipped = rng.random(truth.shape) < 0.25
+            noisy = np.where(flipped, rng.integers(-1, n, truth.shape), truth)
             grids.append(labels_to_masses(noisy, params.alpha_sensors[s], frame=frame))
         res = det.step(grids)
         rule, element = two_conditions(grids, res.perception, res.prediction)

@@ -7,13 +7,12 @@ import weakref
 
 import numpy as np
 import pytest
+import reference as ref
 
 import evgrid
+from conftest import random_masses
 from evgrid import DetectorParams, DynamicGridDetector, Frame, Thresholds
 from evgrid.errors import GeometryError, InputFormatError, MassError, ParameterError
-
-import reference as ref
-from conftest import random_masses
 
 FREE, OCC, UNK = 0, 100, -1
 STATES = {"free": FREE, "occupied": OCC, "unknown": UNK}
@@ -76,12 +75,14 @@ def _twin_sequence(steps, params: DetectorParams, elements=("free", "occupied"),
             sensors = []
             for s, g in enumerate(grids):
                 if g.ndim == 2:
-                    sensors.append(ref.sensor_mass(int(g[cell]), params.alpha_sensors[s], elements, occupied))
+                    sensors.append(ref.sensor_mass(int(g[cell]), params.alpha_sensors[s],
+                                                   elements, occupied))
                 else:
                     sensors.append(ref.to_dict(g[cell], elements))
             r = ref.algorithm1_cell(
-                sensors, priors[cell], elements, alpha_pred=params.alpha_pred, eps=thresholds.epsilon,
-                eta=thresholds.eta, delta=thresholds.delta, temporal_conflict=params.temporal_conflict,
+                sensors, priors[cell], elements, alpha_pred=params.alpha_pred,
+                eps=thresholds.epsilon, eta=thresholds.eta, delta=thresholds.delta,
+                temporal_conflict=params.temporal_conflict,
                 decision=params.decision, agreement=params.agreement, coverage=params.coverage,
             )
             out[cell] = r
@@ -156,9 +157,11 @@ def test_fast_path_is_used_for_categorical_inputs_and_heavy_fields_are_lazy():
 def test_random_occupancy_sequences_against_twin(rng, n_sensors, coverage):
     params = DetectorParams(alpha_sensors=(0.05, 0.1, 0.2)[:n_sensors], coverage=coverage)
     values = np.array([-1, 0, 100, 100, 0, 30, 80, 10, 70, 99], np.int8)  # some 1..99 too
-    steps = [[rng.choice(values, size=(6, 7)).astype(np.int8) for _ in range(n_sensors)] for _ in range(6)]
+    steps = [[rng.choice(values, size=(6, 7)).astype(np.int8) for _ in range(n_sensors)]
+             for _ in range(6)]
     det = DynamicGridDetector(params)
-    twin = _twin_sequence([[evgrid.sensors.categorise_occupancy(g) for g in s] for s in steps], params)
+    twin = _twin_sequence([[evgrid.sensors.categorise_occupancy(g) for g in s] for s in steps],
+                          params)
     for grids, expected in zip(steps, twin):
         _assert_matches_twin(det.step(grids), expected, BINARY_ELEMENTS)
 
@@ -167,7 +170,8 @@ def test_random_occupancy_sequences_against_twin(rng, n_sensors, coverage):
 @pytest.mark.parametrize("decision", ["categorical", "graded"])
 @pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
 def test_random_graded_masses_against_twin(rng, decision, temporal_conflict, coverage):
-    params = DetectorParams(decision=decision, temporal_conflict=temporal_conflict, coverage=coverage)
+    params = DetectorParams(decision=decision, temporal_conflict=temporal_conflict,
+                            coverage=coverage)
     steps = []
     for _ in range(5):
         # Mostly sensor-like masses (one singleton + Omega), some arbitrary ones.
@@ -204,7 +208,8 @@ def test_multiclass_random_masses_against_twin(rng, n, agreement):
 def test_multiclass_occupancy_inputs_against_twin(rng):
     elements = ("free", "human", "robot", "other")
     params = DetectorParams()
-    steps = [[rng.choice(np.array([-1, 0, 100], np.int8), size=(4, 4)) for _ in range(2)] for _ in range(4)]
+    values = np.array([-1, 0, 100], np.int8)
+    steps = [[rng.choice(values, size=(4, 4)) for _ in range(2)] for _ in range(4)]
     det = DynamicGridDetector(params, frame=Frame(elements))
     twin = _twin_sequence(steps, params, elements=elements)
     for grids, expected in zip(steps, twin):
@@ -351,7 +356,8 @@ def test_results_kept_by_the_caller_never_change_while_dropped_ones_are_reused(r
     # Dropped results' arrays are reused: a steady loop cycles through three generations.
     det.reset()
     g = np.zeros((16, 16), np.int8)
-    grids = [g, g] if params.decision == "categorical" else [evgrid.sensors.occupancy_to_masses(g, 0.05)] * 2
+    grids = ([g, g] if params.decision == "categorical"
+             else [evgrid.sensors.occupancy_to_masses(g, 0.05)] * 2)
     refs = [weakref.ref(det.step(grids).state) for _ in range(10)]
     live = [r() for r in refs]
     assert all(a is not None for a in live) and len({id(a) for a in live}) <= 3

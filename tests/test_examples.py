@@ -1,4 +1,4 @@
-"""The gallery in examples/: every script runs, prints what its docstring says and draws a picture."""
+"""The gallery in examples/: every script runs, prints what its docstring says, draws a picture."""
 
 from __future__ import annotations
 

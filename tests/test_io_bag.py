@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 from rosbag_factory import (
     CAMERA_INFO,
     IMAGE,
@@ -27,6 +26,7 @@ from rosbag_factory import (
     write_recording,
 )
 
+from conftest import SHARED_DATA
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
 from evgrid.io import (
@@ -226,9 +226,11 @@ def test_written_bag_round_trips(tmp_path, name):
             for topic in (STATE_TOPIC, RECENTLY_OCCUPIED_TOPIC, RECENTLY_FREE_TOPIC)}
         got = {topic: rec.read(topic) for topic in rec.topics}
     for k in range(4):
-        for topic, expected in ((STATE_TOPIC, state_to_occupancy(states[k])),
-                                (RECENTLY_OCCUPIED_TOPIC, flags_to_occupancy(occupied[k], states[k])),
-                                (RECENTLY_FREE_TOPIC, flags_to_occupancy(free[k], states[k]))):
+        for topic, expected in (
+            (STATE_TOPIC, state_to_occupancy(states[k])),
+            (RECENTLY_OCCUPIED_TOPIC, flags_to_occupancy(occupied[k], states[k])),
+            (RECENTLY_FREE_TOPIC, flags_to_occupancy(free[k], states[k])),
+        ):
             record = got[topic][k]
             np.testing.assert_array_equal(record.data, expected)
             assert record.stamp == pytest.approx(stamps[k], abs=1e-9)

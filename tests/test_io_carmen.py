@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 
+from conftest import SHARED_DATA
 from evgrid.errors import InputFormatError
 from evgrid.io import read_carmen
 

@@ -36,7 +36,8 @@ def test_laser_union_and_camera_class_fuse_exactly():
     # recently human.
     ("coarse", 1, True),
 ])
-def test_person_entering_free_cell_seen_by_laser_and_camera(agreement, expected_state, expected_dynamic):
+def test_person_entering_free_cell_seen_by_laser_and_camera(agreement, expected_state,
+                                                             expected_dynamic):
     det = DynamicGridDetector(DetectorParams(agreement=agreement), frame=FRAME)
     free_l = occupancy_to_masses(np.array([[0]], np.int8), 0.05, frame=FRAME)
     free_c = labels_to_masses(np.array([[0]]), 0.05, frame=FRAME)
@@ -60,5 +61,6 @@ def test_coarse_agreement_still_refuses_a_laser_camera_contradiction():
 
 
 def test_occupied_union_can_be_named():
-    laser = occupancy_to_masses(np.array([[100]], np.int8), 0.1, frame=FRAME, occupied=("human", "robot"))
+    laser = occupancy_to_masses(np.array([[100]], np.int8), 0.1, frame=FRAME,
+                                occupied=("human", "robot"))
     assert laser[0, 0, FRAME.subset("human", "robot")] == pytest.approx(0.9)

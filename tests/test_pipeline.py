@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 from rosbag_factory import corridor_ranges
 
+from conftest import SHARED_DATA
 from evgrid.errors import InputFormatError, ParameterError
 from evgrid.io import read_carmen, read_topic
 from evgrid.metrics import static_scene_figures

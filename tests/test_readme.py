@@ -36,5 +36,6 @@ def test_readme_python_examples_run_and_match_their_comments():
 def test_readme_commands_match_ci():
     readme = (REPO / "README.md").read_text(encoding="utf-8")
     ci = (REPO / ".ci" / "run").read_text(encoding="utf-8")
-    test_command = [line for line in ci.splitlines() if "pytest" in line and not line.startswith("#")]
+    test_command = [line for line in ci.splitlines()
+                    if "pytest" in line and not line.startswith("#")]
     assert len(test_command) == 1 and test_command[0].strip() in readme

@@ -751,9 +751,10 @@ def test_inf_ranges_are_no_returns_and_nan_ranges_no_measurement(tmp_path, capsy
 
 # ---- a fuzz of the readers on mutated bytes of the shared recordings ----------------------------
 
-from conftest import SHARED_DATA  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+
+from conftest import SHARED_DATA  # noqa: E402
 
 _FUZZ = settings(max_examples=12, deadline=None, derandomize=True,
                  suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -856,12 +857,11 @@ def test_replay_publishes_the_first_message(tmp_path, first_ns):
     late, and main never published the first message."""
     rclpy = pytest.importorskip("rclpy")
     from rosbag_factory import LASER_SCAN, scan_msg, typestore_for
+    from rosbags.rosbag1 import Writer
 
     from evgrid.io import Recording
     from evgrid.ros import localhost_environment
     from evgrid.ros.replay import BagPlayer
-
-    from rosbags.rosbag1 import Writer
 
     path = tmp_path / "exact.bag"
     ts = typestore_for(path)

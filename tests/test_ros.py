@@ -65,7 +65,9 @@ def test_localhost_profile_allows_only_loopback():
 def test_localhost_environment():
     from evgrid.ros import LOCALHOST_PROFILE, localhost_environment
 
-    env = localhost_environment(base={"ROS_LOCALHOST_ONLY": "1", "FASTRTPS_DEFAULT_PROFILES_FILE": "x"})
+    env = localhost_environment(
+        base={"ROS_LOCALHOST_ONLY": "1", "FASTRTPS_DEFAULT_PROFILES_FILE": "x"}
+    )
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert 10 <= int(env["ROS_DOMAIN_ID"]) <= 99
     assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(LOCALHOST_PROFILE)

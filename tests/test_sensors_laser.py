@@ -12,7 +12,7 @@ from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry
 from evgrid.sensors import Scan, SilentBeams, dropout_limits, scan_to_grid, scan_to_points
 
-U, F, O = -1, 0, 100  # unknown, free, occupied (nav_msgs/OccupancyGrid values)
+U, F, OCC = -1, 0, 100  # unknown, free, occupied (nav_msgs/OccupancyGrid values)
 
 
 def one_beam(r, *, angle=0.0, range_min=0.1, range_max=20.0):
@@ -79,17 +79,17 @@ def test_single_beam_along_x():
     grid = scan_to_grid(one_beam(3.2), UNIT, (0.5, 1.5, 0.0))
     expected = np.full((3, 6), U, np.int8)
     expected[1, :3] = F
-    expected[1, 3] = O
+    expected[1, 3] = OCC
     np.testing.assert_array_equal(grid, expected)
     assert grid.dtype == np.int8
 
 
 def test_single_beam_along_minus_x_and_along_y():
     grid = scan_to_grid(one_beam(2.7), UNIT, (4.5, 1.5, math.pi))  # return at x = 1.8
-    assert grid[1].tolist() == [U, O, F, F, F, U]
+    assert grid[1].tolist() == [U, OCC, F, F, F, U]
     assert (grid[[0, 2]] == U).all()
     grid = scan_to_grid(one_beam(1.6), UNIT, (2.5, 0.5, math.pi / 2))  # return at y = 2.1
-    assert grid[:, 2].tolist() == [F, F, O]
+    assert grid[:, 2].tolist() == [F, F, OCC]
     assert (np.delete(grid, 2, axis=1) == U).all()
 
 
@@ -103,7 +103,7 @@ def test_slanted_beam_worked_by_hand():
     grid = scan_to_grid(scan, geometry, (0.5, 0.5, 0.0))
     free = {(0, 0), (0, 1), (1, 1), (1, 2), (1, 3), (2, 3), (2, 4)}
     assert set(map(tuple, np.argwhere(grid == F))) == free
-    assert set(map(tuple, np.argwhere(grid == O))) == {(2, 5)}
+    assert set(map(tuple, np.argwhere(grid == OCC))) == {(2, 5)}
 
 
 def test_diagonal_beam_through_cell_corners():
@@ -112,7 +112,7 @@ def test_diagonal_beam_through_cell_corners():
     geometry = GridGeometry(resolution=1.0, shape=(5, 5))
     scan = one_beam(3.2 * math.sqrt(2.0), angle=math.pi / 4)
     grid = scan_to_grid(scan, geometry, (0.5, 0.5, 0.0))
-    assert [grid[k, k] for k in range(5)] == [F, F, F, O, U]
+    assert [grid[k, k] for k in range(5)] == [F, F, F, OCC, U]
     side = {tuple(c) for c in np.argwhere(grid == F)} - {(0, 0), (1, 1), (2, 2)}
     assert all(abs(r - c) == 1 for r, c in side)
     assert len(side) <= 3 and len({min(r, c) for r, c in side}) == len(side)
@@ -121,13 +121,13 @@ def test_diagonal_beam_through_cell_corners():
 def test_beam_along_a_cell_boundary_frees_the_larger_index_side():
     # y = 1.0 exactly: the documented tie rule (floor) puts the beam in row 1.
     grid = scan_to_grid(one_beam(2.2), UNIT, (0.5, 1.0, 0.0))
-    assert grid[1].tolist() == [F, F, O, U, U, U]
+    assert grid[1].tolist() == [F, F, OCC, U, U, U]
     assert (grid[[0, 2]] == U).all()
 
 
 def test_return_on_a_cell_boundary_is_in_the_larger_index_cell():
     grid = scan_to_grid(one_beam(2.5), UNIT, (0.5, 1.5, 0.0))  # return at x = 3.0 exactly
-    assert grid[1].tolist() == [F, F, F, O, U, U]
+    assert grid[1].tolist() == [F, F, F, OCC, U, U]
 
 
 @pytest.mark.parametrize("r", [np.nan, -np.inf, 0.05, 0.0])
@@ -157,7 +157,7 @@ def test_max_range_caps_the_beams():
     grid = scan_to_grid(one_beam(3.0), UNIT, pose, max_range=2.2)
     assert grid[1].tolist() == [F, F, F, U, U, U]
     grid = scan_to_grid(one_beam(2.0), UNIT, pose, max_range=2.2)
-    assert grid[1].tolist() == [F, F, O, U, U, U]
+    assert grid[1].tolist() == [F, F, OCC, U, U, U]
     # A cap above range_max changes nothing.
     np.testing.assert_array_equal(
         scan_to_grid(one_beam(np.inf, range_max=3.2), UNIT, pose, max_range=100.0),
@@ -171,12 +171,12 @@ def test_occupied_wins_over_free_whatever_the_beam_order():
     for ranges in ([2.0, 4.0], [4.0, 2.0]):
         scan = Scan(ranges, angle_min=0.0, angle_increment=1e-9, range_min=0.1, range_max=20.0)
         grid = scan_to_grid(scan, UNIT, (0.5, 1.5, 0.0))
-        assert grid[1].tolist() == [F, F, O, F, O, U]
+        assert grid[1].tolist() == [F, F, OCC, F, OCC, U]
 
 
 def test_sensor_outside_the_grid_and_returns_outside_it():
     grid = scan_to_grid(one_beam(4.0), UNIT, (-2.5, 1.5, 0.0))  # enters at x = 0, returns at 1.5
-    assert grid[1].tolist() == [F, O, U, U, U, U]
+    assert grid[1].tolist() == [F, OCC, U, U, U, U]
     grid = scan_to_grid(one_beam(np.inf), UNIT, (-2.5, 1.5, 0.0))  # crosses the whole grid
     assert grid[1].tolist() == [F] * 6
     grid = scan_to_grid(one_beam(10.0), UNIT, (0.5, 1.5, 0.0))  # returns beyond the grid
@@ -189,14 +189,14 @@ def test_sensor_outside_the_grid_and_returns_outside_it():
 
 def test_return_at_the_sensor_with_range_min_zero():
     grid = scan_to_grid(one_beam(0.0, range_min=0.0), UNIT, (0.5, 1.5, 0.0))
-    assert grid[1, 0] == O and (grid == U).sum() == 17
+    assert grid[1, 0] == OCC and (grid == U).sum() == 17
 
 
 def test_origin_and_resolution_are_used():
     geometry = GridGeometry(resolution=0.5, shape=(3, 6), origin=(-1.0, 2.0))
     # Sensor (0.25, 2.75) is cell (1, 2); the return at x = 1.25 is column 4.
     grid = scan_to_grid(one_beam(1.0), geometry, (0.25, 2.75, 0.0))
-    assert grid[1].tolist() == [U, U, F, F, O, U]
+    assert grid[1].tolist() == [U, U, F, F, OCC, U]
 
 
 def test_negative_angle_increment():
@@ -204,7 +204,7 @@ def test_negative_angle_increment():
                 range_min=0.1, range_max=20.0)
     grid = scan_to_grid(scan, GridGeometry(1.0, (3, 4)), (0.5, 1.5, 0.0))
     # up to y = 3.1 (outside), right to x = 2.7, down to y = 0.9
-    expected = np.array([[O, U, U, U], [F, F, O, U], [F, U, U, U]], np.int8)
+    expected = np.array([[OCC, U, U, U], [F, F, OCC, U], [F, U, U, U]], np.int8)
     np.testing.assert_array_equal(grid, expected)
 
 
@@ -222,7 +222,8 @@ def test_negative_angle_increment():
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), hit_margin=-1), ParameterError, "hit_margin"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), no_return_range=np.nan), ParameterError,
          "no_return_range"),
-        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle=91), ParameterError, "must be in"),
+        (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle=91), ParameterError,
+         "must be in"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), hit_margin=np.inf), ParameterError, "finite"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), grazing_angle="x"), ParameterError, "number"),
         (lambda s, g: scan_to_grid(s, g, (0, 0, 0), silent=[True, False]), InputFormatError,
@@ -300,7 +301,7 @@ def test_a_real_sized_scan_matches_the_reference_twin():
     pose = (0.123, -0.456, 0.789)
     grid = scan_to_grid(scan, geometry, pose)
     np.testing.assert_array_equal(grid, reference_scan_to_grid(scan, geometry, pose))
-    assert (grid == F).sum() > 5000 and (grid == O).sum() > 100
+    assert (grid == F).sum() > 5000 and (grid == OCC).sum() > 100
 
 
 def test_twin_slab_test_by_hand():
@@ -350,7 +351,7 @@ def test_occupied_cells_are_the_cells_of_the_returns():
         grid = scan_to_grid(scan, geometry, pose, **options)
         rows, cols = geometry.world_to_cell(*scan_to_points(scan, pose, **options).T)
         inside = geometry.contains(rows, cols)
-        assert set(zip(rows[inside], cols[inside])) == set(map(tuple, np.argwhere(grid == O)))
+        assert set(zip(rows[inside], cols[inside])) == set(map(tuple, np.argwhere(grid == OCC)))
 
 
 def test_marked_cells_lie_within_reach_of_the_sensor():
@@ -382,10 +383,12 @@ def test_no_return_range_limits_what_a_beam_without_return_clears():
     assert (grid[[0, 2]] == U).all()
     # returns are not limited by it, and 0 m is "ignore"
     np.testing.assert_array_equal(scan_to_grid(one_beam(4.2), UNIT, pose, no_return_range=1.0)[1],
-                                  [F, F, F, F, O, U])
+                                  [F, F, F, F, OCC, U])
     assert (scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=0.0) == U).all()
-    np.testing.assert_array_equal(scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=np.inf),
-                                  scan_to_grid(one_beam(np.inf), UNIT, pose))
+    np.testing.assert_array_equal(
+        scan_to_grid(one_beam(np.inf), UNIT, pose, no_return_range=np.inf),
+        scan_to_grid(one_beam(np.inf), UNIT, pose),
+    )
 
 
 def test_silent_beams_clear_nothing_but_keep_their_returns():
@@ -395,7 +398,7 @@ def test_silent_beams_clear_nothing_but_keep_their_returns():
     assert (grid[0, 1:] == U).all() and (grid[:, 0] == F).all()  # only the beam along +y clears
     hit = Scan([2.2, np.inf], 0.0, math.pi / 2, 0.1, 20.0)
     grid = scan_to_grid(hit, UNIT, (0.5, 0.5, 0.0), silent=[True, True])
-    np.testing.assert_array_equal(grid[0], [F, F, O, U, U, U])
+    np.testing.assert_array_equal(grid[0], [F, F, OCC, U, U, U])
 
 
 def test_dropouts_between_returns_clear_only_up_to_the_nearer_return():
@@ -405,9 +408,9 @@ def test_dropouts_between_returns_clear_only_up_to_the_nearer_return():
     geometry = GridGeometry(1.0, (3, 7))
     scan = Scan([4.2, np.inf, np.inf, 3.2], 0.0, 1e-12, 0.1, 20.0)
     plain = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0))
-    np.testing.assert_array_equal(plain[1], [F, F, F, O, O, F, F])  # the dropouts free x >= 5
+    np.testing.assert_array_equal(plain[1], [F, F, F, OCC, OCC, F, F])  # the dropouts free x >= 5
     grid = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=2)
-    np.testing.assert_array_equal(grid[1], [F, F, F, O, O, U, U])
+    np.testing.assert_array_equal(grid[1], [F, F, F, OCC, OCC, U, U])
     # a run longer than the gap is free space (a doorway, a corridor's axis)
     np.testing.assert_array_equal(scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=1),
                                   plain)
@@ -418,7 +421,7 @@ def test_dropouts_between_returns_clear_only_up_to_the_nearer_return():
     # the stop is max(hit_margin, one cell): 3.2 - 2.5 = 0.7 m reaches x = 1.2, cells 0..1;
     # the margin keeps cells 1 and 2 (centres 2.2 and 1.2 m from x = 3.7) unknown
     grid = scan_to_grid(scan, geometry, (0.5, 1.5, 0.0), dropout_gap=2, hit_margin=2.5)
-    np.testing.assert_array_equal(grid[1], [F, U, U, O, O, U, U])
+    np.testing.assert_array_equal(grid[1], [F, U, U, OCC, OCC, U, U])
 
 
 def test_dropout_limits_worked_by_hand():
@@ -448,18 +451,21 @@ def test_hit_margin_keeps_free_space_off_the_returns_of_the_scan():
     # The return at x = 3.7, y = 1.5.
     geometry = GridGeometry(1.0, (3, 6))
     plain = scan_to_grid(Scan([3.2], 0.0, 0.1, 0.1, 5.0), geometry, (0.5, 1.5, 0.0))
-    np.testing.assert_array_equal(plain[1], [F, F, F, O, U, U])
+    np.testing.assert_array_equal(plain[1], [F, F, F, OCC, U, U])
     grid = scan_to_grid(Scan([3.2], 0.0, 0.1, 0.1, 5.0), geometry, (0.5, 1.5, 0.0),
                         hit_margin=1.25)
     # centres x = 2.5 (1.2 m from x = 3.7) not free; x = 1.5 (2.2 m) free
-    np.testing.assert_array_equal(grid[1], [F, F, U, O, U, U])
+    np.testing.assert_array_equal(grid[1], [F, F, U, OCC, U, U])
     two = Scan([3.2, 5.0], 0.0, 0.0 + 1e-12, 0.1, 6.0)
     grid = scan_to_grid(two, geometry, (0.5, 1.5, 0.0), hit_margin=1.25)
     # the second beam's free cells near the first's return stay unknown too
-    np.testing.assert_array_equal(grid[1], [F, F, U, O, U, O])
+    np.testing.assert_array_equal(grid[1], [F, F, U, OCC, U, OCC])
 
 
-def wall_scan(n=41, distance=1.0, fov=math.radians(160)):
+WALL_FOV = math.radians(160)
+
+
+def wall_scan(n=41, distance=1.0, fov=WALL_FOV):
     """Beams from (0, 0) onto the wall y = distance, seen over a fan of angles around +y."""
     angles = math.pi / 2 - fov / 2 + np.arange(n) * fov / (n - 1)
     ranges = distance / np.sin(angles)
@@ -471,7 +477,7 @@ def test_grazing_returns_free_less_of_their_beams():
     scan = wall_scan()
     plain = scan_to_grid(scan, geometry, (0.0, 0.0, 0.0))
     grazing = scan_to_grid(scan, geometry, (0.0, 0.0, 0.0), grazing_angle=70, normal_gap=10.0)
-    assert ((grazing == F) <= (plain == F)).all() and ((grazing == O) == (plain == O)).all()
+    assert ((grazing == F) <= (plain == F)).all() and ((grazing == OCC) == (plain == OCC)).all()
     lost = (plain == F) & (grazing != F)
     x, y = geometry.cell_centers()
     # Beam k is 80° - 4k° from the wall's normal at most: the outer beams (beyond 70°) lose
@@ -494,7 +500,7 @@ def test_a_beam_along_its_surface_frees_nothing():
                 range_min=0.05, range_max=10.0)
     geometry = GridGeometry(0.5, (8, 8))
     grid = scan_to_grid(scan, geometry, (0.1, 0.1, 0.0), grazing_angle=80, normal_gap=5.0)
-    assert (grid != F).all() and (grid == O).sum() == 2
+    assert (grid != F).all() and (grid == OCC).sum() == 2
 
 
 def test_deskewing_casts_each_beam_from_its_own_pose():
@@ -511,7 +517,7 @@ def test_deskewing_casts_each_beam_from_its_own_pose():
         pose = tuple(a + f * (b - a) for a, b in zip(start, end))
         one = scan_to_grid(Scan([r], scan.angles[i], 0.1, 0.1, 3.0), geometry, pose)
         union[(one == F) & (union == U)] = F
-        union[one == O] = O
+        union[one == OCC] = OCC
     np.testing.assert_array_equal(grid, union)
     # the end pose the same as the start: no change; headings wrap the shortest way
     np.testing.assert_array_equal(scan_to_grid(scan, geometry, start, end_pose=start),
@@ -571,7 +577,7 @@ def test_real_laser_options_on_a_real_sized_scan_match_the_reference_twin():
                    silent=np.arange(271) % 50 < 5)
     grid = scan_to_grid(scan, geometry, pose, **options)
     np.testing.assert_array_equal(grid, reference_scan_to_grid(scan, geometry, pose, **options))
-    assert (grid == F).sum() > 2000 and (grid == O).sum() > 100
+    assert (grid == F).sum() > 2000 and (grid == OCC).sum() > 100
     assert (grid == F).sum() < (scan_to_grid(scan, geometry, pose) == F).sum()
 
 

@@ -159,14 +159,16 @@ def test_cli_json_gives_the_papers_delta(capsys):
 
 
 def test_cli_derived_elements(capsys):
-    assert main(["thresholds", "--alpha-pred", "0.2", "--elements", "4", "--derived", "--json"]) == 0
+    argv = ["thresholds", "--alpha-pred", "0.2", "--elements", "4", "--derived", "--json"]
+    assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["eta"] == [0.0, 0.375]
 
 
 @pytest.mark.parametrize(
     "argv",
-    [["--alpha-pred", "0.7"], ["--alpha-pred", "0"], ["--elements", "4"], ["--derived", "--elements", "12"]],
+    [["--alpha-pred", "0.7"], ["--alpha-pred", "0"], ["--elements", "4"],
+     ["--derived", "--elements", "12"]],
 )
 def test_cli_bad_values_give_one_line_and_exit_2(capsys, argv):
     assert main(["thresholds", *argv]) == 2

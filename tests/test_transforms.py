@@ -75,7 +75,8 @@ def test_interpolation_unwraps_yaw():
 def test_interpolation_span_and_tolerance():
     stamps, values = [1.0, 2.0], [[0, 0, 0], [1, 0, 0]]
     np.testing.assert_allclose(interpolate_poses(stamps, values, 2.05, tolerance=0.1), [1, 0, 0])
-    with pytest.raises(InputFormatError, match=r"outside the poses' time span \[1.000000, 2.000000\]"):
+    span = r"outside the poses' time span \[1.000000, 2.000000\]"
+    with pytest.raises(InputFormatError, match=span):
         interpolate_poses(stamps, values, 2.5, tolerance=0.1, what="odom")
     with pytest.raises(InputFormatError, match="finite"):
         interpolate_poses(stamps, [[0, 0, np.nan], [1, 0, 0]], 1.5)
