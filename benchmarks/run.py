@@ -243,6 +243,11 @@ def binary_assembly() -> dict:
     return _fresh("_binary_assembly")
 
 
+def frame_assembly() -> dict:
+    """What LLVM made of the two-sensor 4-element frame kernel in float64 and float32 (fresh)."""
+    return _fresh("_frame_assembly")
+
+
 def _fresh(function: str) -> dict:
     code = ("import json, sys; sys.path.insert(0, %r); import run; "
             "print(json.dumps(run.%s()))" % (str(HERE), function))
@@ -289,6 +294,34 @@ def _binary_assembly() -> dict:
         counts["vdivpd/vdivps on ymm"] = sum(
             1 for line in asm.splitlines()
             if line.strip().startswith(("vdivpd", "vdivps")) and "ymm" in line)
+        out[dtype] = counts
+    return out
+
+
+def _frame_assembly() -> dict:
+    from numba import njit
+
+    from evgrid._kernels import frames
+
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=FOUR)
+    out = {}
+    for dtype in ("float64", "float32"):
+        kernel = njit(cache=False, nogil=True, error_model="numpy")(
+            frames.frame_kernel(4, kernels.PRIOR_MASSES, True).py_func)
+        constants = (det._constants if dtype == "float64"
+                     else _fastpath.float32_constants(det._constants))
+        m = np.zeros(64 * 16, dtype)
+        m[15::16] = 1.0
+        kernel(m, m, m, np.empty(0, np.int8), constants, np.empty(64, np.int8),
+               np.empty(64, np.bool_), m.copy(), 0, 64)
+        asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+        counts = _count_asm(asm, ("vdivpd", "vdivsd", "vdivps", "vdivss", "vmulpd", "vmulsd",
+                                  "vmulps", "vmulss", "vaddpd", "vaddsd", "vaddps", "vaddss",
+                                  "vgatherqpd", "vgatherqps", "vgatherdps", "vscatterqpd",
+                                  "vscatterqps", "vscatterdps"))
+        counts["packed mul/div on ymm"] = sum(
+            1 for line in asm.splitlines()
+            if line.strip().startswith(("vmulpd", "vmulps", "vdivpd", "vdivps")) and "ymm" in line)
         out[dtype] = counts
     return out
 
@@ -672,14 +705,27 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "| | float64 | float32 |", "|---|---|---|"]
         lines += [f"| {k} | {basm.get('float64', {}).get(k, 0)} | "
                   f"{basm.get('float32', {}).get(k, 0)} |" for k in keys]
+    fasm = results.get("frame_assembly")
+    if fasm:
+        keys = list(dict.fromkeys(k for counts in fasm.values() for k in counts))
+        lines += ["", "### What the compiler made of the 4-element frame kernel", "",
+                  "`evgrid._kernels.frames.frame_kernel(4, PRIOR_MASSES, True).inspect_asm(...)` "
+                  "(two sensors, graded, the posterior carried over; one cell loop), counted: "
+                  "packed ops on ymm registers work on 4 float64 or 8 float32 cells at once; "
+                  "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
+                  "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.", "",
+                  "| | float64 | float32 |", "|---|---|---|"]
+        lines += [f"| {k} | {fasm.get('float64', {}).get(k, 0)} | "
+                  f"{fasm.get('float32', {}).get(k, 0)} |" for k in keys]
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
                   "`DetectorParams(dtype=\"float32\")` against the float64 default on the same "
                   "inputs (graded decision, a sequence of steps, the posterior carried over). The "
-                  "binary kernel computes in float32, with every threshold's slack widened by "
-                  f"{_fastpath.FLOAT32_SLACK:g} (`_fastpath.float32_constants`); the frame kernel "
-                  "computes in float64. A cell whose step-3 outcome differs (a value within the "
+                  "binary and 4-element kernels (two sensors) compute in float32, with every "
+                  f"threshold's slack widened by {_fastpath.FLOAT32_SLACK:g} "
+                  "(`_fastpath.float32_constants`). A cell whose step-3 outcome differs (a value "
+                  "within the "
                   "slack of a threshold) differs in its masses by up to 1, and the difference is "
                   "carried over with its posterior:", "",
                   "| frame | grid × steps | cells with the same state and dynamic flag | "
@@ -875,6 +921,7 @@ def main(argv=None) -> int:
     results["categorical"] = measure_categorical(rng, (160, 1024, 4096), repeats)
     results["categorical_assembly"] = categorical_assembly()
     results["binary_assembly"] = binary_assembly()
+    results["frame_assembly"] = frame_assembly()
     results["twin_categorical"] = {"side": 1024, "time_s": measure_twin_categorical(rng, 1024, 3)}
     float_sides = (160, 1024) if args.quick else (160, 1024, 4096)
     for dtype in ("float64", "float32"):

@@ -20,6 +20,7 @@ import evgrid
 from evgrid import DetectorParams, DynamicGridDetector, Frame
 from evgrid import _fastpath
 from evgrid._kernels import detector as kernels
+from evgrid._kernels import frames
 from evgrid.algorithm import algorithm1, categorical_posterior
 from evgrid.errors import InputFormatError, MassError
 from evgrid.sensors import categorise_occupancy, occupancy_to_masses
@@ -370,7 +371,8 @@ def _run_sequence(params, frame, steps):
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here")
-@pytest.mark.parametrize("path", ["categorical", "graded binary", "graded 4-element", "3 sensors"])
+@pytest.mark.parametrize("path", ["categorical", "graded binary", "graded 3-element",
+                                  "graded 4-element", "3 sensors"])
 def test_results_are_bit_identical_for_any_number_of_threads(rng, path):
     # Grids large enough for several blocks per thread, with a ragged last block.
     shape = (301, 517)
@@ -381,8 +383,8 @@ def test_results_are_bit_identical_for_any_number_of_threads(rng, path):
                   for _ in range(n_sensors)] for _ in range(3)]
         decision = "categorical"
     else:
-        n_sensors, n = 2, (2 if path == "graded binary" else 4)
-        frame = BINARY_FRAME if n == 2 else Frame(FOUR)
+        n_sensors, n = 2, {"graded binary": 2, "graded 3-element": 3}.get(path, 4)
+        frame = BINARY_FRAME if n == 2 else Frame(FOUR[:n])
         steps = _sequence(rng, 3, n_sensors, n, shape=shape)
         decision = "graded"
     outs = []
@@ -466,6 +468,9 @@ def test_kernels_are_cached_on_disk():
 
     dispatchers = [kernels.categorical_1, kernels.categorical_2, kernels.categorical_n,
                    kernels.binary_step, kernels.binary_2, kernels.frame]
+    graded = ((kernels.PRIOR_VACUOUS, True), (kernels.PRIOR_MASSES, True))
+    dispatchers += [frames.frame_kernel(n, mode, write) for n in frames.SIZES
+                    for mode, write in graded]
     for f in dispatchers:
         assert f.targetoptions.get("cache") is True or not isinstance(f._cache, NullCache), f
         assert not isinstance(f._cache, NullCache), f"{f.py_func.__name__} is not cached"
@@ -519,3 +524,120 @@ def test_binary_2_matches_the_general_binary_kernel_in_every_mode(rng, temporal_
                 np.testing.assert_array_equal(a, b)
             assert outs[0][2][:lo].sum() == 0 and outs[0][2][hi:].sum() == 0
             assert write or outs[0][2].sum() == 0
+
+
+# ---- frame kernels written out per frame size ---------------------------------------------------
+
+
+def _frame_kernels_both(rng, n, det, mode, write, cells=203, lo=5, hi=190, dtype=np.float64):
+    """The written-out kernel and the general frame kernel on the same cells ``lo:hi``."""
+    size = 1 << n
+    m0, m1, prior = (random_masses(rng, (cells,), n).astype(dtype) for _ in range(3))
+    m0[:40] = 0.0  # sensor-like cells (one element and Omega), so that decisions happen
+    m0[np.arange(40), 1 << rng.integers(0, n, 40)] = 0.9
+    m0[:40, -1] += 0.1
+    m1[:20] = m0[:20]
+    m0[40, :] = 0.0  # total conflict between two certain sensors
+    m0[40, 1], m1[40, :] = 1.0, 0.0
+    m1[40, 2] = 1.0
+    m1[41, -1] = 1.0  # an unobserved cell (coverage="observed")
+    m1[41, :-1] = 0.0
+    prior_state = rng.integers(-1, n, size=cells).astype(np.int8)
+    outs = []
+    for written_out in (True, False):
+        state, dynamic = np.zeros(cells, np.int8), np.zeros(cells, np.bool_)
+        posterior = np.zeros((cells, size), dtype)
+        if written_out:
+            bad = frames.frame_kernel(n, mode, write)(
+                m0.reshape(-1), m1.reshape(-1), prior.reshape(-1), prior_state, det._constants,
+                state, dynamic, posterior.reshape(-1), lo, hi)
+        else:
+            bad = kernels.frame((m0, m1), prior, prior_state, mode, (0,) * n,
+                                _fastpath.subset_weights(n), False,
+                                _fastpath.coarse_targets(n, det._free_mask), det._constants,
+                                state, dynamic, posterior, write, lo, hi)
+        outs.append((state, dynamic, posterior, bool(bad)))
+    return outs
+
+
+@pytest.mark.parametrize("temporal_conflict", ["paper", "liu"])
+@pytest.mark.parametrize("coverage", ["paper", "observed"])
+@pytest.mark.parametrize("n", frames.SIZES)
+def test_written_out_frame_kernels_match_the_general_one_bit_for_bit(rng, n, temporal_conflict,
+                                                                    coverage):
+    # The same operations in the same order: every prior mode the detector uses, with and without
+    # the posterior, equal to kernels.frame bit for bit on a range that starts and ends inside.
+    det = DynamicGridDetector(DetectorParams(decision="graded", temporal_conflict=temporal_conflict,
+                                             coverage=coverage), frame=Frame(FOUR[:n]))
+    lo, hi = 5, 190
+    for mode, write in ((kernels.PRIOR_VACUOUS, True), (kernels.PRIOR_MASSES, True),
+                        (kernels.PRIOR_VACUOUS, False), (kernels.PRIOR_STATE, False)):
+        written, general = _frame_kernels_both(rng, n, det, mode, write, lo=lo, hi=hi)
+        for a, b in zip(written, general):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (mode, write)
+        state, _, posterior, bad = written
+        assert not bad
+        assert (state[lo:hi] >= 0).sum() > 10
+        assert (state[:lo] == 0).all() and (state[hi:] == 0).all()
+        assert write or not posterior.any()
+        assert not posterior[:lo].any() and not posterior[hi:].any()
+
+
+@pytest.mark.parametrize("n", frames.SIZES)
+@pytest.mark.parametrize("value, match", [(np.nan, "finite"), (-0.1, ">= 0"), (0.3, "sum to 1")])
+def test_written_out_frame_kernels_flag_bad_masses(rng, n, value, match):
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    good = random_masses(rng, (6, 7), n)
+    det.step([good, good])
+    bad = good.copy()
+    bad[2, 3, 1] = value
+    with pytest.raises(MassError, match=f"sensor 0: .*{match}"):
+        det.step([bad, good])
+    tiny = good.copy()
+    tiny[2, 3, -1] += 5e-7  # within validate_masses' 1e-6
+    det.step([good, tiny])
+
+
+@pytest.mark.parametrize("n", frames.SIZES)
+def test_written_out_frame_kernels_in_float32_compute_in_float32(rng, n):
+    # float32 masses with float32 constants, against float64 on the same (float32) inputs: the
+    # same decisions here (no value within float32's rounding of a threshold), masses within a
+    # few float32 roundings.
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    constants32 = _fastpath.float32_constants(det._constants)
+    size, cells = 1 << n, 203
+    m0, m1, prior = (random_masses(rng, (cells,), n).astype(np.float32) for _ in range(3))
+    kernel = frames.frame_kernel(n, kernels.PRIOR_MASSES, True)
+    outs = {}
+    for dtype, constants in ((np.float64, det._constants), (np.float32, constants32)):
+        state, dynamic = np.zeros(cells, np.int8), np.zeros(cells, np.bool_)
+        posterior = np.zeros(cells * size, dtype)
+        kernel(*(m.astype(dtype).reshape(-1) for m in (m0, m1, prior)), _NO_STATE, constants,
+               state, dynamic, posterior, 0, cells)
+        outs[dtype] = (state, dynamic, posterior)
+    assert outs[np.float32][2].dtype == np.float32
+    np.testing.assert_array_equal(outs[np.float32][0], outs[np.float64][0])
+    np.testing.assert_array_equal(outs[np.float32][1], outs[np.float64][1])
+    np.testing.assert_allclose(outs[np.float32][2], outs[np.float64][2], rtol=0, atol=1e-5)
+    assert any("float32" in str(sig) for sig in kernel.signatures)
+
+
+_NO_STATE = np.empty(0, np.int8)
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 assembly")
+@pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2"), reason="needs AVX2")
+def test_written_out_frame_kernel_is_vectorised():
+    # A fresh compilation (numba shows no assembly for cached code): the cell loop multiplies
+    # and divides whole ymm registers (4 cells), its loads gathered.
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR))
+    kernel = numba.njit(nogil=True, error_model="numpy")(
+        frames.frame_kernel(4, kernels.PRIOR_MASSES, True).py_func)
+    m = np.zeros(64 * 16)
+    m[15::16] = 1.0
+    kernel(m, m, m, _NO_STATE, det._constants, np.empty(64, np.int8), np.empty(64, np.bool_),
+           m.copy(), 0, 64)
+    asm = kernel.inspect_asm(kernel.signatures[0])
+    assert re.search(r"\bvdivpd\s+[^\n]*%ymm", asm)
+    assert len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)) > 50
+    assert re.search(r"\bvgatherqpd\b", asm)

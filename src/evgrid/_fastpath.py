@@ -22,6 +22,7 @@ import numba
 import numpy as np
 
 from evgrid._kernels import detector as _kernels
+from evgrid._kernels import frames as _frames
 from evgrid.sensors.occupancy import categorise_occupancy
 from evgrid.thresholds import Thresholds
 
@@ -339,8 +340,9 @@ def fused_float_step(
     pool : OutputPool
     threads : int
     dtype : float64 or float32
-        Of the masses in and the posterior out (the binary kernel of two sensors computes in
-        float32 for float32, see :func:`float32_constants`; the others in float64).
+        Of the masses in and the posterior out (the two-sensor kernels of the binary frame and
+        of the frames in :data:`evgrid._kernels.frames.SIZES` compute in float32 for float32,
+        see :func:`float32_constants`; the others in float64).
 
     Returns
     -------
@@ -421,6 +423,13 @@ def float_kernel(
     if n == 2:
         return "binary", _kernels.binary_step, (tuple(sensors), masses_in, state_in, mode,
                                                 constants, *out)
+    if n in _frames.SIZES and len(sensors) == 2 and not coarse:
+        # Written out for this n and vectorised over cells; float32 computed in float32.
+        if np.dtype(dtype) == np.float32:
+            constants = float32_constants(constants)
+        return "frame", _frames.frame_kernel(n, mode, posterior is not None), (
+            sensors[0].reshape(-1), sensors[1].reshape(-1), masses_in.reshape(-1), state_in,
+            constants, state, dynamic, out_posterior.reshape(-1))
     return "frame", _kernels.frame, (
         tuple(sensors), masses_in, state_in, mode, (0,) * n, subset_weights(n), coarse,
         coarse_targets(n, free_mask), constants, *out)

@@ -613,6 +613,10 @@ def frame(sensors, prior_masses, prior_state, prior_mode, elements, weight, coar
           const, state, dynamic, posterior, write_posterior, lo, hi):
     """Algorithm 1 on masses of an n-element frame, cells ``lo:hi``, fused, per-cell scratch.
 
+    Two sensors with ``agreement="paper"`` and ``n`` in :data:`evgrid._kernels.frames.SIZES`
+    take the kernel written out for that ``n`` instead (:func:`evgrid._kernels.frames.frame_kernel`:
+    the same operations, vectorised over cells); this one serves the rest.
+
     Compiled once per frame size ``n``, and cached on disk: ``elements`` is a tuple of ``n``
     zeros, whose length is part of its type, so ``n`` is a compile-time constant and the loops
     over the 2**n subsets have known trip counts (``numba.literally`` would do the same but
