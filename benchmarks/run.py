@@ -450,6 +450,41 @@ def measure_binary_fold(rng, side, repeats):
     return {"side": side, "kernel_s": out}
 
 
+def measure_frame_written_out(rng, side, repeats):
+    """4-element, two sensors, graded: the kernel written out for n = 4 (``evgrid._kernels.frames``)
+    against the general frame kernel (``kernels.frame``, the one it replaced), kernels alone, one
+    thread, the same inputs, calls alternating so that both see the same load."""
+    cells, size = side * side, 16
+    out = {}
+    for dtype in ("float64", "float32"):
+        masses = [m.astype(dtype) for m in mass_inputs(rng, side, 4)]
+        det = DynamicGridDetector(DetectorParams(decision="graded", dtype=dtype, threads=1),
+                                  frame=FOUR)
+        det.step(masses)
+        flat = [m.reshape(cells, size) for m in masses]
+        prior = det.posterior.reshape(cells, size)
+        st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, size), dtype)
+        _, written, args = _fastpath.float_kernel(
+            flat, n=4, constants=det._constants, prior_state=None, prior_masses=prior, coarse=False,
+            free_mask=det._free_mask, state=st, dynamic=dy, posterior=post, dtype=dtype)
+        general_args = (tuple(flat), prior, np.empty(0, np.int8), kernels.PRIOR_MASSES, (0,) * 4,
+                        _fastpath.subset_weights(4), False,
+                        _fastpath.coarse_targets(4, det._free_mask), det._constants, st, dy, post,
+                        True)
+        calls = {"written out": lambda: written(*args, 0, cells),
+                 "general": lambda: kernels.frame(*general_args, 0, cells)}
+        times: dict[str, list[float]] = {k: [] for k in calls}
+        for call in calls.values():
+            call()
+        for _ in range(repeats):
+            for label, call in calls.items():
+                t0 = time.perf_counter()
+                call()
+                times[label].append(time.perf_counter() - t0)
+        out[dtype] = {k: float(np.median(v)) for k, v in times.items()}
+    return {"side": side, "kernel_s": out}
+
+
 def measure_pyds(rng, side, repeats):
     grids = categorical_inputs(rng, side)
     prev = rng.integers(-1, 2, size=(side, side)).astype(np.int8)
@@ -736,6 +771,20 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
             close_text = "" if close is None else f"{close * 100:.4f} %"
             lines.append(f"| {frame} | {r['side']}² × {r['steps']} | {r['same_fraction'] * 100:.4f} % | "
                          f"{close_text} | {r['max_mass_diff']:.2g} |")
+    written = results.get("frame_written_out")
+    if written:
+        cells = written["side"] ** 2
+        lines += ["", "### 4-element: the kernel written out for n = 4 against the general one", "",
+                  f"Kernels alone, two sensors, graded, one thread, {written['side']}², calls "
+                  "alternating (medians): `evgrid._kernels.frames.frame_kernel(4, ...)` against "
+                  "`evgrid._kernels.detector.frame` (the general frame kernel, which served n = 4 "
+                  "before and still serves 1 or 3+ sensors, `agreement=\"coarse\"` and n ≥ 5). "
+                  "In float32 the general kernel computes in float64.", "",
+                  "| masses | general cells/s | written out cells/s | written out / general |",
+                  "|---|---|---|---|"]
+        for dtype, t in written["kernel_s"].items():
+            g, w = t["general"], t["written out"]
+            lines.append(f"| {dtype} | {_rate(cells / g)} | {_rate(cells / w)} | {g / w:.2f} |")
     fold = results.get("binary_fold")
     if fold:
         lines += ["", "### Binary frame with 1 or 3 sensors: `binary_step` or the frame kernel", "",
@@ -935,6 +984,8 @@ def main(argv=None) -> int:
     log("float32 agreement")
     results["float32_agreement"] = {"binary": measure_float32_agreement(rng, 2),
                                     "4-element": measure_float32_agreement(rng, 4)}
+    log("4-element: written-out kernel against the general one")
+    results["frame_written_out"] = measure_frame_written_out(rng, 1024, repeats)
     log("binary frame, 1 and 3 sensors")
     results["binary_fold"] = measure_binary_fold(rng, 1024, repeats)
     log("pyds peer")
