@@ -462,7 +462,8 @@ def measure_frame_written_out(rng, side, repeats):
         det.step(masses)
         flat = [m.reshape(cells, size) for m in masses]
         prior = det.posterior.reshape(cells, size)
-        st, dy, post = np.empty(cells, np.int8), np.empty(cells, np.bool_), np.empty((cells, size), dtype)
+        st, dy = np.empty(cells, np.int8), np.empty(cells, np.bool_)
+        post = np.empty((cells, size), dtype)
         _, written, args = _fastpath.float_kernel(
             flat, n=4, constants=det._constants, prior_state=None, prior_masses=prior, coarse=False,
             free_mask=det._free_mask, state=st, dynamic=dy, posterior=post, dtype=dtype)
@@ -470,8 +471,8 @@ def measure_frame_written_out(rng, side, repeats):
                         _fastpath.subset_weights(4), False,
                         _fastpath.coarse_targets(4, det._free_mask), det._constants, st, dy, post,
                         True)
-        calls = {"written out": lambda: written(*args, 0, cells),
-                 "general": lambda: kernels.frame(*general_args, 0, cells)}
+        calls = {"written out": partial(written, *args, 0, cells),
+                 "general": partial(kernels.frame, *general_args, 0, cells)}
         times: dict[str, list[float]] = {k: [] for k in calls}
         for call in calls.values():
             call()
