@@ -319,6 +319,41 @@ def test_run_frame_has_title_legend_scale_pose_and_tracks():
         assert not (bare[r - 6:r + 7, c - 6:c + 7].reshape(-1, 3) == viz.TRACK).all(axis=1).any()
 
 
+def _moved(step: viz.RunStep, dx: float) -> viz.RunStep:
+    x0, x1, y0, y1 = step.extent
+    return viz.RunStep(step.step, step.stamp, step.state, step.recently_occupied,
+                       step.recently_free, (x0 + dx, x1 + dx, y0, y1), step.pose + (dx, 0, 0))
+
+
+def test_a_reused_renderer_draws_what_a_fresh_one_draws():
+    # The renderer keeps the pixels of the texts around the map (tick and axis labels) and
+    # copies them where a text repeats; every frame must still be the one a renderer that has
+    # drawn nothing before draws: a standing window (every label repeats), a window moved by a
+    # fraction of a tick (new places), and back (the kept pixels again)
+    steps = [_run_step(1), _run_step(2), _moved(_run_step(3), 0.37), _run_step(4),
+             _moved(_run_step(5), 0.37), _moved(_run_step(6), 1.0)]
+    tracks = [None, np.array([[7, 2.5, 1.5, 0.6, 0.3]]), None, None, None, None]
+
+    def renderer():
+        return viz.RunRenderer(recording="rec.bag", frame_id="odom", n_steps=10,
+                               first_stamp=100.0, tracks=True)
+
+    reused = renderer()
+    try:
+        frames = [reused.render(s, t) for s, t in zip(steps, tracks)]
+        kept = len(reused._texts._kept)
+    finally:
+        reused.close()
+    for step, track, frame in zip(steps, tracks, frames):
+        fresh = renderer()
+        try:
+            np.testing.assert_array_equal(frame, fresh.render(step, track))
+        finally:
+            fresh.close()
+    # kept: the tick labels of the three places the window stood, the two axis labels once
+    assert 0 < kept < 6 * 16
+
+
 def test_save_run_gif_with_tracks(tmp_path):
     steps = [_run_step(k) for k in range(3)]
     tracks = [np.array([[1, 2.0, 1.0, 0.5, 0.0]]), np.zeros((0, 5)),

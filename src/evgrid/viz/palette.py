@@ -275,7 +275,19 @@ def state_rgb(state, dynamic, palette: Palette | None = None) -> np.ndarray:
     >>> state_rgb([[-1, 0, 1]], [[False, True, True]]).tolist()
     [[[128, 128, 128], [255, 140, 0], [0, 255, 255]]]
     """
-    palette = Palette() if palette is None else palette
+    index, table = _state_index(state, dynamic, Palette() if palette is None else palette)
+    return table[index]
+
+
+def _state_index(state, dynamic, palette: Palette) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`state_rgb` as a colour table and each cell's row in it.
+
+    Returns
+    -------
+    index : (H, W) ndarray of intp
+    table : (2 * n + 2, 3) ndarray of uint8
+        Unknown, the ``n`` elements, unknown again (never flagged), the ``n`` recent colours.
+    """
     state = np.asarray(state)
     dynamic = np.asarray(dynamic, dtype=bool)
     if state.shape != dynamic.shape or state.ndim != 2:
@@ -288,8 +300,8 @@ def state_rgb(state, dynamic, palette: Palette | None = None) -> np.ndarray:
     table = np.array(
         [palette.unknown, *palette.elements, palette.unknown, *palette.recent], np.uint8
     )
-    index = state.astype(np.int64) + 1 + np.where(dynamic & (state >= 0), n + 1, 0)
-    return table[index]
+    index = state.astype(np.intp) + 1 + np.where(dynamic & (state >= 0), n + 1, 0)
+    return index, table
 
 
 def class_palette(frame: Frame) -> Palette:

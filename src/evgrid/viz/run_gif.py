@@ -8,7 +8,8 @@ bare pixels, one colour per cell.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,7 +26,7 @@ from evgrid.viz._marks import (
     _track_table,
 )
 from evgrid.viz.images import _fixed_palette, _gif_bytes, _gif_image, _write
-from evgrid.viz.palette import RGB, ROBOT, UNKNOWN, Palette, state_rgb
+from evgrid.viz.palette import RGB, ROBOT, UNKNOWN, Palette, _state_index, state_rgb
 from evgrid.viz.record import FigureRecord, _legend_entries, record_of
 
 __all__ = ["RUN_FRAME_SIZE", "RUN_MAX_CELLS", "RunRenderer", "RunStep", "run_frame", "save_run_gif"]
@@ -180,6 +181,8 @@ class RunRenderer:
         self.ax.set_xlabel(f"x [m] ({frame_id})", fontsize=9)
         self.ax.set_ylabel(f"y [m] ({frame_id})", fontsize=9)
         self.ax.tick_params(labelsize=8)
+        # matplotlib's tick locators, asked once a frame (_fix_ticks)
+        self._locators = (self.ax.xaxis.get_major_locator(), self.ax.yaxis.get_major_locator())
         self.image = self.ax.imshow(np.zeros((2, 2, 3), np.uint8), origin="lower",
                                     extent=(0, 1, 0, 1), interpolation="nearest")
         self.image.set_visible(False)  # drawn by _paste
@@ -193,7 +196,9 @@ class RunRenderer:
         self._marks: list = []
         self.record: FigureRecord | None = None
         # Everything but the map panel and the title (the legend) is drawn once; frames redraw
-        # those two only.
+        # those two only, the panel's margin texts from the pixels they drew before where they
+        # repeat (_MarginTexts).
+        self._texts = _MarginTexts()
         self.ax.set_visible(False)
         self.title.set_visible(False)
         self.fig.canvas.draw()
@@ -215,13 +220,17 @@ class RunRenderer:
             artist.remove()
         self._marks = []
         dynamic = step.recently_occupied | step.recently_free
-        grid = state_rgb(step.state, dynamic, self.palette)
-        self.image.set_data(grid)
+        index, table = _state_index(step.state, dynamic, self.palette)
+        # The image artist holds the frame's colours (one pixel each) for :attr:`record`;
+        # _paste draws the cells.
+        shown = np.bincount(index.ravel(), minlength=len(table)) > 0
+        self.image.set_data(table[shown][np.newaxis])
         self.image.set_extent(step.extent)
         x0, x1, y0, y1 = step.extent
         self.ax.set_xlim(x0, x1)
         self.ax.set_ylim(y0, y1)
         self.ax.apply_aspect()
+        self._fix_ticks()
         if step.pose is not None:
             x, y, yaw = (float(v) for v in step.pose)
             size = 0.02 * max(x1 - x0, y1 - y0)
@@ -239,33 +248,47 @@ class RunRenderer:
             f"t = {step.stamp - self.first_stamp:.1f} s"
         )
         canvas = self.fig.canvas
+        renderer = canvas.get_renderer()
         canvas.restore_region(self._background)
-        self._paste(grid)
-        self.ax.draw(canvas.get_renderer())
-        self.title.draw(canvas.get_renderer())
+        self._paste(_opaque_words(table)[index])
+        for axis in (self.ax.xaxis, self.ax.yaxis):
+            for tick in axis.get_major_ticks(len(axis.get_majorticklocs())):
+                self._texts.keep(tick.label1)
+            self._texts.keep(axis.label)
+        self.ax.draw(renderer)
+        self.title.draw(renderer)
         self.record = record_of(self.fig, draw=False)
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    def _paste(self, grid: np.ndarray) -> None:
-        """Put the grid's cells into the canvas under the panel, nearest cell per pixel.
+    def _fix_ticks(self) -> None:
+        """This frame's tick positions, asked of matplotlib's own locator once.
+
+        The axes ask an axis for its ticks several times a draw (its label's position, the
+        title's), each running the locator; a fixed locator holding its answer draws the same.
+        """
+        from matplotlib.ticker import FixedLocator
+
+        for axis, locator in zip((self.ax.xaxis, self.ax.yaxis), self._locators):
+            axis.set_major_locator(FixedLocator(locator()))
+
+    def _paste(self, words: np.ndarray) -> None:
+        """Put the grid's cells, ``(H, W)`` RGBA words (:func:`_opaque_words`), into the canvas
+        under the panel, nearest cell per pixel.
 
         matplotlib's own resampling of the image is most of a frame's cost, so the image artist
-        only holds the data (for :attr:`record`) and the axes draw their marks over these pixels.
+        only holds the frame's colours (for :attr:`record`) and the axes draw their marks over
+        these pixels.
         """
         buffer = np.asarray(self.fig.canvas.get_renderer().buffer_rgba())
         box = self.ax.get_window_extent()
         height = buffer.shape[0]
         c0, c1 = int(box.x0 + 0.5), int(box.x1 + 0.5)  # pixel edges: round half up
         r0, r1 = height - int(box.y1 + 0.5), height - int(box.y0 + 0.5)
-        h, w = grid.shape[:2]
+        h, w = words.shape
         cols = np.floor((np.arange(c0, c1) + 0.5 - box.x0) / box.width * w).astype(np.intp)
         up = (height - np.arange(r0, r1) - 0.5 - box.y0) / box.height  # fraction from the bottom
         rows = np.floor(up * h).astype(np.intp)
-        # Gather whole RGBA pixels as 32-bit words: one copy per pixel instead of four bytes.
-        rgba = np.empty((h, w, 4), np.uint8)
-        rgba[..., :3] = grid
-        rgba[..., 3] = 255
-        words = rgba.view(np.uint32)[..., 0]
+        # Whole RGBA pixels as 32-bit words: one copy per pixel instead of four bytes.
         pixels = words.take(np.clip(rows, 0, h - 1), axis=0).take(np.clip(cols, 0, w - 1), axis=1)
         buffer.view(np.uint32)[r0:r1, c0:c1, 0] = pixels
 
@@ -275,6 +298,69 @@ class RunRenderer:
 
     def close(self) -> None:
         _pyplot().close(self.fig)
+
+
+def _opaque_words(table: np.ndarray) -> np.ndarray:
+    """``(K, 3)`` uint8 colours as opaque RGBA pixels, a 32-bit word each (the canvas layout)."""
+    rgba = np.full((len(table), 4), 255, np.uint8)
+    rgba[:, :3] = table
+    return rgba.view(np.uint32)[:, 0]
+
+
+class _MarginTexts:
+    """The pixels that texts in the white margin (tick labels, axis labels) drew, kept by all that
+    decides them, so that a text drawn again where it was is copied instead of typeset.
+
+    :meth:`keep` routes a text's ``draw`` through :meth:`_draw`: the first time a text is drawn
+    with a given string, place, font, colour and rotation, the pixels it changed are kept, with
+    what was under them; a later identical text over identical pixels gets those pixels back
+    (the same bytes matplotlib would draw), anything else is drawn by matplotlib. Typesetting is
+    most of a frame's cost; a window that stands still repeats all its tick labels, a moving one
+    its axis labels.
+    """
+
+    LIMIT = 4096  # texts kept; a long run of a moving window starts over when full
+
+    def __init__(self) -> None:
+        self._kept: dict[tuple, tuple] = {}
+        self._routed: weakref.WeakSet = weakref.WeakSet()
+
+    def keep(self, text) -> None:
+        """Route ``text.draw`` through the kept pixels (once per text)."""
+        if text in self._routed:
+            return
+        plain: Callable[[Any], None] = text.draw
+
+        def draw(renderer) -> None:
+            self._draw(text, plain, renderer)
+
+        text.draw = draw
+        self._routed.add(text)
+
+    def _draw(self, text, plain: Callable[[Any], None], renderer) -> None:
+        if not text.get_visible() or not text.get_text():
+            plain(renderer)
+            return
+        box = text.get_window_extent(renderer)
+        key = (text.get_text(), box.bounds, text.get_rotation(), str(text.get_color()),
+               text.get_alpha(), hash(text.get_fontproperties()))
+        buffer = np.asarray(renderer.buffer_rgba())
+        height, width = buffer.shape[:2]
+        c0, c1 = max(int(box.x0) - 2, 0), min(int(box.x1) + 3, width)
+        r0, r1 = max(height - int(box.y1) - 3, 0), min(height - int(box.y0) + 2, height)
+        region = buffer[r0:r1, c0:c1]
+        kept = self._kept.get(key)
+        if kept is not None:
+            rect, changed, under, drawn = kept
+            if rect == (r0, r1, c0, c1) and np.array_equal(region[changed], under):
+                region[changed] = drawn
+                return
+        before = region.copy()
+        plain(renderer)
+        changed = (region != before).any(axis=-1)
+        if len(self._kept) >= self.LIMIT:
+            self._kept.clear()
+        self._kept[key] = ((r0, r1, c0, c1), changed, before[changed], region[changed].copy())
 
 
 def save_run_gif(
