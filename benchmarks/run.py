@@ -243,6 +243,11 @@ def binary_assembly() -> dict:
     return _fresh("_binary_assembly")
 
 
+def frame_assembly() -> dict:
+    """What LLVM made of the two-sensor 4-element frame kernel in float64 and float32 (fresh)."""
+    return _fresh("_frame_assembly")
+
+
 def _fresh(function: str) -> dict:
     code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import run; "
             f"print(json.dumps(run.{function}()))")
@@ -289,6 +294,34 @@ def _binary_assembly() -> dict:
         counts["vdivpd/vdivps on ymm"] = sum(
             1 for line in asm.splitlines()
             if line.strip().startswith(("vdivpd", "vdivps")) and "ymm" in line)
+        out[dtype] = counts
+    return out
+
+
+def _frame_assembly() -> dict:
+    from numba import njit
+
+    from evgrid._kernels import frames
+
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=FOUR)
+    out = {}
+    for dtype in ("float64", "float32"):
+        kernel = njit(cache=False, nogil=True, error_model="numpy")(
+            frames.frame_kernel(4, kernels.PRIOR_MASSES, True).py_func)
+        constants = (det._constants if dtype == "float64"
+                     else _fastpath.float32_constants(det._constants))
+        m = np.zeros(64 * 16, dtype)
+        m[15::16] = 1.0
+        kernel(m, m, m, np.empty(0, np.int8), constants, np.empty(64, np.int8),
+               np.empty(64, np.bool_), m.copy(), 0, 64)
+        asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
+        counts = _count_asm(asm, ("vdivpd", "vdivsd", "vdivps", "vdivss", "vmulpd", "vmulsd",
+                                  "vmulps", "vmulss", "vaddpd", "vaddsd", "vaddps", "vaddss",
+                                  "vgatherqpd", "vgatherqps", "vgatherdps", "vscatterqpd",
+                                  "vscatterqps", "vscatterdps"))
+        counts["packed mul/div on ymm"] = sum(
+            1 for line in asm.splitlines()
+            if line.strip().startswith(("vmulpd", "vmulps", "vdivpd", "vdivps")) and "ymm" in line)
         out[dtype] = counts
     return out
 
@@ -413,6 +446,42 @@ def measure_binary_fold(rng, side, repeats):
                 kernels.frame, flat, prior, no_state, kernels.PRIOR_MASSES, (0, 0), weights, False,
                 targets, c, st, dy, post, True, 0, cells), repeats, min_time=0.3),
         }
+    return {"side": side, "kernel_s": out}
+
+
+def measure_frame_written_out(rng, side, repeats):
+    """4-element, two sensors, graded: the kernel written out for n = 4 (``evgrid._kernels.frames``)
+    against the general frame kernel (``kernels.frame``, the one it replaced), kernels alone, one
+    thread, the same inputs, calls alternating so that both see the same load."""
+    cells, size = side * side, 16
+    out = {}
+    for dtype in ("float64", "float32"):
+        masses = [m.astype(dtype) for m in mass_inputs(rng, side, 4)]
+        det = DynamicGridDetector(DetectorParams(decision="graded", dtype=dtype, threads=1),
+                                  frame=FOUR)
+        det.step(masses)
+        flat = [m.reshape(cells, size) for m in masses]
+        prior = det.posterior.reshape(cells, size)
+        st, dy = np.empty(cells, np.int8), np.empty(cells, np.bool_)
+        post = np.empty((cells, size), dtype)
+        _, written, args = _fastpath.float_kernel(
+            flat, n=4, constants=det._constants, prior_state=None, prior_masses=prior, coarse=False,
+            free_mask=det._free_mask, state=st, dynamic=dy, posterior=post, dtype=dtype)
+        general_args = (tuple(flat), prior, np.empty(0, np.int8), kernels.PRIOR_MASSES, (0,) * 4,
+                        _fastpath.subset_weights(4), False,
+                        _fastpath.coarse_targets(4, det._free_mask), det._constants, st, dy, post,
+                        True)
+        calls = {"written out": partial(written, *args, 0, cells),
+                 "general": partial(kernels.frame, *general_args, 0, cells)}
+        times: dict[str, list[float]] = {k: [] for k in calls}
+        for call in calls.values():
+            call()
+        for _ in range(repeats):
+            for label, call in calls.items():
+                t0 = time.perf_counter()
+                call()
+                times[label].append(time.perf_counter() - t0)
+        out[dtype] = {k: float(np.median(v)) for k, v in times.items()}
     return {"side": side, "kernel_s": out}
 
 
@@ -677,14 +746,27 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "| | float64 | float32 |", "|---|---|---|"]
         lines += [f"| {k} | {basm.get('float64', {}).get(k, 0)} | "
                   f"{basm.get('float32', {}).get(k, 0)} |" for k in keys]
+    fasm = results.get("frame_assembly")
+    if fasm:
+        keys = list(dict.fromkeys(k for counts in fasm.values() for k in counts))
+        lines += ["", "### What the compiler made of the 4-element frame kernel", "",
+                  "`evgrid._kernels.frames.frame_kernel(4, PRIOR_MASSES, True).inspect_asm(...)` "
+                  "(two sensors, graded, the posterior carried over; one cell loop), counted: "
+                  "packed ops on ymm registers work on 4 float64 or 8 float32 cells at once; "
+                  "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
+                  "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.", "",
+                  "| | float64 | float32 |", "|---|---|---|"]
+        lines += [f"| {k} | {fasm.get('float64', {}).get(k, 0)} | "
+                  f"{fasm.get('float32', {}).get(k, 0)} |" for k in keys]
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
                   "`DetectorParams(dtype=\"float32\")` against the float64 default on the same "
                   "inputs (graded decision, a sequence of steps, the posterior carried over). The "
-                  "binary kernel computes in float32, with every threshold's slack widened by "
-                  f"{_fastpath.FLOAT32_SLACK:g} (`_fastpath.float32_constants`); the frame kernel "
-                  "computes in float64. A cell whose step-3 outcome differs (a value within the "
+                  "binary and 4-element kernels (two sensors) compute in float32, with every "
+                  f"threshold's slack widened by {_fastpath.FLOAT32_SLACK:g} "
+                  "(`_fastpath.float32_constants`). A cell whose step-3 outcome differs (a value "
+                  "within the "
                   "slack of a threshold) differs in its masses by up to 1, and the difference is "
                   "carried over with its posterior:", "",
                   "| frame | grid × steps | cells with the same state and dynamic flag | "
@@ -696,6 +778,20 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
             lines.append(f"| {frame} | {r['side']}² × {r['steps']} | "
                          f"{r['same_fraction'] * 100:.4f} % | "
                          f"{close_text} | {r['max_mass_diff']:.2g} |")
+    written = results.get("frame_written_out")
+    if written:
+        cells = written["side"] ** 2
+        lines += ["", "### 4-element: the kernel written out for n = 4 against the general one", "",
+                  f"Kernels alone, two sensors, graded, one thread, {written['side']}², calls "
+                  "alternating (medians): `evgrid._kernels.frames.frame_kernel(4, ...)` against "
+                  "`evgrid._kernels.detector.frame` (the general frame kernel, which served n = 4 "
+                  "before and still serves 1 or 3+ sensors, `agreement=\"coarse\"` and n ≥ 5). "
+                  "In float32 the general kernel computes in float64.", "",
+                  "| masses | general cells/s | written out cells/s | written out / general |",
+                  "|---|---|---|---|"]
+        for dtype, t in written["kernel_s"].items():
+            g, w = t["general"], t["written out"]
+            lines.append(f"| {dtype} | {_rate(cells / g)} | {_rate(cells / w)} | {g / w:.2f} |")
     fold = results.get("binary_fold")
     if fold:
         lines += ["", "### Binary frame with 1 or 3 sensors: `binary_step` or the frame kernel", "",
@@ -893,6 +989,7 @@ def main(argv=None) -> int:
     results["categorical"] = measure_categorical(rng, (160, 1024, 4096), repeats)
     results["categorical_assembly"] = categorical_assembly()
     results["binary_assembly"] = binary_assembly()
+    results["frame_assembly"] = frame_assembly()
     results["twin_categorical"] = {"side": 1024, "time_s": measure_twin_categorical(rng, 1024, 3)}
     float_sides = (160, 1024) if args.quick else (160, 1024, 4096)
     for dtype in ("float64", "float32"):
@@ -906,6 +1003,8 @@ def main(argv=None) -> int:
     log("float32 agreement")
     results["float32_agreement"] = {"binary": measure_float32_agreement(rng, 2),
                                     "4-element": measure_float32_agreement(rng, 4)}
+    log("4-element: written-out kernel against the general one")
+    results["frame_written_out"] = measure_frame_written_out(rng, 1024, repeats)
     log("binary frame, 1 and 3 sensors")
     results["binary_fold"] = measure_binary_fold(rng, 1024, repeats)
     log("pyds peer")
