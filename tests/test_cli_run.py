@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 from rosbag_factory import (
     LASER_SCAN,
     POINT_CLOUD2,
@@ -20,6 +19,7 @@ from rosbag_factory import (
     write_recording,
 )
 
+from conftest import SHARED_DATA
 from evgrid.cli import main
 from evgrid.io import RECENTLY_FREE_TOPIC, RECENTLY_OCCUPIED_TOPIC, STATE_TOPIC, Recording, read_map
 from evgrid.transforms import inverse, transform_points
@@ -287,7 +287,8 @@ def _map_recording(path, steps=6):
         stamp = 100.0 + 0.5 * k
         for topic, data in (("/laser_map", laser), ("/camera_map", camera)):
             messages.append((topic, OCCUPANCY_GRID, stamp,
-                             grid_msg(ts, stamp, "map", data, resolution=0.15, origin=(-0.9, -0.75))))
+                             grid_msg(ts, stamp, "map", data, resolution=0.15,
+                                      origin=(-0.9, -0.75))))
     return write_recording(path, messages)
 
 

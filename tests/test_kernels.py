@@ -15,18 +15,16 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 import pytest
+import reference as ref
 
 import evgrid
-from evgrid import DetectorParams, DynamicGridDetector, Frame
-from evgrid import _fastpath
+from conftest import random_masses
+from evgrid import DetectorParams, DynamicGridDetector, Frame, _fastpath
 from evgrid._kernels import detector as kernels
 from evgrid._kernels import frames
 from evgrid.algorithm import algorithm1, categorical_posterior
 from evgrid.errors import InputFormatError, MassError
 from evgrid.sensors import categorise_occupancy, occupancy_to_masses
-
-import reference as ref
-from conftest import random_masses
 
 BINARY = ("free", "occupied")
 BINARY_FRAME = Frame(BINARY)
@@ -55,7 +53,8 @@ def _reference_cells(det: DynamicGridDetector, grids, prev_state):
         value = [int(c[cell]) for c in
                  (categorise_occupancy(g, occupied_thresh=p.occupied_thresh,
                                        free_thresh=p.free_thresh) for g in grids)]
-        sensors = [ref.sensor_mass(v, a, elements, occupied) for v, a in zip(value, p.alpha_sensors)]
+        sensors = [ref.sensor_mass(v, a, elements, occupied)
+                   for v, a in zip(value, p.alpha_sensors)]
         s = int(prev_state[cell])
         prior = {frozenset(elements) if s < 0 else frozenset({elements[s]}): 1.0}
         r = ref.algorithm1_cell(sensors, prior, elements, alpha_pred=p.alpha_pred, eps=t.epsilon,
@@ -107,10 +106,11 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
         raw = [g.view(np.uint8) for g in grids]
         p = prev.view(np.uint8)
         if n_sensors == 1:
-            invalid = kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
+            invalid = kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0,
+                                            5000)
         else:
-            invalid = kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges, *out_fast,
-                                            0, 5000)
+            invalid = kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges,
+                                            *out_fast, 0, 5000)
         invalid_general = kernels.categorical_n(tuple(raw), p, det.category_lut, tables.general,
                                                 *out_general, 0, 5000)
         assert not invalid and not invalid_general
@@ -119,7 +119,8 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
         for bad in (-2, 101, 127, -128):
             raw[0][1234] = np.int8(bad).view(np.uint8)
             if n_sensors == 1:
-                assert kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
+                assert kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast,
+                                             0, 5000)
             else:
                 assert kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges,
                                              *out_fast, 0, 5000)
@@ -129,7 +130,8 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
 
 @pytest.mark.parametrize("free_thresh, occupied_thresh", [(0.196, 0.65), (0.0, 1.0), (0.5, 0.5)])
 def test_code_ranges_reproduce_the_category_lut(free_thresh, occupied_thresh):
-    det = DynamicGridDetector(DetectorParams(free_thresh=free_thresh, occupied_thresh=occupied_thresh))
+    det = DynamicGridDetector(DetectorParams(free_thresh=free_thresh,
+                                             occupied_thresh=occupied_thresh))
     lut = det.category_lut
     ranges = det._packed_tables().ranges
     values = np.arange(-1, 101).astype(np.int8).view(np.uint8)
@@ -173,7 +175,8 @@ def test_invalid_values_raise_the_one_line_error(rng):
     for bad_value in (-2, 101, 127, -128):
         bad = good.copy()
         bad[3, 4] = bad_value
-        with pytest.raises(InputFormatError, match=rf"sensor 1: .*-1 \(unknown\) or 0..100, found \[{bad_value}\]"):
+        message = rf"sensor 1: .*-1 \(unknown\) or 0..100, found \[{bad_value}\]"
+        with pytest.raises(InputFormatError, match=message):
             det.step([good, bad])
     assert det.n_steps == 1  # refused steps change nothing
     three = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * 3))
@@ -389,7 +392,8 @@ def test_results_are_bit_identical_for_any_number_of_threads(rng, path):
         decision = "graded"
     outs = []
     for threads in (1, 2):
-        params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision, threads=threads)
+        params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision,
+                                threads=threads)
         det, out = _run_sequence(params, frame, steps)
         assert det.threads == threads
         outs.append(out)

@@ -442,9 +442,8 @@ def _score_moving_module():
 
 
 def _run_moving_bag(tmp_path_factory, name, *options):
-    from tests.conftest import SHARED_DATA
-
     from evgrid.cli import main
+    from tests.conftest import SHARED_DATA
 
     path = SHARED_DATA / MOVING_BAG
     if not path.exists():
