@@ -299,9 +299,11 @@ def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement, cove
 
 @pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("agreement", ["paper", "coarse"])
-@pytest.mark.parametrize("n", [3, 4])
+@pytest.mark.parametrize("n", [3, 4, 5])
 def test_frame_fused_kernel_against_the_reference(rng, n, agreement, coverage):
-    elements = FOUR[:n]
+    # Every frame size with a written-out kernel (frames.SIZES; agreement="coarse" takes the
+    # general kernel).
+    elements = _frame(n).elements
     params = DetectorParams(decision="graded", agreement=agreement, coverage=coverage)
     det = DynamicGridDetector(params, frame=Frame(elements))
     priors: dict = {}
@@ -409,8 +411,8 @@ def test_threads_default_to_numba_and_are_capped():
 
 @pytest.mark.parametrize("n", [5, 6, 7, 8])
 def test_every_frame_size_matches_algorithm1(rng, n):
-    # Frames 3..8 each get their own compiled frame kernel (3 and 4 are tested above); the
-    # binary frame has its closed-form kernels.
+    # Frames 3..8 each get their own compiled frame kernel (3 and 4 are tested above; 3..5 are
+    # written out, frames.SIZES); the binary frame has its closed-form kernels.
     frame = Frame(tuple(f"e{i}" for i in range(n - 1)) + ("free",))
     n_sensors = 2
     det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision="graded"),
@@ -423,9 +425,13 @@ def test_every_frame_size_matches_algorithm1(rng, n):
         np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
         np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
         prior = res.posterior
-    # Its own compiled kernel: the frame size is part of the signature.
-    assert any(f"UniTuple(int64 x {n})" in str(sig) or f"UniTuple(int64, {n})" in str(sig)
-               for sig in kernels.frame.signatures)
+    # Its own compiled kernel: written out for its size, or the general kernel, whose
+    # signature has the frame size.
+    if n in frames.SIZES:
+        assert frames.frame_kernel(n, kernels.PRIOR_MASSES, True).signatures
+    else:
+        assert any(f"UniTuple(int64 x {n})" in str(sig) or f"UniTuple(int64, {n})" in str(sig)
+                   for sig in kernels.frame.signatures)
 
 
 @pytest.mark.parametrize("n", [2, 4])
@@ -529,6 +535,10 @@ def test_binary_2_matches_the_general_binary_kernel_in_every_mode(rng, temporal_
 # ---- frame kernels written out per frame size ---------------------------------------------------
 
 
+def _frame(n):
+    return Frame(FOUR[:n] if n <= 4 else FOUR + tuple(f"class{k}" for k in range(4, n)))
+
+
 def _frame_kernels_both(rng, n, det, mode, write, cells=203, lo=5, hi=190, dtype=np.float64):
     """The written-out kernel and the general frame kernel on the same cells ``lo:hi``."""
     size = 1 << n
@@ -568,7 +578,7 @@ def test_written_out_frame_kernels_match_the_general_one_bit_for_bit(rng, n, tem
     # The same operations in the same order: every prior mode the detector uses, with and without
     # the posterior, equal to kernels.frame bit for bit on a range that starts and ends inside.
     det = DynamicGridDetector(DetectorParams(decision="graded", temporal_conflict=temporal_conflict,
-                                             coverage=coverage), frame=Frame(FOUR[:n]))
+                                             coverage=coverage), frame=_frame(n))
     lo, hi = 5, 190
     for mode, write in ((kernels.PRIOR_VACUOUS, True), (kernels.PRIOR_MASSES, True),
                         (kernels.PRIOR_VACUOUS, False), (kernels.PRIOR_STATE, False)):
@@ -586,7 +596,7 @@ def test_written_out_frame_kernels_match_the_general_one_bit_for_bit(rng, n, tem
 @pytest.mark.parametrize("n", frames.SIZES)
 @pytest.mark.parametrize("value, match", [(np.nan, "finite"), (-0.1, ">= 0"), (0.3, "sum to 1")])
 def test_written_out_frame_kernels_flag_bad_masses(rng, n, value, match):
-    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=_frame(n))
     good = random_masses(rng, (6, 7), n)
     det.step([good, good])
     bad = good.copy()
@@ -603,7 +613,7 @@ def test_written_out_frame_kernels_in_float32_compute_in_float32(rng, n):
     # float32 masses with float32 constants, against float64 on the same (float32) inputs: the
     # same decisions here (no value within float32's rounding of a threshold), masses within a
     # few float32 roundings.
-    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=_frame(n))
     constants32 = _fastpath.float32_constants(det._constants)
     size, cells = 1 << n, 203
     m0, m1, prior = (random_masses(rng, (cells,), n).astype(np.float32) for _ in range(3))

@@ -16,14 +16,17 @@ Two details make that happen:
   ``inbounds`` getelementptr. numba's own indexing emits a plain one, for which LLVM must assume
   at run time that each of the 48 + 16 strided addresses does not wrap; past 16 such assumptions
   it gives up vectorising ("Too many SCEV assumptions").
-* Each (prior mode, posterior write) pair is its own function, so the cell body has no branch.
+* Each (prior mode, posterior write) pair is its own function, and every choice in the cell is
+  an LLVM select (:func:`_select`), so the cell body has no branch.
 
 The source is compiled with this file as its file name, so that numba's on-disk cache
-(``cache=True``) can key it: the generated text is a function of this file alone, whose content
-hash numba checks. Each function is generated, compiled and cached on first use
-(:func:`frame_kernel`). Above :data:`SIZES` the written-out code takes minutes to compile and is
-no longer vectorised (n = 6: 60 s, scalar, 1.3x the general kernel), so larger frames stay with
-the general kernel.
+(``cache=True``) can key it: the generated text is a function of this file, whose content hash
+numba checks (as for any cached numba function, a change only in the helpers it imports from
+:mod:`evgrid._kernels.detector` needs the cache cleared). Each function is generated, compiled and cached on first use
+(:func:`frame_kernel`). Above :data:`SIZES` the written-out code is no longer vectorised: at
+n = 6 (30 s to compile) LLVM would need more run-time alias checks between the 4 x 64 strided
+accesses than it allows, and the scalar code is only 1.3x the general kernel; larger frames stay
+with the general kernel.
 
 Results: the same operations in the same order as the general kernel, so float64 results are bit
 for bit its results (tests/test_kernels.py). float32 masses are computed in float32, with the
@@ -41,7 +44,7 @@ from numba.extending import intrinsic
 from evgrid._kernels.detector import _TOTAL, PRIOR_MASSES, PRIOR_STATE, PRIOR_VACUOUS, _like
 
 #: Frame sizes with a written-out kernel (two sensors, ``agreement="paper"``).
-SIZES = (3, 4)
+SIZES = (3, 4, 5)
 
 
 @intrinsic
@@ -69,6 +72,22 @@ def _store(typingctx, array, index, value):
         return context.get_dummy_value()
 
     return types.void(array, index, value), codegen
+
+
+@intrinsic
+def _select(typingctx, condition, if_true, if_false):
+    """``if_true if condition else if_false`` as one LLVM select: no branch, and no basic blocks
+    for numba to type (a ternary makes three; with them the n = 4 kernel took 8.4 s to compile,
+    n = 5 26 s; with this 3.2 s and 8.5 s, at a load average of 5)."""
+    result = typingctx.unify_pairs(if_true, if_false)
+
+    def codegen(context, builder, signature, args):
+        condition_type, true_type, false_type = signature.args
+        chosen = context.cast(builder, args[0], condition_type, types.boolean)
+        return builder.select(chosen, context.cast(builder, args[1], true_type, result),
+                              context.cast(builder, args[2], false_type, result))
+
+    return result(condition, if_true, if_false), codegen
 
 
 # --------------------------------------------------------------------------------------------
@@ -103,10 +122,10 @@ def _conjunctive(lines: list[str], first: str, second: str, out: str, size: int)
 def _normalise(lines: list[str], conj: str, out: str, size: int) -> None:
     """Eq. (2)'s normalisation, vacuous in total conflict; ``{out}0`` is left out (it is 0)."""
     lines += [f"{out}_denom = one - {conj}0", f"{out}_total = {out}_denom <= total_conflict",
-              f"{out}_inverse = one / (one if {out}_total else {out}_denom)"]
-    lines += [f"{out}{k} = zero if {out}_total else {conj}{k} * {out}_inverse"
+              f"{out}_inverse = one / _select({out}_total, one, {out}_denom)"]
+    lines += [f"{out}{k} = _select({out}_total, zero, {conj}{k} * {out}_inverse)"
               for k in range(1, size - 1)]
-    lines.append(f"{out}{size - 1} = one if {out}_total else {conj}{size - 1} * {out}_inverse")
+    lines.append(f"{out}{size - 1} = _select({out}_total, one, {conj}{size - 1} * {out}_inverse)")
 
 
 def _pignistic(lines: list[str], masses: str, n: int) -> list[str]:
@@ -119,8 +138,8 @@ def _pignistic(lines: list[str], masses: str, n: int) -> list[str]:
         lines.append(f"{bet[x]} = " + " + ".join(terms))
     lines += [f"{masses}_denom = one - {masses}0",
               f"{masses}_empty = {masses}_denom <= total_conflict",
-              f"{masses}_inverse = one / (one if {masses}_empty else {masses}_denom)"]
-    lines += [f"{b} = uniform if {masses}_empty else {b} * {masses}_inverse" for b in bet]
+              f"{masses}_inverse = one / _select({masses}_empty, one, {masses}_denom)"]
+    lines += [f"{b} = _select({masses}_empty, uniform, {b} * {masses}_inverse)" for b in bet]
     return bet
 
 
@@ -160,7 +179,7 @@ def _cell_body(n: int, prior_mode: int, write_posterior: bool) -> list[str]:
     _difbetp(lines, "a", "b", "dif_perc", n)
     # coverage="observed": only where both sensors observe the cell.
     lines += [f"seen = (a{last} < observe_below) & (b{last} < observe_below)",
-              "dif_perc = dif_perc if (seen | (not observed)) else zero"]
+              "dif_perc = _select(seen | (not observed), dif_perc, zero)"]
     # Step 2: prediction, eq. (8); temporal fusion, eq. (9); pair, eq. (10).
     if prior_mode == PRIOR_MASSES:
         lines += [f"d{k} = _load(prior_masses, {_at(k)}) * keep_pred" for k in range(size)]
@@ -169,22 +188,22 @@ def _cell_body(n: int, prior_mode: int, write_posterior: bool) -> list[str]:
         lines.append("previous = prior_state[i]" if prior_mode == PRIOR_STATE else "previous = -1")
         for k in range(last):
             singleton = k and not k & (k - 1)
-            lines.append(f"d{k} = keep_pred if previous == {k.bit_length() - 1} else zero"
+            lines.append(f"d{k} = _select(previous == {k.bit_length() - 1}, keep_pred, zero)"
                          if singleton else f"d{k} = zero")
-        lines.append(f"d{last} = (keep_pred if previous < 0 else zero) + alpha_pred")
+        lines.append(f"d{last} = _select(previous < 0, keep_pred, zero) + alpha_pred")
     _difbetp(lines, "p", "d", "dif_apost", n)
     _conjunctive(lines, "p", "d", "t", size)
     # Step 3 (both readings computed, one selected: no branch).
     lines += ["paper = (t0 < eps0) & (dif_apost < eps1)",
               "liu_keep = not ((t0 > eps0) & (dif_apost > eps1))",
-              "keep = liu_keep if liu else paper",
+              "keep = _select(liu, liu_keep, paper)",
               "agree = (k_perc <= eta0) & (dif_perc <= eta1)"]
     _normalise(lines, "t", "f", size)
-    lines += [f"g{k} = f{k} if keep else (p{k} if agree else zero)" for k in range(1, last)]
-    lines.append(f"g{last} = f{last} if keep else (p{last} if agree else one)")
+    lines += [f"g{k} = _select(keep, f{k}, _select(agree, p{k}, zero))" for k in range(1, last)]
+    lines.append(f"g{last} = _select(keep, f{last}, _select(agree, p{last}, one))")
     # Step 4: decide (the first element above 1/2); eq. (11) against delta.
-    lines.append("cell = -1")
-    lines += [f"cell = {x} if g{1 << x} > half_tol else cell" for x in reversed(range(n))]
+    lines.append("cell = np.int64(-1)")
+    lines += [f"cell = _select(g{1 << x} > half_tol, np.int64({x}), cell)" for x in reversed(range(n))]
     lines += ["_store(state, i, np.int8(cell))",
               "_store(dynamic, i, (cell >= 0) & (k_perc - t0 <= delta0)"
               " & (dif_perc - dif_apost <= delta1))"]
@@ -247,7 +266,7 @@ def frame_kernel(n: int, prior_mode: int, write_posterior: bool):
         name, source = frame_source(*key)
         # __name__: numba's cache rebuilds the function's environment from this module.
         namespace = {"__name__": __name__, "np": np, "_like": _like, "_load": _load,
-                     "_store": _store}
+                     "_store": _store, "_select": _select}
         exec(compile(source, __file__, "exec"), namespace)  # noqa: S102 - our own generated text
         kernel = njit(cache=True, nogil=True, error_model="numpy")(namespace[name])
         _KERNELS[key] = kernel
