@@ -22,11 +22,11 @@ Two details make that happen:
 The source is compiled with this file as its file name, so that numba's on-disk cache
 (``cache=True``) can key it: the generated text is a function of this file, whose content hash
 numba checks (as for any cached numba function, a change only in the helpers it imports from
-:mod:`evgrid._kernels.detector` needs the cache cleared). Each function is generated, compiled and cached on first use
-(:func:`frame_kernel`). Above :data:`SIZES` the written-out code is no longer vectorised: at
-n = 6 (30 s to compile) LLVM would need more run-time alias checks between the 4 x 64 strided
-accesses than it allows, and the scalar code is only 1.3x the general kernel; larger frames stay
-with the general kernel.
+:mod:`evgrid._kernels.detector` needs the cache cleared). Each function is generated, compiled
+and cached on first use (:func:`frame_kernel`). Above :data:`SIZES` the written-out code is no
+longer vectorised: at n = 6 (30 s to compile) LLVM would need more run-time alias checks between
+the 4 x 64 strided accesses than it allows, and the scalar code is only 1.3x the general kernel;
+larger frames stay with the general kernel.
 
 Results: the same operations in the same order as the general kernel, so float64 results are bit
 for bit its results (tests/test_kernels.py). float32 masses are computed in float32, with the
@@ -203,7 +203,8 @@ def _cell_body(n: int, prior_mode: int, write_posterior: bool) -> list[str]:
     lines.append(f"g{last} = _select(keep, f{last}, _select(agree, p{last}, one))")
     # Step 4: decide (the first element above 1/2); eq. (11) against delta.
     lines.append("cell = np.int64(-1)")
-    lines += [f"cell = _select(g{1 << x} > half_tol, np.int64({x}), cell)" for x in reversed(range(n))]
+    lines += [f"cell = _select(g{1 << x} > half_tol, np.int64({x}), cell)"
+              for x in reversed(range(n))]
     lines += ["_store(state, i, np.int8(cell))",
               "_store(dynamic, i, (cell >= 0) & (k_perc - t0 <= delta0)"
               " & (dif_perc - dif_apost <= delta1))"]
