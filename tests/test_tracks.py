@@ -282,6 +282,80 @@ def test_coasting_is_reported_for_report_missed_steps_only():
     assert ids[13] == ids[19] == [1]  # the blob is back: the same track
 
 
+def _walk_unseen(tracker, *, unseen_from=10, steps=14, mask=True, seen_cells=0):
+    """The walk of ``_walk``, every cell of the blob hit by a beam until ``unseen_from``; from
+    then on the blob goes on but no beam hits it (the grid's memory after the person left the
+    beams' reach), except ``seen_cells`` of its cells. ``mask=False`` passes no hit mask."""
+    out = []
+    for k in range(steps):
+        state, dynamic = _free()
+        disc = _blob(state, dynamic, 1.0 + 0.1 * k, 2.0)
+        hit = disc.copy()
+        if k >= unseen_from:
+            hit[:] = False
+            hit[tuple(np.argwhere(disc)[:seen_cells].T)] = True
+        out.append(tracker.update(0.1 * k, GEO, state, dynamic, hit=hit if mask else None))
+    return out
+
+
+def test_a_blob_no_beam_hit_is_memory_and_the_track_coasts():
+    tracker = Tracker(TrackerParams(track_unhit_steps=1))
+    steps = _walk_unseen(tracker)
+    assert [t.id for t in steps[9]] == [1] and steps[9][0].missed == 0
+    hits = steps[9][0].hits
+    # no cell hit: the blob is measured but unhit, and the track coasts (reported 2 missed
+    # steps), then ends
+    assert [m.hit for m in tracker.measurements] == [0]
+    assert [(t.id, t.missed, t.hits) for t in steps[10]] == [(1, 1, hits)]
+    assert [(t.id, t.missed, t.hits) for t in steps[11]] == [(1, 2, hits)]
+    assert steps[12] == [] and steps[13] == []
+    assert tracker.tracks == [] and [t.id for t in tracker.ended] == [1]  # 4 misses > 3
+
+
+def test_a_blob_with_one_hit_cell_updates_the_track():
+    tracker = Tracker(TrackerParams(track_unhit_steps=1))
+    steps = _walk_unseen(tracker, seen_cells=1)
+    assert [(t.id, t.missed, t.hits) for t in steps[13]] == [(1, 0, 14)]
+    assert steps == _walk(Tracker(), 14)  # exactly the walk seen in full
+
+
+def test_without_the_option_or_the_mask_every_blob_measures():
+    walked = _walk(Tracker(), 14)
+    assert [(t.id, t.missed, t.hits) for t in walked[13]] == [(1, 0, 14)]
+    assert _walk_unseen(Tracker()) == walked  # option off (the default): the mask is unread
+    assert _walk_unseen(Tracker(TrackerParams(track_unhit_steps=1)), mask=False) == walked
+
+
+def test_unhit_steps_tolerates_that_many_minus_one_unhit_scans():
+    # track_unhit_steps 2: one scan's unhit blob still updates (a leg hidden behind the other
+    # for a scan), the second in a row does not: the track coasts from there
+    steps = _walk_unseen(Tracker(TrackerParams(track_unhit_steps=2)))
+    assert [(t.missed, t.hits) for t in steps[10]] == [(0, 11)]
+    assert [(t.missed, t.hits) for t in steps[11]] == [(1, 11)]
+    assert [(t.missed, t.hits) for t in steps[12]] == [(2, 11)]
+    assert steps[13] == []
+    # a hit in between starts the count again
+    tracker = Tracker(TrackerParams(track_unhit_steps=2))
+    for k in range(14):
+        state, dynamic = _free()
+        disc = _blob(state, dynamic, 1.0 + 0.1 * k, 2.0)
+        unseen = k >= 8 and k % 2 == 0  # every other scan unhit from step 8
+        hit = np.zeros(GEO.shape, bool) if unseen else disc
+        tracks = tracker.update(0.1 * k, GEO, state, dynamic, hit=hit)
+    assert [(t.missed, t.hits) for t in tracks] == [(0, 14)]
+
+
+def test_an_unhit_flagged_blob_starts_no_track():
+    tracker = Tracker(TrackerParams(track_unhit_steps=1))
+    state, dynamic = _free()
+    disc = _blob(state, dynamic, 1.0, 2.0)
+    tracker.update(0.0, GEO, state, dynamic, hit=np.zeros(GEO.shape, bool))
+    assert tracker.tracks == [] and [m.hit for m in tracker.measurements] == [0]
+    tracker.update(0.1, GEO, state, dynamic, hit=disc)
+    assert [t.id for t in tracker.tracks] == [1]
+    assert [m.hit for m in tracker.measurements] == [int(disc.sum())]
+
+
 def test_backfill_reports_the_measured_steps_before_confirmation():
     """Offline: at the step a track is confirmed, ``Tracker.backfill`` holds ``(steps back,
     stamp, record)`` of its last ``track_backfill_steps`` measured steps; the present tracks
@@ -363,6 +437,10 @@ def test_bad_input_is_refused():
         tracker.update(0.0, GEO, state[:10], dynamic)
     with pytest.raises(InputFormatError, match="stamp must be finite"):
         tracker.update(float("nan"), GEO, state, dynamic)
+    with pytest.raises(GeometryError, match="hit has shape"):
+        tracker.update(0.0, GEO, state, dynamic, hit=dynamic[:, :10])
+    with pytest.raises(ParameterError, match="track_unhit_steps must be an integer"):
+        TrackerParams(track_unhit_steps=-1)
     with pytest.raises(ParameterError, match="track_touching must be one of"):
         TrackerParams(track_touching="keep")
     with pytest.raises(ParameterError, match="track_static_decay"):
@@ -626,3 +704,38 @@ def test_moving_bag_early_confirmation_finds_more_at_no_cost(moving_run, moving_
     assert now.false_per_scan <= before.false_per_scan + 0.05
     ahead = scorer.score_file(early / "tracks.csv", annotations, sector=(-50.0, 25.0))
     assert ahead.false_per_scan <= 0.2
+
+
+def test_the_pipeline_passes_the_scans_hit_cells_to_the_tracker():
+    """``Pipeline.step`` hands the tracker the cells its scans' beams ended in (two scans: the
+    union), not the memory's occupied cells."""
+    from evgrid.pipeline import Pipeline, PipelineParams, SensorSpec
+    from evgrid.sensors import Scan
+
+    def scan(ranges):
+        return Scan(np.asarray(ranges, float), angle_min=-math.pi / 2,
+                    angle_increment=math.pi / (len(ranges) - 1), range_min=0.05, range_max=8.0,
+                    stamp=0.0, frame_id="laser")
+
+    def seen(params, steps):
+        pipe = Pipeline(params)
+        given = []
+        update = pipe.tracker.update
+        pipe.tracker.update = lambda *a, **kw: given.append(kw["hit"]) or update(*a, **kw)
+        outs = [steps(pipe, k) for k in range(2)]
+        return outs, given
+
+    one = PipelineParams((SensorSpec("/a"),), resolution=0.1, size=8.0, sensor_grid="scan")
+    outs, given = seen(one, lambda pipe, k: pipe.step(0.1 * k, [scan(np.full(19, 1.0 + k))],
+                                                      [(0, 0, 0)]))
+    for out, hit in zip(outs, given):  # the raw scan grid: the hit cells are its occupied ones
+        np.testing.assert_array_equal(hit, out.sensor_grids[0] == 100)
+        assert hit.sum() > 10
+    memory = PipelineParams((SensorSpec("/a"), SensorSpec("/b")), resolution=0.1, size=8.0)
+    outs, given = seen(memory, lambda pipe, k: pipe.step(
+        0.1 * k, [scan(np.full(19, 1.0 + k)), scan(np.full(19, 3.0))], [(0, 0, 0), (0, 0, 0)]))
+    raw = [Pipeline(one).step(0.1, [scan(np.full(19, r))], [(0, 0, 0)]).sensor_grids[0] == 100
+           for r in (2.0, 3.0)]
+    np.testing.assert_array_equal(given[1], raw[0] | raw[1])
+    # the memory still holds the first scan's returns at 1 m: occupied, not hit
+    assert ((outs[1].sensor_grids[0] == 100) & ~given[1]).any()

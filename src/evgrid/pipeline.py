@@ -458,6 +458,7 @@ class Pipeline:
                     memory.shift(drow, dcol)
         geometry = self._window.geometry
         grids = []
+        hit = np.zeros(geometry.shape, dtype=bool)  # cells a beam ended in this step
         ends = list(scan_end_poses) if scan_end_poses is not None and p.deskew else [None] * n
         if len(ends) != n:
             raise InputFormatError(
@@ -475,10 +476,11 @@ class Pipeline:
                                     silent=silent, dropout_gap=p.dropout_gap,
                                     hit_margin=p.hit_margin,
                                     grazing_angle=p.grazing_angle, end_pose=ends[i])
+                hit |= grid == 100
             if self._memories is not None:
                 grid = self._memories[i].update(grid)
             grids.append(grid)
-        return self._detect(stamp, geometry, grids, poses)
+        return self._detect(stamp, geometry, grids, poses, hit)
 
 
     def step_grids(self, stamp: float, grids: Sequence) -> StepOutput:
@@ -528,7 +530,8 @@ class Pipeline:
         ]
         return self._detect(stamp, geometry, aligned, (None,) * len(grids))
 
-    def _detect(self, stamp: float, geometry: GridGeometry, grids: list, poses) -> StepOutput:
+    def _detect(self, stamp: float, geometry: GridGeometry, grids: list, poses,
+                hit=None) -> StepOutput:
         p = self.params
         result = self.detector.step(grids)
         recently_occupied = result.recently_occupied
@@ -537,7 +540,7 @@ class Pipeline:
                                min_cells=p.min_object_cells)
         first_pose = next((q for q in poses if q is not None), None)
         tracks = self.tracker.update(stamp, geometry, result.state, recently_occupied,
-                                     sensor_pose=first_pose)
+                                     sensor_pose=first_pose, hit=hit)
         out = StepOutput(
             stamp=float(stamp), step=self.n_steps, geometry=geometry, state=result.state,
             recently_occupied=recently_occupied, recently_free=recently_free, objects=objects,

@@ -68,6 +68,12 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    ``track_report_missed`` misses only (a prediction that no blob supports is a guess). A
    confirmed track slower than ``track_min_speed`` for ``track_stop_steps`` updates has stopped
    and ends; a tentative track not confirmed within ``track_max_tentative_steps`` steps ends.
+   **Memory is no measurement** (``track_unhit_steps = n > 0``, off by default; needs the
+   step's hit cells, the cells a beam ended in, which :class:`evgrid.pipeline.Pipeline` passes
+   from its scans): the grid holds a cell occupied after the beams stopped reaching it (a person
+   walked into a sector that never returns, or out of range), so a blob none of whose cells a
+   beam hit this scan starts no track, and a track paired with such blobs ``n`` scans in a row
+   is not updated by them: it coasts (a miss) and ends after ``track_max_missed`` as any.
 8. **Offline backfill.** :meth:`Tracker.update` returns the present only: a track is reported
    from the step it is confirmed on (the node publishes these). With
    ``track_backfill_steps = n > 0``, the step that confirms a track also puts its last ``n``
@@ -201,6 +207,11 @@ class TrackerParams:
         0, help="tracks: offline only: when a track is confirmed, also report its last this many "
         "measured steps before (Tracker.backfill; evgrid run writes them to tracks.csv, the "
         "node publishes the present only; 0: off)")
+    track_unhit_steps: int = option(
+        0, help="tracks: a blob none of whose cells a beam hit this scan is the grid's memory, "
+        "not a measurement: such a blob starts no track, and a track whose blobs had no hit "
+        "for this many consecutive scans is not updated by them and coasts (a miss; needs the "
+        "scan's hit cells, which evgrid run and the node pass; 0: off)")
     track_max_range: float | None = option(
         None, help="tracks: ignore blobs farther than this from the sensor, metres "
         "(default: no limit)")
@@ -226,7 +237,8 @@ class TrackerParams:
             )
         counts = ("track_free_steps", "track_fresh_steps", "track_report_missed",
                   "track_backfill_steps", "track_min_hits", "track_min_free_steps",
-                  "track_max_missed", "track_stop_steps", "track_max_tentative_steps")
+                  "track_max_missed", "track_stop_steps", "track_max_tentative_steps",
+                  "track_unhit_steps")
         for name in counts:
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
@@ -253,6 +265,8 @@ class Measurement:
         Cells flagged dynamic (recently occupied) in the blob or next to it.
     entered_free : int
         Cells that were confidently free before this step.
+    hit : int or None
+        Cells a beam ended in this step (None: the step's hit cells were not given).
     """
 
     x: float
@@ -260,6 +274,7 @@ class Measurement:
     cells: int
     flagged: int
     entered_free: int
+    hit: int | None = None
 
     @property
     def motion_evidence(self) -> float:
@@ -319,6 +334,7 @@ class _State:
     confirmed: bool = False
     max_displacement: float = 0.0
     vacated: float = 0.0
+    unhit: int = 0  # consecutive paired blobs that no beam hit (track_unhit_steps)
     history: deque = field(default_factory=lambda: deque(maxlen=_HISTORY))
     past: list = field(default_factory=list)  # (update, stamp, Track): measured, tentative
 
@@ -415,7 +431,8 @@ class Tracker:
 
     # -- measurements -----------------------------------------------------------------------
 
-    def _measure(self, geometry, occupied, dynamic, was_free, sensor_pose) -> list[Measurement]:
+    def _measure(self, geometry, occupied, dynamic, was_free, sensor_pose,
+                 hit=None) -> list[Measurement]:
         """The step's blobs, computed on the occupied cells only (they are few: sparse)."""
         p = self.params
         res = geometry.resolution
@@ -463,6 +480,7 @@ class Tracker:
                 flag_near |= padded[rows + dr, cols + dc]
         flagged = np.bincount(blob, weights=flag_near, minlength=count)
         entered = np.bincount(blob, weights=was_free[rows, cols], minlength=count)
+        hits = None if hit is None else np.bincount(blob, weights=hit[rows, cols], minlength=count)
         if p.track_touching == "cut_moving" and len(removed):
             # a blob cut at the margin is kept only when what is left entered free space
             reach = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
@@ -483,7 +501,8 @@ class Tracker:
                 if math.hypot(x - sensor_pose[0], y - sensor_pose[1]) > p.track_max_range:
                     continue
             found.append(Measurement(x=x, y=y, cells=int(size[k]), flagged=int(flagged[k]),
-                                     entered_free=int(entered[k])))
+                                     entered_free=int(entered[k]),
+                                     hit=None if hits is None else int(hits[k])))
             self._blob_keys.append(keys[order[starts[k]:starts[k + 1]]])
         return found
 
@@ -499,6 +518,7 @@ class Tracker:
         sensor_pose=None,
         occupied_index: int = 1,
         free_index: int = 0,
+        hit=None,
     ) -> list[Track]:
         """Take one detector step and return the confirmed tracks.
 
@@ -521,6 +541,12 @@ class Tracker:
             The first sensor's pose in the fixed frame, for ``track_max_range``.
         occupied_index, free_index : int, keyword-only
             The frame elements read as occupied and free.
+        hit : (H, W) array_like of bool, optional, keyword-only
+            The cells a beam of this step's scans ended in (a return). With
+            ``track_unhit_steps = n > 0``, a blob with none of them is the grid's memory of
+            something no longer seen: it starts no track, and a track paired with such blobs
+            ``n`` scans in a row is not updated by them and coasts. Without it (None), or with
+            the option 0, every blob measures, as before.
 
         Returns
         -------
@@ -530,7 +556,7 @@ class Tracker:
         Raises
         ------
         GeometryError
-            ``state`` or ``dynamic`` does not have ``geometry.shape``.
+            ``state``, ``dynamic`` or ``hit`` does not have ``geometry.shape``.
         InputFormatError
             A non-finite stamp.
         """
@@ -538,7 +564,11 @@ class Tracker:
         state = np.asarray(state)
         dynamic = np.asarray(dynamic, dtype=bool)
         shape = tuple(geometry.shape)
-        for name, array in (("state", state), ("dynamic", dynamic)):
+        arrays = [("state", state), ("dynamic", dynamic)]
+        if hit is not None:
+            hit = np.asarray(hit, dtype=bool)
+            arrays.append(("hit", hit))
+        for name, array in arrays:
             if array.shape != shape:
                 raise GeometryError(f"{name} has shape {array.shape}, the geometry says {shape}")
         stamp = float(stamp)
@@ -551,7 +581,8 @@ class Tracker:
         occupied = state == occupied_index
         free = state == free_index
         was_free = self._free_run >= max(p.track_free_steps, 1)
-        measurements = self._measure(geometry, occupied, dynamic, was_free, sensor_pose)
+        measurements = self._measure(geometry, occupied, dynamic, was_free, sensor_pose,
+                                     hit if p.track_unhit_steps else None)
         self.measurements = measurements
         # the memories take this step after it was measured against them
         self._free_run = np.where(free, self._free_run + 1, 0).astype(np.int32)
@@ -572,6 +603,13 @@ class Tracker:
         pairs = self._associate(measurements)
         assigned = set()
         for ti, mi in pairs:
+            track = self._tracks[ti]
+            if measurements[mi].hit == 0:  # memory, not a measurement (track_unhit_steps)
+                track.unhit += 1
+                if track.unhit >= p.track_unhit_steps:
+                    continue  # the track coasts: a miss
+            else:
+                track.unhit = 0
             self._correct(self._tracks[ti], measurements[mi])
             self._vacate(self._tracks[ti], self._blob_keys[mi], geometry, free)
             assigned.add(ti)
@@ -580,7 +618,7 @@ class Tracker:
                 track.missed += 1
         used = {mi for _, mi in pairs}
         for mi, m in enumerate(measurements):
-            if mi in used or m.flagged == 0:
+            if mi in used or m.flagged == 0 or m.hit == 0:
                 continue
             if any(math.hypot(m.x - t.mean[0], m.y - t.mean[1]) < p.track_birth_separation
                    for t in self._tracks):
