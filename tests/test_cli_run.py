@@ -441,3 +441,82 @@ def test_scans_are_held_from_arrival_to_last_use():
     steps = sum(1 for _ in run_command._steps(prepared))
     assert steps == 150
     assert 2 <= prepared.most_held <= 4
+
+
+def _fast_odometry_bag(path, *, seconds: float, scans: int = 12, rate: float = 1000.0):
+    """A robot driving and turning, with ``rate`` Hz odometry and 100 Hz /tf (odom ->
+    base_link, and base_link -> laser re-published as ROS 1 did) over ``seconds``, and the same
+    ``scans`` scans spread over the span: only the odometry and tf grow with ``seconds``."""
+    from rosbag_factory import ODOMETRY, TF, corridor_ranges, odom_msg, tf_msg
+
+    ts = typestore_for(path)
+    angles = np.linspace(-2.0, 2.0, 181)
+
+    def pose(t):
+        return 0.3 * t, 0.0, 0.4 * math.sin(0.8 * t)
+
+    msgs = []
+    for k in range(int(seconds * rate)):
+        t = 100.0 + k / rate
+        msgs.append(("/odom", ODOMETRY, t, odom_msg(ts, t, "odom", "base_link", *pose(t - 100))))
+        if k % int(rate / 100) == 0:
+            msgs.append(("/tf", TF, t, tf_msg(ts, [(t, "odom", "base_link", *pose(t - 100)),
+                                                   (t, "base_link", "laser", 0.2, 0.0, 0.0)])))
+    for k in range(scans):
+        t = 100.2 + k * (seconds - 0.5) / scans
+        x, y, yaw = pose(t - 100)
+        ranges = corridor_ranges((x + 0.2 * math.cos(yaw), y + 0.2 * math.sin(yaw), yaw), angles,
+                                 half_width=1.5)
+        msgs.append(("/scan", LASER_SCAN, t, scan_msg(ts, t, "laser", ranges,
+                                                      angle_min=angles[0],
+                                                      angle_increment=angles[1] - angles[0])))
+    msgs.sort(key=lambda m: m[2])
+    return write_recording(path, msgs)
+
+
+def test_memory_does_not_grow_with_the_odometry(tmp_path, monkeypatch):
+    # issue 12: odometry and tf are read into a sliding window of samples, not held whole. Two
+    # recordings with the same 12 scans, 1 kHz odometry and 100 Hz tf over 2 s and over 8 s
+    # (6000 more odometry messages): what evgrid keeps after reading and placing (tracemalloc,
+    # allocations made in evgrid's code) does not grow with them. main kept every odometry
+    # sample for the lag estimate: 32 bytes a message, 192 kB here.
+    import argparse
+    import tracemalloc
+
+    from evgrid.cli import run as run_command
+
+    bags = {name: _fast_odometry_bag(tmp_path / f"{name}.bag", seconds=seconds)
+            for name, seconds in (("short", 2.0), ("long", 8.0))}
+    parser = argparse.ArgumentParser()
+    run_command.register(parser.add_subparsers())
+    kept = {}
+    for name, bag in bags.items():
+        args = parser.parse_args(["run", str(bag), "--sensor", "/scan", "--odom", "/odom"])
+        tracemalloc.start()
+        try:
+            prepared = run_command._prepare(args)
+            snapshot = tracemalloc.take_snapshot()
+        finally:
+            tracemalloc.stop()
+        ours = snapshot.filter_traces([tracemalloc.Filter(True, "*/evgrid/*")])
+        kept[name] = sum(stat.size for stat in ours.statistics("filename"))
+        assert np.isfinite(prepared.loaded.poses[0]).all()
+        del prepared
+    per_message = (kept["long"] - kept["short"]) / 6000
+    assert per_message < 2, f"{per_message:.1f} bytes kept per odometry message ({kept})"
+    # and the whole run, the odometry lag included, holds a window of samples: about what
+    # comes between two scans (0.625 s of odometry here), never the recording's 8000
+    from evgrid.transforms import PoseHistory
+
+    most = [0]
+    add = PoseHistory.add
+
+    def counting(self, *a):
+        add(self, *a)
+        most[0] = max(most[0], len(self))
+
+    monkeypatch.setattr(PoseHistory, "add", counting)
+    argv = ["run", str(bags["long"]), "--sensor", "/scan", "--odom", "/odom", "--gif-frames", "2"]
+    assert main([*argv, "--out", str(tmp_path / "long")]) == 0
+    assert 0 < most[0] <= 1500, most
+    assert json.loads((tmp_path / "long" / "run.json").read_text())["steps"] == 12

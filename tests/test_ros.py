@@ -385,6 +385,51 @@ def test_node_poses_from_odometry_and_extrinsics(ros):
         node.destroy_node()
 
 
+def test_node_pose_buffers_hold_the_cache_not_the_run(ros):
+    """issue 12: a node that runs for long keeps cache_duration seconds (default 10, as tf2's
+    buffer) of odometry and of each /tf edge, not everything it received: 30 s of 1 kHz
+    odometry and of three 100 Hz /tf edges leave 10 s of each (main kept 2000 odometry
+    messages, 2 s at 1 kHz, and 20000 /tf records)."""
+    from nav_msgs.msg import Odometry
+
+    from evgrid.errors import PoseUnavailableError
+    from evgrid.ros.convert import seconds_to_time
+    from evgrid.transforms import Transform2D
+
+    node = _node(ros, sensors=["/t_scan"], odom_topic="/t_odom")
+    try:
+        assert node.cache_duration == 10.0
+        most = {"odometry": 0, "tf": 0, "tf_records": 0}
+        odom = Odometry()
+        odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+        odom.pose.pose.orientation.w = 1.0
+        node.add_transforms([Transform2D(0.0, "base_link", "laser", 0.2, 0.0, 0.0, static=True)])
+        for k in range(30_000):
+            t = k * 0.001
+            odom.header.stamp = seconds_to_time(t)
+            odom.pose.pose.position.x = 0.5 * t
+            node._on_odom(odom)
+            if k % 10 == 0:
+                node.add_transforms([Transform2D(t, "odom", "base_link", 0.5 * t, 0.0, 0.0),
+                                     Transform2D(t, "map", "odom", 0.0, 0.0, 0.0),
+                                     Transform2D(t, "base_link", "wheel", 0.0, 0.1 * t, 0.0)])
+            if k % 1000 == 0:
+                most = {name: max(most[name], n) for name, n in node.buffered.items()}
+        assert most["odometry"] <= 10_001 and most["tf_records"] <= 3 * 1001 + 3
+        assert most["tf"] <= 3 * 1001 + 3  # (two kept before the cache's start, per edge)
+        assert node.buffered["odometry"] >= 10_000  # the last 10 s are all there
+        spec = node.specs[0]
+        source = node._pose_source(["laser"])
+        # 9 s back still has a pose (main: 2 s of 1 kHz odometry); 12 s back no longer
+        assert source.sensor_pose(spec, "laser", 29.999 - 9.0)[0] == pytest.approx(
+            0.5 * (29.999 - 9.0) + 0.2)
+        with pytest.raises(PoseUnavailableError, match="outside the poses. time span"):
+            source.sensor_pose(spec, "laser", 29.999 - 12.0)
+    finally:
+        node.close()
+        node.destroy_node()
+
+
 def test_node_refuses_unplaced_sensors(ros):
     from evgrid.errors import ParameterError
 

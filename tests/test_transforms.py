@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from evgrid.errors import InputFormatError
+from evgrid.errors import InputFormatError, PoseUnavailableError
 from evgrid.transforms import (
+    PoseHistory,
     TfBuffer,
     Transform2D,
     compose,
@@ -125,3 +126,112 @@ def test_tf_errors_are_one_line():
 def test_leading_slashes_are_ignored():
     tf = TfBuffer([Transform2D(0.0, "/odom", "/base", 1.0, 0.0, 0.0, static=True)])
     np.testing.assert_allclose(tf.lookup("odom", "/base", 0.0), [1.0, 0.0, 0.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# sliding windows of samples (issue 12): the results of every sample, bit for bit
+# ---------------------------------------------------------------------------------------------
+
+
+def _outcome(lookup, *args, **kwargs):
+    """A lookup's pose, or its error's class and message (for comparing two lookups)."""
+    try:
+        return lookup(*args, **kwargs).tolist()
+    except InputFormatError as err:  # PoseUnavailableError too
+        return type(err).__name__, str(err)
+
+
+def _random_stream(rng, n):
+    """Stamps with repeats, long gaps and small disorder; yaw that wraps around often."""
+    stamps = np.cumsum(rng.choice([0.01, 0.02, 0.0, 0.4], n, p=[0.5, 0.3, 0.1, 0.1]))
+    arrival = np.argsort(stamps + rng.uniform(0, 0.03, n), kind="stable")
+    yaw = wrap_angle(np.cumsum(rng.normal(0, 2.0, n)))
+    return stamps, np.stack([rng.normal(size=n), rng.normal(size=n), yaw], -1), arrival
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_pose_history_is_interpolate_poses_over_every_sample(seed):
+    rng = np.random.default_rng(seed)
+    stamps, poses, arrival = _random_stream(rng, int(rng.integers(1, 300)))
+    history = PoseHistory(what="odometry")
+    for i in arrival:
+        history.add(stamps[i], *poses[i])
+    for query in np.sort(rng.uniform(stamps[0] - 0.3, stamps[-1] + 0.3, 60)):
+        history.forget(query - rng.uniform(0, 0.05))  # what is kept: the samples from query on
+        expected = _outcome(interpolate_poses, stamps[arrival], poses[arrival], query,
+                            tolerance=0.1, max_gap=0.2, what="odometry")
+        assert _outcome(history.lookup, query, tolerance=0.1, max_gap=0.2) == expected
+    assert len(history) <= max(2, np.sum(stamps >= query - 0.05) + 1)
+
+
+def test_pose_history_refuses_what_it_dropped():
+    history = PoseHistory(what="odom")
+    for t in range(10):
+        history.add(float(t), float(t), 0.0, 0.0)
+    history.forget(6.5)
+    assert len(history) == 4  # 6 (the newest before 6.5), 7, 8, 9
+    with pytest.raises(PoseUnavailableError, match="older than the samples kept"):
+        history.lookup(5.0, tolerance=0.1)
+    with pytest.raises(InputFormatError, match="came after the history before"):
+        history.add(3.0, 0.0, 0.0, 0.0)
+    assert not history.accepts(6.0) and history.accepts(6.5)
+
+
+def _old_tf_edge(samples, stamp, tolerance, what):
+    """The tf edge as evgrid read it before issue 12: every sample, sorted by (stamp, x, y,
+    yaw); a re-published static link (every sample equal) holds from its first stamp."""
+    samples = np.asarray(samples, dtype=np.float64)
+    samples = samples[np.lexsort(samples.T[::-1])]
+    change = np.abs(samples[:, 1:] - samples[0, 1:])
+    change[:, 2] = np.abs(wrap_angle(samples[:, 3] - samples[0, 3]))
+    if len(samples) >= 2 and change.max() <= 1e-6 and stamp >= samples[0, 0] - tolerance:
+        return samples[0, 1:].copy()
+    return interpolate_poses(samples[:, 0], samples[:, 1:], stamp, tolerance=tolerance, what=what)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_tf_buffer_in_a_window_is_the_whole_buffer(seed):
+    # a moving edge (disorder, repeats, wrapping yaw), a static link re-published on /tf with
+    # float noise, and /tf_static: the whole buffer is the old one, and a replay fed one
+    # message at a time and forgetting behind the lookups gives the same bits
+    rng = np.random.default_rng(seed)
+    stamps, poses, arrival = _random_stream(rng, 200)
+    moving = [Transform2D(float(stamps[i]), "odom", "base", *poses[i]) for i in arrival]
+    held = [Transform2D(float(t), "base", "laser", 0.5 + 1e-8 * rng.normal(), 0.1, -math.pi)
+            for t in np.arange(stamps[0] + 0.05, stamps[-1] - 0.5, 0.1)]
+    static = [Transform2D(0.0, "laser", "sonar", 0.1, 0.0, 0.3, static=True)]
+    messages = sorted(moving + held, key=lambda t: t.stamp + rng.uniform(0, 0.02)) + static
+    whole = TfBuffer(messages, tolerance=0.1)
+    queries = np.sort(rng.uniform(stamps[0] - 0.3, stamps[-1] + 0.3, 80))
+    for query in queries[::4]:
+        base = _outcome(_old_tf_edge, [(t.stamp, t.x, t.y, t.yaw) for t in moving], query, 0.1,
+                        "tf 'odom' -> 'base'")
+        laser = _outcome(_old_tf_edge, [(t.stamp, t.x, t.y, t.yaw) for t in held], query, 0.1,
+                         "tf 'base' -> 'laser'")
+        assert _outcome(whole._edge, "base", query) == base
+        assert _outcome(whole._edge, "laser", query) == laser
+    first = TfBuffer(messages, tolerance=0.1, cache=0.0)  # a first reading keeps no samples
+    assert first.samples <= 4
+    replay, pending, most = first.replay(), list(queries), 0
+    for t in [*static, *messages]:
+        replay.add(t)
+        while pending and replay.settled("odom", "sonar", pending[0]):
+            query = pending.pop(0)
+            assert _outcome(replay.lookup, "odom", "sonar", query) == _outcome(
+                whole.lookup, "odom", "sonar", query)
+            if pending:
+                replay.forget(pending[0])
+        most = max(most, replay.samples)
+    assert not pending
+    assert most < 0.5 * len(moving)  # a window, not the edge
+
+
+def test_tf_buffer_cache_keeps_seconds_per_edge():
+    tf = TfBuffer(tolerance=0.1, cache=2.0)
+    for k in range(1000):
+        tf.add(Transform2D(k * 0.01, "odom", "base", k * 0.01, 0.0, 0.0))
+        tf.add(Transform2D(k * 0.1, "base", "wheel", 0.0, k * 0.1, 0.0))
+    assert tf.samples <= (201 + 1) + (21 + 1)  # 2 s of each edge, and one before
+    assert tf.lookup("odom", "base", 9.0)[0] == pytest.approx(9.0)
+    with pytest.raises(PoseUnavailableError, match="older than the samples kept"):
+        tf.lookup("odom", "base", 5.0)

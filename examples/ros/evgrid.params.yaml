@@ -14,6 +14,7 @@ evgrid:
     sensor_types: ["LaserScan"]        # one per sensor, or one for all (LaserScan, PointCloud2, OccupancyGrid)
     odom_topic: ""                     # nav_msgs/Odometry of a moving robot (empty: none)
     use_tf: true                       # /tf and /tf_static, when tf2_msgs is installed
+    cache_duration: 10.0               # s of /tf and odometry kept (tf2's buffer: 10 s)
     fixed_frame: "map"                 # frame of the grids and markers
     robot_frame: ""                    # frame the extrinsics refer to when poses come from tf
     resolution: 0.05                   # metres per cell

@@ -33,8 +33,11 @@ Everything here is pure: records and arrays in, poses out; no files.
 
 from __future__ import annotations
 
+import bisect
 import math
 import re
+from array import array
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypedDict
@@ -43,14 +46,17 @@ import numpy as np
 
 from evgrid._params import option
 from evgrid.errors import InputFormatError, ParameterError, PoseUnavailableError
-from evgrid.transforms import TfBuffer, compose, interpolate_poses
+from evgrid.transforms import PoseHistory, TfBuffer, _unwrap_step, compose
 
 __all__ = [
     "CLOUD_SCAN",
     "DEPTH_SCAN",
     "MAX_WINDOW",
+    "LazyPlacement",
     "Odometry",
+    "OdometryIndex",
     "OdometryPoses",
+    "OdometryReordered",
     "Placement",
     "PoseLagEstimator",
     "PoseSource",
@@ -441,6 +447,234 @@ class Odometry:
         )
 
 
+class OdometryReordered(InputFormatError):
+    """An odometry stream's stamps step back by more than an :class:`OdometryIndex` allows."""
+
+
+class OdometryIndex:
+    """What a first reading of an odometry stream keeps: its frames and a few numbers, never its
+    samples, so that a second reading can place scans in a sliding window of samples
+    (:class:`OdometryPoses`, :class:`PoseLagEstimator`) with the results of the whole stream.
+
+    It keeps the earliest record's frames, the count, the time span, how far stamps step back,
+    the exact median interval (what tells a stalled odometry, :class:`OdometryPoses`; intervals
+    within ``2 * tolerance / 3`` are only counted, the longer ones kept: a stream slower than
+    ``1.5 / tolerance`` Hz keeps 8 bytes a sample) and the largest heading rate
+    (:class:`PoseLagEstimator`'s search bound), computed as ``np.gradient`` of ``np.unwrap``
+    would over every sample in stamp order. Samples wait in stamp order until ``reorder``
+    seconds of newer ones have come.
+
+    Parameters
+    ----------
+    topic : str
+    tolerance : float, keyword-only
+        The pose tolerance (s) of the :class:`OdometryPoses` that will use it.
+    reorder : float, keyword-only
+        Seconds a stamp may lie before an earlier record's; beyond that :meth:`add` raises
+        :class:`OdometryReordered` (read again with ``reorder=math.inf``: the index then holds
+        every sample until :meth:`finish`).
+
+    Examples
+    --------
+    >>> index = OdometryIndex("/odom", tolerance=0.1)
+    >>> for t in range(5):
+    ...     index.add(t * 0.5, x=0.0, y=0.0, yaw=0.1 * t)
+    >>> index.finish()
+    >>> index.count, index.span, index.max_gap, round(index.max_rate, 6)
+    (5, (0.0, 2.0), 1.5, 0.2)
+    """
+
+    def __init__(self, topic: str, *, tolerance: float = 0.1, reorder: float = 2.0) -> None:
+        self.topic = topic
+        self.tolerance, self.reorder = float(tolerance), float(reorder)
+        self.count = 0
+        self.frame, self.child_frame = "odom", "base_link"
+        self._first_stamp = math.inf  # of the earliest record (the stable sort's first)
+        self.newest = -math.inf
+        self.backstep = 0.0
+        self._waiting = (array("d"), array("d"))  # stamps and yaws not committed, sorted
+        self._committed = 0
+        self._last: float | None = None  # the last committed stamp
+        self._correction = 0.0  # np.unwrap's running correction
+        self._recent: list[tuple[float, float]] = []  # the last 3 committed (stamp, unwrapped)
+        self._raw_yaw: float | None = None  # the last committed raw yaw
+        self._first_interval: float | None = None
+        self.uniform = True  # every interval equals the first (np.gradient's scalar spacing)
+        self._small, self._small_max, self._long = 0, -math.inf, array("d")
+        self._rate_max = [-math.inf, -math.inf]  # non-uniform, uniform formulas
+        self._rate_nan = [False, False]
+        self.finished = False
+
+    def add(self, stamp: float, *, x: float, y: float, yaw: float, frame_id: str = "",
+            child_frame_id: str = "") -> None:
+        """Add the next record (in the order they are read)."""
+        stamp = float(stamp)
+        if stamp < self._first_stamp:
+            self._first_stamp = stamp
+            self.frame, self.child_frame = frame_id or "odom", child_frame_id or "base_link"
+        self.count += 1
+        self.backstep = max(self.backstep, self.newest - stamp)
+        self.newest = max(self.newest, stamp)
+        if self._last is not None and stamp < self._last:
+            raise OdometryReordered(
+                f"odometry {self.topic}: a message stamped {stamp:.6f} s came after one stamped "
+                f"{self.newest:.6f} s (more than {self.reorder} s later)"
+            )
+        stamps, yaws = self._waiting
+        if not stamps or stamp >= stamps[-1]:
+            stamps.append(stamp)
+            yaws.append(float(yaw))
+        else:  # after the equal ones: a stable sort's order
+            position = bisect.bisect_right(stamps, stamp)
+            stamps.insert(position, stamp)
+            yaws.insert(position, float(yaw))
+        ready = bisect.bisect_left(stamps, self.newest - self.reorder)
+        if ready:
+            for k in range(ready):
+                self._commit(stamps[k], yaws[k])
+            del stamps[:ready], yaws[:ready]
+
+    def _commit(self, stamp: float, yaw: float) -> None:
+        # Python floats: the same IEEE operations as NumPy's elementwise ones, bit for bit
+        if self._raw_yaw is not None:
+            assert self._last is not None
+            self._correction = self._correction + _unwrap_step(yaw - self._raw_yaw)
+            interval = stamp - self._last
+            if self._first_interval is None:
+                self._first_interval = interval
+            elif interval != self._first_interval:
+                self.uniform = False
+            if 3.0 * interval <= 2.0 * self.tolerance:
+                self._small += 1
+                self._small_max = max(self._small_max, interval)
+            else:
+                self._long.append(interval)
+        unwrapped = yaw + self._correction if self._raw_yaw is not None else yaw
+        self._raw_yaw, self._last = yaw, stamp
+        self._committed += 1
+        self._recent = [*self._recent[-2:], (stamp, unwrapped)]
+        if self._committed == 2:  # the first sample's one-sided rate
+            self._note_rate(*_edge_rates(self._recent, self._first_interval))
+        if self._committed >= 3:  # the central rate of the middle one of the last three
+            (t0, f0), (t1, f1), (t2, f2) = self._recent
+            self._note_rate(*_gradient_interior(t0, t1, t2, f0, f1, f2, self._first_interval))
+
+    def _note_rate(self, nonuniform: float, uniform: float) -> None:
+        for k, rate in enumerate((nonuniform, uniform)):
+            if math.isnan(rate):
+                self._rate_nan[k] = True
+            else:
+                self._rate_max[k] = max(self._rate_max[k], abs(rate))
+
+    def finish(self) -> None:
+        """Every record has been added."""
+        if self.finished:
+            return
+        stamps, yaws = self._waiting
+        for stamp, yaw in zip(stamps, yaws):
+            self._commit(stamp, yaw)
+        del stamps[:], yaws[:]
+        if self._committed >= 2:  # the last sample's one-sided rate
+            self._note_rate(*_edge_rates(self._recent[-2:], self._first_interval))
+        self.finished = True
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """The first and last stamps, seconds."""
+        return (self._first_stamp, self.newest)
+
+    @property
+    def max_gap(self) -> float:
+        """:class:`OdometryPoses`' gap: ``max(2 * tolerance, 3 * the median interval)``."""
+        if not self.finished:
+            raise RuntimeError("OdometryIndex.max_gap before finish()")
+        n = self._small + len(self._long)
+        if n == 0:
+            return max(2.0 * self.tolerance, 0.0)
+        long = np.sort(np.asarray(self._long, dtype=np.float64))
+
+        def ranked(rank: int) -> float | None:  # None: a short interval (3 d <= 2 tolerance)
+            if rank < self._small:
+                return self._small_max if rank == self._small - 1 else None
+            return float(long[rank - self._small])
+
+        middle = [n // 2] if n % 2 else [n // 2 - 1, n // 2]
+        values = [ranked(r) for r in middle]
+        if all(v is None or 3.0 * v <= 2.0 * self.tolerance for v in values):
+            return 2.0 * self.tolerance  # 3 x the median is within 2 x the tolerance
+        usual = float(np.median(np.asarray(values, dtype=np.float64)))
+        return max(2.0 * self.tolerance, 3.0 * usual)
+
+    @property
+    def max_rate(self) -> float:
+        """The largest ``|d yaw / dt|`` (rad/s), as ``np.abs(np.gradient(np.unwrap(yaw),
+        stamps)).max()`` over every sample in stamp order (NaN if any is)."""
+        if not self.finished:
+            raise RuntimeError("OdometryIndex.max_rate before finish()")
+        k = 1 if self.uniform else 0
+        return math.nan if self._rate_nan[k] else self._rate_max[k]
+
+
+def _divide(a: float, b: float) -> float:
+    """``a / b`` as NumPy divides floats: no error for a zero ``b`` (inf, or NaN for 0 / 0)."""
+    if b == 0.0:
+        return math.nan if a == 0.0 or math.isnan(a) else math.copysign(math.inf, a) * (
+            math.copysign(1.0, b))
+    return a / b
+
+
+def _edge_rates(two: list[tuple[float, float]], first_interval: float | None,
+                ) -> tuple[float, float]:
+    """``np.gradient``'s one-sided rate at an end, with its non-uniform and its uniform
+    spacing."""
+    (t0, f0), (t1, f1) = two
+    rise = f1 - f0
+    assert first_interval is not None  # two samples or more
+    return _divide(rise, t1 - t0), _divide(rise, first_interval)
+
+
+def _gradient_interior(t0, t1, t2, f0, f1, f2, dx) -> tuple[float, float]:
+    """``np.gradient``'s central rate at the middle of three samples, with its non-uniform and
+    its uniform (``dx``) spacing."""
+    dx1, dx2 = t1 - t0, t2 - t1
+    if dx1 == 0.0 or dx2 == 0.0 or dx1 + dx2 == 0.0:
+        nonuniform = math.nan  # repeated stamps: NumPy's inf or NaN; either is no rate
+    else:
+        a = -(dx2) / (dx1 * (dx1 + dx2))
+        b = (dx2 - dx1) / (dx1 * dx2)
+        c = dx1 / (dx2 * (dx1 + dx2))
+        nonuniform = a * f0 + b * f1 + c * f2
+    return nonuniform, _divide(f2 - f0, 2. * dx)
+
+
+def _window_rates(stamps: np.ndarray, unwrapped: np.ndarray, *, uniform: float | None,
+                  starts: bool, ends: bool) -> np.ndarray:
+    """``np.gradient(unwrapped, stamps)`` of the whole stream on a window of it: the interior
+    rates, and the one-sided ones where the window is the stream's start or end (NaN where a
+    neighbour is missing). ``uniform``: the stream's spacing when every interval is equal."""
+    n = stamps.size
+    out = np.full(n, np.nan)
+    if n < 2:
+        return out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if uniform is not None:
+            out[1:-1] = (unwrapped[2:] - unwrapped[:-2]) / (2. * uniform)
+            first, last = uniform, uniform
+        else:
+            dx = np.diff(stamps)
+            dx1, dx2 = dx[0:-1], dx[1:]
+            a = -(dx2) / (dx1 * (dx1 + dx2))
+            b = (dx2 - dx1) / (dx1 * dx2)
+            c = dx1 / (dx2 * (dx1 + dx2))
+            out[1:-1] = a * unwrapped[:-2] + b * unwrapped[1:-1] + c * unwrapped[2:]
+            first, last = dx[0], dx[-1]
+        if starts:
+            out[0] = (unwrapped[1] - unwrapped[0]) / first
+        if ends:
+            out[-1] = (unwrapped[-1] - unwrapped[-2]) / last
+    return out
+
+
 def _extrinsic(spec: SensorSpec, frame: str, robot_frame: str, tf: TfBuffer | None,
                stamp: float) -> np.ndarray:
     if spec.extrinsic is not None:
@@ -458,7 +692,9 @@ class OdometryPoses:
 
     Parameters
     ----------
-    odometry : Odometry
+    odometry : Odometry or OdometryIndex
+        The whole stream, or a first reading's index of it: the samples then come one at a
+        time (:meth:`add`), and lookups are final once :meth:`settled` (:class:`LazyPlacement`).
     tf : TfBuffer, optional
         For extrinsics not given explicitly, and to relate another fixed frame to the
         odometry's.
@@ -469,7 +705,7 @@ class OdometryPoses:
         interval longer than ``max(2 * tolerance, 3 * the median interval)``).
     """
 
-    def __init__(self, odometry: Odometry, *, tf: TfBuffer | None = None,
+    def __init__(self, odometry: Odometry | OdometryIndex, *, tf: TfBuffer | None = None,
                  fixed_frame: str | None = None, robot_frame: str | None = None,
                  tolerance: float = 0.1) -> None:
         self.odometry = odometry
@@ -477,10 +713,22 @@ class OdometryPoses:
         self.fixed_frame = fixed_frame or odometry.frame
         self.robot_frame = robot_frame or odometry.child_frame
         self.tolerance = float(tolerance)
-        # a stalled odometry: an interval well beyond its usual one and beyond the tolerance
-        steps = np.diff(odometry.stamps)
-        usual = float(np.median(steps)) if steps.size else 0.0
-        self.max_gap = max(2.0 * self.tolerance, 3.0 * usual)
+        what = f"odometry {odometry.topic}"
+        if isinstance(odometry, OdometryIndex):
+            if odometry.tolerance != self.tolerance:
+                raise ParameterError(
+                    f"odometry {odometry.topic}: indexed with tolerance {odometry.tolerance}, "
+                    f"used with {self.tolerance}"
+                )
+            self.history = PoseHistory(ties="last", what=what, expected=odometry.count,
+                                       backstep=odometry.backstep, last=odometry.newest)
+            self.max_gap = odometry.max_gap
+        else:
+            self.history = PoseHistory.from_arrays(odometry.stamps, odometry.poses, what=what)
+            # a stalled odometry: an interval well beyond its usual one and beyond the tolerance
+            steps = np.diff(odometry.stamps)
+            usual = float(np.median(steps)) if steps.size else 0.0
+            self.max_gap = max(2.0 * self.tolerance, 3.0 * usual)
         self.description = f"odometry {odometry.topic}"
         if self.fixed_frame != odometry.frame and tf is None:
             raise InputFormatError(
@@ -488,15 +736,34 @@ class OdometryPoses:
                 "and there is no tf to relate them"
             )
 
+    def add(self, stamp: float, x: float, y: float, yaw: float) -> None:
+        """The next odometry sample (with an :class:`OdometryIndex`)."""
+        self.history.add(stamp, x, y, yaw)
+
     def sensor_pose(self, spec: SensorSpec, frame: str, stamp: float) -> np.ndarray:
-        odom = self.odometry
-        robot = interpolate_poses(odom.stamps, odom.poses, stamp, tolerance=self.tolerance,
-                                  max_gap=self.max_gap, what=f"odometry {odom.topic}")
+        robot = self.history.lookup(stamp, tolerance=self.tolerance, max_gap=self.max_gap)
         pose = compose(robot, _extrinsic(spec, frame, self.robot_frame, self.tf, stamp))
-        if self.fixed_frame != odom.frame:
+        if self.fixed_frame != self.odometry.frame:
             assert self.tf is not None
-            pose = compose(self.tf.lookup(self.fixed_frame, odom.frame, stamp), pose)
+            pose = compose(self.tf.lookup(self.fixed_frame, self.odometry.frame, stamp), pose)
         return pose
+
+    def settled(self, spec: SensorSpec, frame: str, stamp: float) -> bool:
+        """Whether :meth:`sensor_pose` at ``stamp`` is final (no sample to come changes it)."""
+        if not self.history.settled(stamp):
+            return False
+        if self.tf is None:
+            return True
+        if spec.extrinsic is None and not self.tf.settled(self.robot_frame, frame, stamp):
+            return False
+        return (self.fixed_frame == self.odometry.frame
+                or self.tf.settled(self.fixed_frame, self.odometry.frame, stamp))
+
+    def forget(self, before: float) -> None:
+        """Drop the samples no lookup at ``before`` or later needs."""
+        self.history.forget(before)
+        if self.tf is not None:
+            self.tf.forget(before)
 
 
 class TfPoses:
@@ -524,6 +791,15 @@ class TfPoses:
                            spec.extrinsic)
         return self.tf.lookup(self.fixed_frame, frame, stamp)
 
+    def settled(self, spec: SensorSpec, frame: str, stamp: float) -> bool:
+        """Whether :meth:`sensor_pose` at ``stamp`` is final (with a replayed tf)."""
+        return self.tf.settled(self.fixed_frame,
+                               self.robot_frame if spec.extrinsic is not None else frame, stamp)
+
+    def forget(self, before: float) -> None:
+        """Drop the tf samples no lookup at ``before`` or later needs."""
+        self.tf.forget(before)
+
 
 class StaticPoses:
     """A robot standing at the fixed frame's origin: each sensor at its extrinsic (identity
@@ -543,7 +819,7 @@ def pose_source(
     frames: Sequence[str],
     params: StreamParams,
     *,
-    odometry: Odometry | None = None,
+    odometry: Odometry | OdometryIndex | None = None,
     tf: TfBuffer | None = None,
     grid_inputs: bool = False,
 ) -> PoseSource:
@@ -557,9 +833,11 @@ def pose_source(
         Each sensor's tf frame (``spec.frame`` or its messages' ``frame_id``).
     params : StreamParams
         ``fixed_frame``, ``robot_frame`` and ``pose_tolerance``.
-    odometry : Odometry, optional, keyword-only
+    odometry : Odometry or OdometryIndex, optional, keyword-only
+        The whole stream, or a first reading's index of it (the samples then come to the
+        source one at a time: :class:`LazyPlacement`).
     tf : TfBuffer, optional, keyword-only
-        ``None`` or empty: no tf.
+        ``None`` or empty: no tf (a :meth:`~evgrid.transforms.TfBuffer.replay` to fill lazily).
     grid_inputs : bool, keyword-only
         OccupancyGrid sensors: without odometry and tf, the fixed frame defaults to the first
         map's frame.
@@ -686,6 +964,115 @@ def place_scans(
     return Placement(poses, missing, first, ends if end_stamps is not None else None)
 
 
+class LazyPlacement:
+    """:func:`place_scans` while the pose data is read: the source gets its odometry and tf
+    samples one at a time (:meth:`OdometryPoses.add`, :meth:`TfBuffer.add
+    <evgrid.transforms.TfBuffer.add>` on a :meth:`~evgrid.transforms.TfBuffer.replay`), each
+    sensor's scans are placed in stamp order as soon as their poses are final (the source's
+    ``settled``), and the samples no remaining scan needs are dropped (its ``forget``). Memory
+    is the samples between the earliest scan not placed yet and the newest sample, not the
+    recording's. The poses are :func:`place_scans`' bit for bit.
+
+    Parameters
+    ----------
+    source, specs, frames, stamps, offsets, end_stamps
+        As for :func:`place_scans`.
+
+    Examples
+    --------
+    >>> index = OdometryIndex("/odom")
+    >>> for t in range(4):
+    ...     index.add(float(t), x=float(t), y=0.0, yaw=0.0)
+    >>> index.finish()
+    >>> source = OdometryPoses(index)
+    >>> placing = LazyPlacement(source, [SensorSpec("/scan")], ["laser"], [[0.5, 2.5]])
+    >>> for t in range(4):
+    ...     source.add(float(t), float(t), 0.0, 0.0)
+    ...     placing.advance()
+    >>> placing.finish().poses[0].tolist()
+    [[0.5, 0.0, 0.0], [2.5, 0.0, 0.0]]
+    """
+
+    def __init__(self, source: PoseSource, specs: Sequence[SensorSpec], frames: Sequence[str],
+                 stamps: Sequence[Sequence[float]], *, offsets: Sequence[float] | None = None,
+                 end_stamps: Sequence[Sequence[float]] | None = None) -> None:
+        self.source, self.specs, self.frames = source, tuple(specs), tuple(frames)
+        self.offsets = tuple(offsets) if offsets is not None else (0.0,) * len(specs)
+        self._stamps = [np.asarray(s, dtype=np.float64).reshape(-1) for s in stamps]
+        self._ends = None if end_stamps is None else [
+            np.asarray(e, dtype=np.float64).reshape(-1) for e in end_stamps]
+        self._order = [np.argsort(s, kind="stable") for s in self._stamps]
+        self._earliest = []  # per sensor: the earliest lookup of its scans from each on
+        for k, (order, sensor_stamps) in enumerate(zip(self._order, self._stamps)):
+            looked = sensor_stamps[order] + self.offsets[k]
+            if self._ends is not None:
+                looked = np.minimum(looked, self._ends[k][order] + self.offsets[k])
+            self._earliest.append(np.minimum.accumulate(looked[::-1])[::-1])
+        self._next = [0] * len(self.specs)
+        self.poses = [np.full((s.size, 3), np.nan) for s in self._stamps]
+        self.end_poses = None if self._ends is None else [
+            np.full((s.size, 3), np.nan) for s in self._stamps]
+        self.without_pose = [0] * len(self.specs)
+        self.first_gap: list[str | None] = [None] * len(self.specs)
+        self._settled = getattr(source, "settled", None)
+        self._forget = getattr(source, "forget", None)
+        self._calls = 0
+
+    @property
+    def done(self) -> bool:
+        """Whether every scan is placed."""
+        return all(n >= s.size for n, s in zip(self._next, self._stamps))
+
+    def _final(self, k: int, stamp: float) -> bool:
+        return self._settled is None or self._settled(self.specs[k], self.frames[k], stamp)
+
+    def advance(self, *, everything: bool = False) -> None:
+        """Place every scan whose poses are final now (``everything``: all of them, the pose
+        data being all read), then drop the samples no remaining scan needs."""
+        placed = sum(self._next)
+        for k, (spec, frame, offset) in enumerate(zip(self.specs, self.frames, self.offsets)):
+            order, sensor_stamps = self._order[k], self._stamps[k]
+            while self._next[k] < order.size:
+                i = int(order[self._next[k]])
+                stamp = float(sensor_stamps[i]) + offset
+                end = None if self._ends is None else float(self._ends[k][i]) + offset
+                if not everything and not (self._final(k, stamp) and (
+                        end is None or self._final(k, end))):
+                    break
+                self._place(k, i, spec, frame, offset)
+                self._next[k] += 1
+        self._calls += 1
+        # drop samples when scans were placed, else now and then (a few samples at a time)
+        if self._forget is not None and not self.done and (
+                sum(self._next) > placed or self._calls % 32 == 0):
+            self._forget(min(float(self._earliest[k][n]) for k, n in enumerate(self._next)
+                             if n < self._stamps[k].size))
+
+    def _place(self, k: int, i: int, spec: SensorSpec, frame: str, offset: float) -> None:
+        stamp = self._stamps[k][i]
+        try:
+            self.poses[k][i] = self.source.sensor_pose(spec, frame, float(stamp) + offset)
+        except PoseUnavailableError as err:
+            self.without_pose[k] += 1
+            self.first_gap[k] = self.first_gap[k] or " ".join(str(err).split())
+            return
+        if self._ends is None or self.end_poses is None:
+            return
+        end = self._ends[k][i]
+        if end == stamp:  # no time_increment: nothing to deskew
+            self.end_poses[k][i] = self.poses[k][i]
+            return
+        try:
+            self.end_poses[k][i] = self.source.sensor_pose(spec, frame, float(end) + offset)
+        except PoseUnavailableError:
+            pass  # cast from the first pose alone
+
+    def finish(self) -> Placement:
+        """Place what is left (the pose data is all read) and return the :class:`Placement`."""
+        self.advance(everything=True)
+        return Placement(self.poses, self.without_pose, self.first_gap, self.end_poses)
+
+
 # ---------------------------------------------------------------------------------------------
 # the lag between odometry and scans
 # ---------------------------------------------------------------------------------------------
@@ -762,17 +1149,27 @@ def estimate_pose_lag(
 
 
 class PoseLagEstimator:
-    """:func:`estimate_pose_lag` fed one scan at a time: it keeps the previous scan and two
-    numbers per scan pair, never the scans.
+    """:func:`estimate_pose_lag` fed one scan at a time: it keeps the previous scan, the pairs
+    of scans whose odometry has not come yet, and per searched shift six running sums (the
+    correlation's), never the scans.
+
+    Given an :class:`OdometryIndex` (a first reading's), the odometry comes one sample at a time
+    too (:meth:`add_odometry`) and only the samples around the scans are kept: memory is the
+    window, not the recording. The heading rates are ``np.gradient`` of ``np.unwrap`` over the
+    whole stream's, bit for bit; the correlations are summed as the pairs come (Welford's
+    updates), so they may differ from ``np.corrcoef`` over whole arrays in the last bits.
 
     Parameters
     ----------
-    odometry : Odometry
+    odometry : Odometry or OdometryIndex
     stamps : (N,) array_like of float
         The stamps of every scan that will be added, in stamp order (they give the scan period
         that bounds the search, and the count).
     max_lag, step : float, keyword-only
         As for :func:`estimate_pose_lag`.
+    end_stamps : (N,) array_like of float, keyword-only
+        Those scans' last-beam stamps: with an :class:`OdometryIndex`, they tell which
+        odometry no scan pair to come needs.
 
     Examples
     --------
@@ -781,26 +1178,69 @@ class PoseLagEstimator:
     True
     """
 
-    def __init__(self, odometry: Odometry, stamps, *, max_lag: float = 0.5,
-                 step: float = 0.01) -> None:
-        self.odometry = odometry
+    def __init__(self, odometry: Odometry | OdometryIndex, stamps, *, max_lag: float = 0.5,
+                 step: float = 0.01, end_stamps=None) -> None:
         self.max_lag, self.step = float(max_lag), float(step)
         stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
         self._count = stamps.size
-        self._usable = self._count >= 10 and len(odometry.stamps) >= 10
+        self._added = 0
+        self._future: np.ndarray | None = None  # after j scans: the earliest pair mid to come
+        if isinstance(odometry, OdometryIndex):
+            if end_stamps is None:
+                raise ParameterError("PoseLagEstimator with an OdometryIndex needs end_stamps")
+            # a scan stands for its middle beam's time; pair k (scans k-1, k) for their mean
+            times = 0.5 * (stamps + np.asarray(end_stamps, dtype=np.float64).reshape(-1))
+            mids = 0.5 * (times[:-1] + times[1:])
+            self._future = np.append(np.minimum.accumulate(mids[::-1])[::-1], math.inf)
+            index = odometry
+            self._history = PoseHistory(ties="keep", what=f"odometry {index.topic}",
+                                        expected=index.count, backstep=index.backstep)
+            n_odometry, span = index.count, index.span
+            uniform = index._first_interval if index.uniform else None
+        else:
+            self._history = PoseHistory.from_arrays(
+                odometry.stamps, np.c_[np.zeros((odometry.stamps.size, 2)), odometry.poses[:, 2]],
+                ties="keep", what=f"odometry {odometry.topic}")
+            n_odometry = odometry.stamps.size
+        self.odometry = odometry
+        self._usable = self._count >= 10 and n_odometry >= 10
+        if self._usable and not isinstance(odometry, OdometryIndex):
+            stamps_all, _, _, unwrapped = self._history.arrays()
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._max_rate = float(np.abs(np.gradient(unwrapped, stamps_all)).max())
+            span = (float(stamps_all[0]), float(stamps_all[-1]))
+            steps = np.diff(stamps_all)
+            uniform = float(steps[0]) if (steps == steps[0]).all() else None
+        elif self._usable:
+            self._max_rate = index.max_rate
+        if self._usable and not math.isfinite(self._max_rate):  # repeated stamps: no rate
+            self._usable = False
         if self._usable:
-            yaw = np.unwrap(odometry.poses[:, 2])
-            self._odom_rate = np.gradient(yaw, odometry.stamps)
+            self._span = span
+            self._uniform = uniform
             # the fastest odometry turn over one scan period bounds the search
             self._period = float(np.median(np.diff(stamps)))
+        self._lags = np.arange(-self.max_lag, self.max_lag + self.step / 2, self.step)
+        # per lag: pairs, means and co-moments of (laser rate, odometry rate) (Welford)
+        self._n = np.zeros(self._lags.size)
+        self._mean = np.zeros((2, self._lags.size))
+        self._m2 = np.zeros((3, self._lags.size))  # laser, odometry, cross
+        self._pending: deque[tuple[float, float]] = deque()  # (laser rate, mid) waiting
         self._previous: tuple[np.ndarray, float] | None = None  # the last scan's (ranges, time)
         self._layout: tuple[float, int] | None = None  # (angle_increment, beams) of the first
         self._max_shift = 0
-        self._rates: list[float] = []
-        self._mids: list[float] = []
+
+    def add_odometry(self, stamp: float, yaw: float) -> None:
+        """The next odometry sample (with an :class:`OdometryIndex`), in the order read."""
+        if not self._usable or (self._added >= self._count and not self._pending):
+            return  # no pair to come needs it
+        self._history.add(stamp, 0.0, 0.0, yaw)
+        if self._pending or self._history.received % 32 == 0:
+            self._drain()
 
     def add(self, scan) -> None:
         """Add the next scan (in stamp order)."""
+        self._added += 1
         if not self._usable:
             return
         ranges = np.asarray(scan.ranges, float)
@@ -811,8 +1251,7 @@ class PoseLagEstimator:
                 self._usable = False
                 return
             self._max_shift = int(min(
-                n_beams // 4,
-                math.ceil(np.abs(self._odom_rate).max() * self._period / increment) + 3,
+                n_beams // 4, math.ceil(self._max_rate * self._period / increment) + 3,
             ))
         elif len(scan.ranges) != self._layout[1]:
             self._usable = False  # the beam layout changed: no estimate
@@ -825,29 +1264,69 @@ class PoseLagEstimator:
             if 0 < dt < 3 * self._period:
                 shift = _scan_rotation(previous, ranges, self._max_shift)
                 if math.isfinite(shift):
-                    self._rates.append(shift * self._layout[0] / dt)
-                    self._mids.append(0.5 * (previous_time + time))
+                    self._pending.append((shift * self._layout[0] / dt,
+                                          0.5 * (previous_time + time)))
         self._previous = (ranges, time)
+        self._drain()
+
+    def _drain(self, *, everything: bool = False) -> None:
+        """Sum the waiting pairs whose odometry rates are final, then drop the odometry no
+        pair to come needs (later pairs lie after the last scan)."""
+        if not self._usable:
+            return
+        history = self._history
+        while self._pending:
+            rate, mid = self._pending[0]
+            if not everything and not history.settled(mid + float(self._lags[-1]), after=2):
+                break
+            self._pending.popleft()
+            self._accumulate(rate, mid)
+        if self._future is None:
+            return  # given whole: nothing to drop
+        # pairs to come: those waiting, and those of scans to come (pair k needs scan k)
+        oldest = float(self._future[max(self._added, 1) - 1])
+        if self._pending:
+            oldest = min(oldest, self._pending[0][1])
+        history.forget(oldest + float(self._lags[0]), keep=2)
+
+    def _accumulate(self, rate: float, mid: float) -> None:
+        query = mid + self._lags
+        inside = (query >= self._span[0]) & (query <= self._span[1])
+        if not inside.any():
+            return
+        history = self._history
+        stamps, _, _, unwrapped = history.arrays()
+        rates = _window_rates(stamps, unwrapped, uniform=self._uniform,
+                              starts=history.forgotten == 0, ends=history.complete)
+        odom_at = np.interp(query[inside], stamps, rates)
+        n = self._n[inside] + 1.0
+        self._n[inside] = n
+        mean, m2 = self._mean[:, inside], self._m2[:, inside]
+        d_laser, d_odom = rate - mean[0], odom_at - mean[1]
+        mean[0] += d_laser / n
+        mean[1] += d_odom / n
+        m2[0] += d_laser * (rate - mean[0])
+        m2[1] += d_odom * (odom_at - mean[1])
+        m2[2] += d_laser * (odom_at - mean[1])
+        self._mean[:, inside], self._m2[:, inside] = mean, m2
 
     def result(self) -> dict[str, float] | None:
-        """The estimate over the scans added (:func:`estimate_pose_lag`'s result)."""
-        odometry = self.odometry
-        if not self._usable or len(self._rates) < 10:
+        """The estimate over the scans added (:func:`estimate_pose_lag`'s result); with an
+        :class:`OdometryIndex`, once the odometry has all been added."""
+        self._drain(everything=True)
+        if not self._usable:
             return None
-        rates_arr, mids_arr = np.asarray(self._rates), np.asarray(self._mids)
         best = None
-        for lag in np.arange(-self.max_lag, self.max_lag + self.step / 2, self.step):
-            query = mids_arr + lag
-            inside = (query >= odometry.stamps[0]) & (query <= odometry.stamps[-1])
-            if inside.sum() < 10:
+        for k, lag in enumerate(self._lags):
+            n = self._n[k]
+            if n < 10:
                 continue
-            odom_at = np.interp(query[inside], odometry.stamps, self._odom_rate)
-            laser = rates_arr[inside]
-            if np.std(odom_at) < 1e-3 or np.std(laser) < 1e-6:
+            laser_var, odom_var, cross = self._m2[:, k] / n
+            if math.sqrt(max(odom_var, 0.0)) < 1e-3 or math.sqrt(max(laser_var, 0.0)) < 1e-6:
                 continue
-            r = float(np.corrcoef(laser, odom_at)[0, 1])
+            r = float(np.clip(cross / math.sqrt(laser_var * odom_var), -1.0, 1.0))
             if best is None or r > best[1]:
-                best = (float(lag), r, int(inside.sum()))
+                best = (float(lag), r, int(n))
         if best is None or best[1] < 0.3:
             return None
         return {"lag": round(best[0], 6), "correlation": round(best[1], 4), "scans": best[2]}

@@ -17,12 +17,16 @@ sensor in run.json and reported in one warning line. The detector, pipeline and 
 are generated from the fields of :class:`~evgrid.DetectorParams`,
 :class:`~evgrid.pipeline.PipelineParams` and :class:`~evgrid.streams.StreamParams`.
 
-The recording is read lazily, never held: a first pass keeps each message's stamps (from which
-the poses, the steps, the window and the canvas are decided), a second converts only the
-messages a step uses and holds each from its arrival to its last use (with ``--scan-matching``
-a pass of its own corrects the poses first). The outputs are written as the steps go; the GIF
-keeps at most ``--gif-frames`` frames. Memory thus grows with the window, and with the
-recording's length only by a few numbers per step.
+The recording is read lazily, never held: a first pass keeps each message's stamps, and of the
+odometry and tf a few numbers per stream (:class:`~evgrid.streams.OdometryIndex`, a
+:class:`~evgrid.transforms.TfBuffer` that keeps no samples); a pose pass reads the odometry and
+tf again into a sliding window that places every scan as soon as its pose is final
+(:class:`~evgrid.streams.LazyPlacement`), from which the steps, the window and the canvas are
+decided; the steps' pass converts only the messages a step uses and holds each from its arrival
+to its last use (and the odometry around the scans, for the lag estimate); with
+``--scan-matching`` a pass of its own corrects the poses first. The outputs are written as the
+steps go; the GIF keeps at most ``--gif-frames`` frames. Memory thus grows with the window,
+and with the recording's length only by a few numbers per step.
 
 DIR follows evgrid's output contract (:mod:`evgrid.io.outputs`): only the outputs listed above
 and a manifest are written into it; a folder holding other files is refused (``--force`` writes
@@ -194,7 +198,8 @@ class _Loaded:
     lag: list = field(default_factory=list)  # per sensor: measured odometry lag, or None
     end_poses: list | None = None  # per sensor: (N_k, 3) poses at the last beam (NaN: none)
     static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
-    lag_odometry: Any = None  # the Odometry to measure each sensor's lag against, or None
+    lag_odometry: Any = None  # the OdometryIndex to measure each sensor's lag against, or None
+    odom_topic: str | None = None  # read again with the scans for the lag (lag_odometry)
 
     @property
     def grid_inputs(self) -> bool:
@@ -239,35 +244,13 @@ def _same(record):
     return record
 
 
-class _OdometryIndex:
-    """:meth:`evgrid.streams.Odometry.from_records` over records seen one at a time, keeping 32
-    bytes per message (odometry often comes at 50-100 Hz) instead of the records."""
-
-    def __init__(self) -> None:
-        self.samples = array("d")  # (stamp, x, y, yaw) per message
-        self.first = None  # the earliest record (its frames)
-
-    def add(self, record) -> None:
-        self.samples.extend((record.stamp, record.x, record.y, record.yaw))
-        if self.first is None or record.stamp < self.first.stamp:  # the stable sort's first
-            self.first = record
-
-    def finish(self, topic: str):
-        from evgrid.streams import Odometry
-
-        if self.first is None:
-            raise InputFormatError(f"odometry {topic} has no messages")
-        samples = np.frombuffer(self.samples, dtype=np.float64).reshape(-1, 4)
-        samples = samples[np.argsort(samples[:, 0], kind="stable")]
-        return Odometry(topic=topic, stamps=samples[:, 0].copy(), poses=samples[:, 1:].copy(),
-                        frame=self.first.frame_id or "odom",
-                        child_frame=self.first.child_frame_id or "base_link")
-
-
-def _index_bag(path: Path, specs, stream):
+def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0):
     """One lazy pass over a recording: each sensor's :class:`_Sensor`, its converters, the
-    odometry (or None) and the tf tree (or None)."""
+    odometry's :class:`~evgrid.streams.OdometryIndex` (or None), the tf tree with no samples
+    kept (:class:`~evgrid.transforms.TfBuffer`, or None), and two readers of the recording
+    again: its sensor messages, and its odometry and tf messages."""
     from evgrid.io.bag import ODOMETRY, Recording
+    from evgrid.streams import OdometryIndex
     from evgrid.transforms import TfBuffer
 
     with Recording(path) as rec:
@@ -292,10 +275,12 @@ def _index_bag(path: Path, specs, stream):
         by_topic: dict[str, list[int]] = {}
         for k, spec in enumerate(specs):
             by_topic.setdefault(spec.topic, []).append(k)
-        tf_topics = set(rec.tf_topics())
-        tf = TfBuffer(tolerance=stream.pose_tolerance)
-        odometry = _OdometryIndex()
-        topics = list(dict.fromkeys([*by_topic, *sorted(tf_topics),
+        tf_topics = sorted(rec.tf_topics())
+        # the first pass keeps the tree and each edge's facts, no samples (cache 0)
+        tf = TfBuffer(tolerance=stream.pose_tolerance, cache=0.0)
+        odometry = OdometryIndex(stream.odom, tolerance=stream.pose_tolerance,
+                                 reorder=reorder) if stream.odom else None
+        topics = list(dict.fromkeys([*by_topic, *tf_topics,
                                      *([stream.odom] if stream.odom else [])]))
         for topic, record in rec.messages(topics):
             for k in by_topic.get(topic, ()):
@@ -303,38 +288,77 @@ def _index_bag(path: Path, specs, stream):
             if topic in tf_topics:
                 for transform in record:
                     tf.add(transform)
-            if topic == stream.odom:
-                odometry.add(record)
+            if odometry is not None and topic == stream.odom:
+                odometry.add(record.stamp, x=record.x, y=record.y, yaw=record.yaw,
+                             frame_id=record.frame_id, child_frame_id=record.child_frame_id)
     sensors = [index.finish() for index in indexes]
-    topics = list(by_topic)
+    if odometry is not None:
+        if odometry.count == 0:
+            raise InputFormatError(f"odometry {stream.odom} has no messages")
+        odometry.finish()
+    sensor_topics = list(by_topic)
+    pose_topics = [*tf_topics, *([stream.odom] if stream.odom else [])]
 
-    def messages():
-        with Recording(path) as again:
-            yield from again.messages(topics)
+    def reader(topics):
+        def messages(extra=()):
+            with Recording(path) as again:
+                yield from again.messages(list(dict.fromkeys([*topics, *extra])))
+        return messages
 
-    return sensors, [convert for _, convert in kinds], \
-        odometry.finish(stream.odom) if stream.odom else None, tf if tf.frames else None, messages
+    return (sensors, [convert for _, convert in kinds], odometry, tf if tf.frames else None,
+            reader(sensor_topics), reader(pose_topics))
+
+
+def _place(source, specs, frames, sensors, stream, pose_messages, *, grid_inputs: bool):
+    """Every scan's pose: read the odometry and tf again, one message at a time, into the pose
+    source's sliding window (:class:`~evgrid.streams.LazyPlacement`), and stop reading once
+    every scan is placed."""
+    from evgrid.streams import LazyPlacement, OdometryPoses, StaticPoses, place_scans
+
+    stamps = [sensor.stamps for sensor in sensors]
+    ends = None if grid_inputs else [sensor.end_stamps for sensor in sensors]
+    offsets = stream.offset_of(specs)
+    if isinstance(source, StaticPoses):
+        return place_scans(source, specs, frames, stamps, offsets=offsets, end_stamps=ends)
+    placing = LazyPlacement(source, specs, frames, stamps, offsets=offsets, end_stamps=ends)
+    odometry = source if isinstance(source, OdometryPoses) else None
+    tf = getattr(source, "tf", None)
+    placing.advance()
+    if not placing.done:
+        with contextlib.closing(pose_messages()) as messages:
+            for topic, record in messages:
+                if odometry is not None and topic == stream.odom:
+                    odometry.add(record.stamp, record.x, record.y, record.yaw)
+                elif tf is not None and topic != stream.odom:
+                    for transform in record:
+                        tf.add(transform)
+                placing.advance()
+                if placing.done:
+                    break
+    return placing.finish()
 
 
 def _load_bag(path: Path, stream, specs) -> _Loaded:
-    from evgrid.streams import StaticPoses, place_scans, pose_source
+    from evgrid.streams import OdometryReordered, StaticPoses, pose_source
 
-    sensors, convert, odometry, tf, messages = _index_bag(path, specs, stream)
+    try:
+        sensors, convert, odometry, tf, messages, pose_messages = _index_bag(path, specs, stream)
+    except OdometryReordered:  # stamps far out of order: the index waits for every sample
+        sensors, convert, odometry, tf, messages, pose_messages = _index_bag(
+            path, specs, stream, reorder=math.inf)
     frames = [spec.frame or sensor.frame_id for spec, sensor in zip(specs, sensors)]
     grid_inputs = sensors[0].kind == "grid"
-    source = pose_source(specs, frames, stream, odometry=odometry, tf=tf,
-                         grid_inputs=grid_inputs)
-    placement = place_scans(
-        source, specs, frames, [sensor.stamps for sensor in sensors],
-        offsets=stream.offset_of(specs),
-        end_stamps=None if grid_inputs else [sensor.end_stamps for sensor in sensors],
-    )
+    source = pose_source(specs, frames, stream, odometry=odometry,
+                         tf=None if tf is None else tf.replay(), grid_inputs=grid_inputs)
+    placement = _place(source, specs, frames, sensors, stream, pose_messages,
+                       grid_inputs=grid_inputs)
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
     return _Loaded(tuple(specs), sensors, placement.poses, source.fixed_frame, source.description,
                    messages, convert, placement.without_pose, [None] * len(specs),
                    placement.end_poses, static=isinstance(source, StaticPoses),
-                   lag_odometry=odometry if odometry is not None and not grid_inputs else None)
+                   lag_odometry=odometry if odometry is not None and not grid_inputs else None,
+                   odom_topic=stream.odom)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -362,7 +386,7 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
     # Keep the file's order: CARMEN stamps can step back a little; steps follow the robot.
     sensor = _Sensor("scan", stamps, stamps, np.arange(stamps.size), DEFAULT_MAX_RANGE, "laser")
 
-    def messages():
+    def messages(extra=()):
         for record in iter_carmen(path):
             if isinstance(record, CarmenLaser):
                 yield "FLASER", record.scan
@@ -398,12 +422,15 @@ class _ScanStream:
         self._position = [0] * len(loaded.specs)
         self._held: dict[tuple[int, int], Any] = {}
         self._estimators = [
-            PoseLagEstimator(loaded.lag_odometry, sensor.stamps)
+            PoseLagEstimator(loaded.lag_odometry, sensor.stamps, end_stamps=sensor.end_stamps)
             if lag and loaded.lag_odometry is not None else None for sensor in loaded.sensors
         ]
         self._early: list[dict[int, Any]] = [{} for _ in loaded.specs]  # lag: ahead of order
         self._next = [0] * len(loaded.specs)  # lag: the next index each estimator needs
-        self._messages = loaded.messages()
+        # the lag estimators keep a window of the odometry, read again with the scans
+        self._odom_topic = loaded.odom_topic if any(
+            e is not None for e in self._estimators) else None
+        self._messages = loaded.messages(extra=[self._odom_topic] if self._odom_topic else [])
         self.most_held = 0  # the most messages held at once
 
     @property
@@ -427,6 +454,11 @@ class _ScanStream:
             topic, record = next(self._messages)
         except StopIteration:
             return False
+        if topic == self._odom_topic:
+            for estimator in self._estimators:
+                if estimator is not None:
+                    estimator.add_odometry(record.stamp, record.yaw)
+            return True
         for k in self._by_topic.get(topic, ()):
             position = self._position[k]
             self._position[k] += 1

@@ -47,7 +47,10 @@ sensor frame (or to ``robot_frame`` times the extrinsic); else a robot standing 
 frame's origin with each sensor at its extrinsic. A scan with no pose yet (odometry or tf not
 started, a gap beyond ``pose_tolerance``) is skipped and counted per sensor (``no_pose_scans``;
 a set whose clock scan has none: ``no_pose``), with one warning per sensor, as tf's message
-filter does; static links re-published on /tf hold from their first stamp. With
+filter does; static links re-published on /tf hold from their first stamp. The node keeps the
+last ``cache_duration`` seconds (default 10, as tf2's buffer) of odometry and of each /tf edge
+(:class:`evgrid.transforms.TfBuffer` with ``cache``), so its memory does not grow with the time
+it runs; a scan stamped before what is kept has no pose. With
 ``scan_matching`` the poses are then corrected as ``evgrid run --scan-matching`` corrects them
 (:class:`evgrid.registration.PoseCorrector`, laser odometry when the robot is static by the
 above), and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry).
@@ -193,12 +196,14 @@ class EvgridNode(Node):
         self._last_stamp: float | None = None
         self._clock_pending: deque[_Input] = deque(maxlen=64)
         self._others: list[deque[_Input]] = [deque(maxlen=64) for _ in self.specs[1:]]
-        self._odom: deque = deque(maxlen=2000)
+        # odometry and /tf: the last cache_duration seconds (tf2's buffer keeps 10 s)
+        self._odom: deque = deque()  # (stamp, x, y, yaw), in arrival order
+        self._odom_newest = -math.inf
         self._odom_frames: tuple[str, str] | None = None
-        self._tf_records: deque = deque(maxlen=20000)
+        self._tf_records: deque = deque()  # /tf records, to rebuild after a jump back in time
+        self._tf_newest = -math.inf
         self._tf_static: dict[str, object] = {}
-        self._tf_buffer = None
-        self._tf_dirty = False
+        self._tf_buffer = self._new_tf_buffer()
         self._warned: dict[str, float] = {}
         self._lag_scans: deque = deque(maxlen=300)  # the clock laser's recent scans
         self._set_source = None  # the pose source of the set being placed
@@ -303,6 +308,11 @@ class EvgridNode(Node):
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"parameter {name!r} must be >= 0 seconds, got {value!r}")
             setattr(self, name, value)
+        self.cache_duration = float(self._param("cache_duration"))
+        if not (math.isfinite(self.cache_duration) and self.cache_duration > 0):
+            raise ParameterError(
+                f"parameter 'cache_duration' must be > 0 seconds, got {self.cache_duration!r}"
+            )
         self.queue_size = int(self._param("queue_size"))
         if self.queue_size < 1:
             raise ParameterError(f"parameter 'queue_size' must be >= 1, got {self.queue_size}")
@@ -413,10 +423,12 @@ class EvgridNode(Node):
         keep_odom = [o for o in self._odom if o[0] <= stamp + 1.0]
         self._odom.clear()
         self._odom.extend(keep_odom)
+        self._odom_newest = max((o[0] for o in keep_odom), default=-math.inf)
         keep_tf = [t for t in self._tf_records if t.stamp <= stamp + 1.0]
         self._tf_records.clear()
-        self._tf_records.extend(keep_tf)
-        self._tf_dirty = True
+        self._tf_newest = -math.inf
+        self._tf_buffer = self._new_tf_buffer()
+        self.add_transforms([*self._tf_static.values(), *keep_tf])
 
     def _on_odom(self, msg) -> None:
         try:
@@ -431,6 +443,9 @@ class EvgridNode(Node):
         if self._odom_frames is None:
             self._odom_frames = (pose.frame_id or "odom", pose.child_frame_id or "base_link")
         self._odom.append(values)
+        self._odom_newest = max(self._odom_newest, values[0])
+        while self._odom and self._odom[0][0] < self._odom_newest - self.cache_duration:
+            self._odom.popleft()
 
     def _on_tf(self, msg, static: bool) -> None:
         try:
@@ -441,14 +456,36 @@ class EvgridNode(Node):
             return
         self.add_transforms(records)
 
+    def _new_tf_buffer(self):
+        from evgrid.transforms import TfBuffer
+
+        return TfBuffer(tolerance=self.stream.pose_tolerance, cache=self.cache_duration)
+
     def add_transforms(self, records) -> None:
-        """Add :class:`evgrid.transforms.Transform2D` records (what ``/tf`` messages become)."""
+        """Add :class:`evgrid.transforms.Transform2D` records (what ``/tf`` messages become);
+        each edge keeps its last ``cache_duration`` seconds."""
         for t in records:
+            try:
+                self._tf_buffer.add(t)
+            except InputFormatError as err:  # not a tree: that transform is skipped
+                self.stats.malformed += 1
+                self._warn("bad:tf", f"skipping a transform: {err}")
+                continue
             if t.static:
                 self._tf_static[t.child] = t
             else:
                 self._tf_records.append(t)
-        self._tf_dirty = True
+                self._tf_newest = max(self._tf_newest, t.stamp)
+        while self._tf_records and (
+                self._tf_records[0].stamp < self._tf_newest - self.cache_duration):
+            self._tf_records.popleft()
+
+    @property
+    def buffered(self) -> dict[str, int]:
+        """Pose samples held now: odometry messages, /tf samples (in the tf buffer and kept
+        for a jump back in time); each bounded by ``cache_duration``."""
+        return {"odometry": len(self._odom), "tf": self._tf_buffer.samples,
+                "tf_records": len(self._tf_records)}
 
     def _on_timer(self) -> None:
         self._assemble(now=time.monotonic())
@@ -520,13 +557,7 @@ class EvgridNode(Node):
 
     # -- poses -----------------------------------------------------------------------------
     def _tf(self):
-        if self._tf_dirty:
-            from evgrid.transforms import TfBuffer
-
-            self._tf_buffer = TfBuffer([*self._tf_static.values(), *self._tf_records],
-                                       tolerance=self.stream.pose_tolerance)
-            self._tf_dirty = False
-        return self._tf_buffer if (self._tf_static or self._tf_records) else None
+        return self._tf_buffer if self._tf_buffer.frames else None
 
     def _pose_source(self, frames: list[str]):
         """:func:`evgrid.streams.pose_source` over what has been received so far."""

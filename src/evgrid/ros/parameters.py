@@ -28,6 +28,8 @@ NODE_PARAMETERS: dict[str, tuple[object, str]] = {
     "sync_timeout": (0.2, "longest wait for the other sensors' messages, seconds"),
     "queue_size": (1, "complete sets waiting for the worker; older ones are dropped"),
     "marker_lifetime": (0.5, "seconds a marker stays without a newer MarkerArray"),
+    "cache_duration": (10.0, "seconds of /tf and odometry samples kept behind the newest, as "
+                       "tf2's buffer keeps 10 s; a scan stamped earlier has no pose"),
     "grid_depth": (50, "history depth (keep last) of the reliable grid and marker publishers: "
                    "the steps a lost message can still be re-sent in"),
 }
