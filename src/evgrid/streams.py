@@ -985,7 +985,7 @@ class LazyPlacement:
     ...     index.add(float(t), x=float(t), y=0.0, yaw=0.0)
     >>> index.finish()
     >>> source = OdometryPoses(index)
-    >>> placing = LazyPlacement(source, [SensorSpec("/scan")], ["laser"], [[0.5, 2.5]])
+    >>> placing = LazyPlacement(source, [parse_sensor("/scan=0,0,0")], ["laser"], [[0.5, 2.5]])
     >>> for t in range(4):
     ...     source.add(float(t), float(t), 0.0, 0.0)
     ...     placing.advance()
