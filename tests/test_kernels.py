@@ -651,3 +651,14 @@ def test_written_out_frame_kernel_is_vectorised():
     assert re.search(r"\bvdivpd\s+[^\n]*%ymm", asm)
     assert len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)) > 50
     assert re.search(r"\bvgatherqpd\b", asm)
+
+
+def test_written_out_frame_kernels_refuse_strided_arrays():
+    # Their loads address data + index: a strided view must not compile.
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:3]))
+    m = np.zeros(2 * 8 * 8)
+    m[7::8] = 1.0
+    with pytest.raises(numba.core.errors.TypingError):
+        frames.frame_kernel(3, kernels.PRIOR_VACUOUS, False)(
+            m[::2], m[::2], m[::2], _NO_STATE, det._constants, np.empty(8, np.int8),
+            np.empty(8, np.bool_), m[::2], 0, 8)

@@ -47,9 +47,17 @@ from evgrid._kernels.detector import _TOTAL, PRIOR_MASSES, PRIOR_STATE, PRIOR_VA
 SIZES = (3, 4, 5)
 
 
+def _flat(array, index) -> bool:
+    # The element address is data + index: only right for a contiguous 1-D array.
+    return (isinstance(array, types.Array) and array.ndim == 1 and array.layout == "C"
+            and isinstance(index, types.Integer))
+
+
 @intrinsic
 def _load(typingctx, array, index):
     """``array[index]`` through an inbounds getelementptr (1-D C array, unsigned index)."""
+    if not _flat(array, index):
+        return None
 
     def codegen(context, builder, signature, args):
         data = context.make_array(signature.args[0])(context, builder, args[0]).data
@@ -62,6 +70,8 @@ def _load(typingctx, array, index):
 @intrinsic
 def _store(typingctx, array, index, value):
     """``array[index] = value`` through an inbounds getelementptr."""
+    if not _flat(array, index):
+        return None
 
     def codegen(context, builder, signature, args):
         array_type, _, value_type = signature.args
