@@ -15,18 +15,16 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 import pytest
+import reference as ref
 
 import evgrid
-from evgrid import DetectorParams, DynamicGridDetector, Frame
-from evgrid import _fastpath
+from conftest import random_masses
+from evgrid import DetectorParams, DynamicGridDetector, Frame, _fastpath
 from evgrid._kernels import detector as kernels
 from evgrid._kernels import frames
 from evgrid.algorithm import algorithm1, categorical_posterior
 from evgrid.errors import InputFormatError, MassError
 from evgrid.sensors import categorise_occupancy, occupancy_to_masses
-
-import reference as ref
-from conftest import random_masses
 
 BINARY = ("free", "occupied")
 BINARY_FRAME = Frame(BINARY)
@@ -55,7 +53,8 @@ def _reference_cells(det: DynamicGridDetector, grids, prev_state):
         value = [int(c[cell]) for c in
                  (categorise_occupancy(g, occupied_thresh=p.occupied_thresh,
                                        free_thresh=p.free_thresh) for g in grids)]
-        sensors = [ref.sensor_mass(v, a, elements, occupied) for v, a in zip(value, p.alpha_sensors)]
+        sensors = [ref.sensor_mass(v, a, elements, occupied)
+                   for v, a in zip(value, p.alpha_sensors)]
         s = int(prev_state[cell])
         prior = {frozenset(elements) if s < 0 else frozenset({elements[s]}): 1.0}
         r = ref.algorithm1_cell(sensors, prior, elements, alpha_pred=p.alpha_pred, eps=t.epsilon,
@@ -107,10 +106,11 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
         raw = [g.view(np.uint8) for g in grids]
         p = prev.view(np.uint8)
         if n_sensors == 1:
-            invalid = kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
+            invalid = kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0,
+                                            5000)
         else:
-            invalid = kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges, *out_fast,
-                                            0, 5000)
+            invalid = kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges,
+                                            *out_fast, 0, 5000)
         invalid_general = kernels.categorical_n(tuple(raw), p, det.category_lut, tables.general,
                                                 *out_general, 0, 5000)
         assert not invalid and not invalid_general
@@ -119,7 +119,8 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
         for bad in (-2, 101, 127, -128):
             raw[0][1234] = np.int8(bad).view(np.uint8)
             if n_sensors == 1:
-                assert kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast, 0, 5000)
+                assert kernels.categorical_1(raw[0], p, tables.rows, tables.ranges, *out_fast,
+                                             0, 5000)
             else:
                 assert kernels.categorical_2(raw[0], raw[1], p, tables.rows, tables.ranges,
                                              *out_fast, 0, 5000)
@@ -129,7 +130,8 @@ def test_register_kernels_agree_with_the_table_in_memory(rng):
 
 @pytest.mark.parametrize("free_thresh, occupied_thresh", [(0.196, 0.65), (0.0, 1.0), (0.5, 0.5)])
 def test_code_ranges_reproduce_the_category_lut(free_thresh, occupied_thresh):
-    det = DynamicGridDetector(DetectorParams(free_thresh=free_thresh, occupied_thresh=occupied_thresh))
+    det = DynamicGridDetector(DetectorParams(free_thresh=free_thresh,
+                                             occupied_thresh=occupied_thresh))
     lut = det.category_lut
     ranges = det._packed_tables().ranges
     values = np.arange(-1, 101).astype(np.int8).view(np.uint8)
@@ -173,7 +175,8 @@ def test_invalid_values_raise_the_one_line_error(rng):
     for bad_value in (-2, 101, 127, -128):
         bad = good.copy()
         bad[3, 4] = bad_value
-        with pytest.raises(InputFormatError, match=rf"sensor 1: .*-1 \(unknown\) or 0..100, found \[{bad_value}\]"):
+        message = rf"sensor 1: .*-1 \(unknown\) or 0..100, found \[{bad_value}\]"
+        with pytest.raises(InputFormatError, match=message):
             det.step([good, bad])
     assert det.n_steps == 1  # refused steps change nothing
     three = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * 3))
@@ -299,9 +302,11 @@ def test_frame_fused_kernel_matches_algorithm1(rng, n, decision, agreement, cove
 
 @pytest.mark.parametrize("coverage", ["paper", "observed"])
 @pytest.mark.parametrize("agreement", ["paper", "coarse"])
-@pytest.mark.parametrize("n", [3, 4])
+@pytest.mark.parametrize("n", [3, 4, 5])
 def test_frame_fused_kernel_against_the_reference(rng, n, agreement, coverage):
-    elements = FOUR[:n]
+    # Every frame size with a written-out kernel (frames.SIZES; agreement="coarse" takes the
+    # general kernel).
+    elements = _frame(n).elements
     params = DetectorParams(decision="graded", agreement=agreement, coverage=coverage)
     det = DynamicGridDetector(params, frame=Frame(elements))
     priors: dict = {}
@@ -389,7 +394,8 @@ def test_results_are_bit_identical_for_any_number_of_threads(rng, path):
         decision = "graded"
     outs = []
     for threads in (1, 2):
-        params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision, threads=threads)
+        params = DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision=decision,
+                                threads=threads)
         det, out = _run_sequence(params, frame, steps)
         assert det.threads == threads
         outs.append(out)
@@ -409,8 +415,8 @@ def test_threads_default_to_numba_and_are_capped():
 
 @pytest.mark.parametrize("n", [5, 6, 7, 8])
 def test_every_frame_size_matches_algorithm1(rng, n):
-    # Frames 3..8 each get their own compiled frame kernel (3 and 4 are tested above); the
-    # binary frame has its closed-form kernels.
+    # Frames 3..8 each get their own compiled frame kernel (3 and 4 are tested above; 3..5 are
+    # written out, frames.SIZES); the binary frame has its closed-form kernels.
     frame = Frame(tuple(f"e{i}" for i in range(n - 1)) + ("free",))
     n_sensors = 2
     det = DynamicGridDetector(DetectorParams(alpha_sensors=(0.05,) * n_sensors, decision="graded"),
@@ -423,9 +429,13 @@ def test_every_frame_size_matches_algorithm1(rng, n):
         np.testing.assert_array_equal(res.dynamic, twin["dynamic"])
         np.testing.assert_allclose(res.posterior, twin["posterior"], rtol=0, atol=1e-12)
         prior = res.posterior
-    # Its own compiled kernel: the frame size is part of the signature.
-    assert any(f"UniTuple(int64 x {n})" in str(sig) or f"UniTuple(int64, {n})" in str(sig)
-               for sig in kernels.frame.signatures)
+    # Its own compiled kernel: written out for its size, or the general kernel, whose
+    # signature has the frame size.
+    if n in frames.SIZES:
+        assert frames.frame_kernel(n, kernels.PRIOR_MASSES, True).signatures
+    else:
+        assert any(f"UniTuple(int64 x {n})" in str(sig) or f"UniTuple(int64, {n})" in str(sig)
+                   for sig in kernels.frame.signatures)
 
 
 @pytest.mark.parametrize("n", [2, 4])
@@ -529,6 +539,10 @@ def test_binary_2_matches_the_general_binary_kernel_in_every_mode(rng, temporal_
 # ---- frame kernels written out per frame size ---------------------------------------------------
 
 
+def _frame(n):
+    return Frame(FOUR[:n] if n <= 4 else FOUR + tuple(f"class{k}" for k in range(4, n)))
+
+
 def _frame_kernels_both(rng, n, det, mode, write, cells=203, lo=5, hi=190, dtype=np.float64):
     """The written-out kernel and the general frame kernel on the same cells ``lo:hi``."""
     size = 1 << n
@@ -568,7 +582,7 @@ def test_written_out_frame_kernels_match_the_general_one_bit_for_bit(rng, n, tem
     # The same operations in the same order: every prior mode the detector uses, with and without
     # the posterior, equal to kernels.frame bit for bit on a range that starts and ends inside.
     det = DynamicGridDetector(DetectorParams(decision="graded", temporal_conflict=temporal_conflict,
-                                             coverage=coverage), frame=Frame(FOUR[:n]))
+                                             coverage=coverage), frame=_frame(n))
     lo, hi = 5, 190
     for mode, write in ((kernels.PRIOR_VACUOUS, True), (kernels.PRIOR_MASSES, True),
                         (kernels.PRIOR_VACUOUS, False), (kernels.PRIOR_STATE, False)):
@@ -586,7 +600,7 @@ def test_written_out_frame_kernels_match_the_general_one_bit_for_bit(rng, n, tem
 @pytest.mark.parametrize("n", frames.SIZES)
 @pytest.mark.parametrize("value, match", [(np.nan, "finite"), (-0.1, ">= 0"), (0.3, "sum to 1")])
 def test_written_out_frame_kernels_flag_bad_masses(rng, n, value, match):
-    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=_frame(n))
     good = random_masses(rng, (6, 7), n)
     det.step([good, good])
     bad = good.copy()
@@ -603,7 +617,7 @@ def test_written_out_frame_kernels_in_float32_compute_in_float32(rng, n):
     # float32 masses with float32 constants, against float64 on the same (float32) inputs: the
     # same decisions here (no value within float32's rounding of a threshold), masses within a
     # few float32 roundings.
-    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:n]))
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=_frame(n))
     constants32 = _fastpath.float32_constants(det._constants)
     size, cells = 1 << n, 203
     m0, m1, prior = (random_masses(rng, (cells,), n).astype(np.float32) for _ in range(3))
@@ -641,3 +655,14 @@ def test_written_out_frame_kernel_is_vectorised():
     assert re.search(r"\bvdivpd\s+[^\n]*%ymm", asm)
     assert len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)) > 50
     assert re.search(r"\bvgatherqpd\b", asm)
+
+
+def test_written_out_frame_kernels_refuse_strided_arrays():
+    # Their loads address data + index: a strided view must not compile.
+    det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR[:3]))
+    m = np.zeros(2 * 8 * 8)
+    m[7::8] = 1.0
+    with pytest.raises(numba.core.errors.TypingError):
+        frames.frame_kernel(3, kernels.PRIOR_VACUOUS, False)(
+            m[::2], m[::2], m[::2], _NO_STATE, det._constants, np.empty(8, np.int8),
+            np.empty(8, np.bool_), m[::2], 0, 8)
