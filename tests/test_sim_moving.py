@@ -64,7 +64,7 @@ def test_cast_scene_hits_segment_and_circle():
 def test_a_beam_towards_a_person_returns_at_the_persons_range(short_run):
     sc = short_run.scenario
     laser = sc.laser
-    checked = matched = 0
+    checked = matched = farther = 0
     for k in range(0, len(short_run.scans), 3):
         scan, truth = short_run.scans[k], short_run.people[k]
         times = scan.stamp + laser.beam_offsets()
@@ -83,13 +83,17 @@ def test_a_beam_towards_a_person_returns_at_the_persons_range(short_run):
                 for b in np.flatnonzero(aimed):
                     chord = math.sqrt(person.leg_radius**2 - (off[b] * distance[b]) ** 2)
                     checked += 1
-                    matched += abs(scan.ranges[b] - (distance[b] - chord)) < 0.05
+                    expected = distance[b] - chord
+                    matched += abs(scan.ranges[b] - expected) < 0.05
+                    farther += scan.ranges[b] > expected + 0.05  # through a leg: never
         # the annotation: the body position in the true laser frame at the scan's stamp
         local = transform_points(inverse(short_run.laser_poses[k]), truth.world)
         np.testing.assert_allclose(truth.sensor, local, atol=1e-9)
     assert checked > 200
-    # misses are beams occluded by the other leg or another person
-    assert matched / checked > 0.9, (matched, checked)
+    # the others are nearer: beams the other leg (a step width beside it, or a step ahead) or
+    # another person intercepts first
+    assert farther == 0
+    assert matched / checked > 0.75, (matched, checked)
 
 
 def test_walking_and_standing_truth(short_run):
@@ -124,9 +128,10 @@ def test_odometry_lags_and_drifts(short_run):
     from evgrid.streams import Odometry, estimate_pose_lag
 
     assert _lag(short_run) == pytest.approx(0.15, abs=0.015)
-    # evgrid run's estimate, from the scans and the odometry alone: measured 0.14 s
+    # evgrid run's estimate, from the scans and the odometry alone: measured 0.11 s here and on
+    # one lap (0.14 s before the outer walls were glazed: fewer returns to align the scans by)
     odometry = Odometry("/odom", short_run.odometry_stamps, short_run.odometry_poses)
-    assert estimate_pose_lag(short_run.scans, odometry)["lag"] == pytest.approx(0.15, abs=0.02)
+    assert estimate_pose_lag(short_run.scans, odometry)["lag"] == pytest.approx(0.13, abs=0.03)
     # drift: the odometry (read at its lag) against the truth, both relative to their start
     t = np.array([0.5, SHORT - 1.0])
     odom = interpolate_poses(short_run.odometry_stamps, short_run.odometry_poses, t + 0.15)
@@ -161,8 +166,14 @@ def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_r
     far = outside & (exact > 0.5 * (laser.dropout_from + laser.range_max))
     near_lost = np.isposinf(ranges[near]).mean()
     far_lost = np.isposinf(ranges[far]).mean()
-    assert near_lost < 0.15 and far_lost > 0.3, (near_lost, far_lost)
-    assert 0.0 < np.isnan(ranges).mean() < 0.03
+    # as the recording's surfaces (docs/sim_vs_real.py): under 2 % lost within 5 m, a fifth at
+    # 8-11 m
+    assert near_lost < 0.05 and 0.08 < far_lost < 0.3, (near_lost, far_lost)
+    # NaN only where no return came, for nan_rate of those beams outside the sectors
+    lost = ~sectors[None, :] & ~np.isfinite(ranges)
+    assert not np.isnan(ranges[np.isfinite(exact) & (exact < laser.dropout_from)
+                               & np.isfinite(ranges)]).any()
+    assert np.isnan(ranges[lost]).mean() == pytest.approx(laser.nan_rate, abs=0.03)
     # returns carry the range noise (1 cm)
     both = np.isfinite(ranges) & np.isfinite(exact)
     assert np.std(ranges[both] - exact[both]) == pytest.approx(laser.range_noise, rel=0.2)
@@ -171,13 +182,14 @@ def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_r
 def test_beams_are_taken_over_the_scan_period():
     sc = moving_scenario(duration=SHORT)
     laser = sc.laser
-    assert laser.time_increment * (laser.n_beams - 1) == pytest.approx(0.1, abs=0.001)
+    # the recording's 6.51e-5 s a beam: 0.05 s for the 768 beams
+    assert laser.time_increment * (laser.n_beams - 1) == pytest.approx(0.05, abs=0.001)
     still = dataclasses.replace(sc, laser=dataclasses.replace(laser, time_increment=0.0))
     run, skewless = simulate_moving(sc), simulate_moving(still)
-    # in the corner the robot turns by about 0.08 rad during one scan
+    # in the corner the robot turns by about 0.04 rad during one scan
     k = int(10.0 / laser.scan_period)
     yaw = run.true_robot(run.scans[k].stamp + laser.beam_offsets())[:, 2]
-    assert abs(yaw[-1] - yaw[0]) > 0.06
+    assert abs(yaw[-1] - yaw[0]) > 0.035
     a, b = run.scans[k].ranges, skewless.scans[k].ranges
     both = np.isfinite(a) & np.isfinite(b)
     assert abs(a[both][0] - b[both][0]) < 0.05  # the first beam: the same pose
@@ -197,7 +209,9 @@ def test_static_structure(short_run):
     cells = short_run.static_cells(geo)
     r, c = geo.world_to_cell(*centre)
     assert cells[int(r), int(c)]  # the sub-cell leg holds its cell
-    assert cells[0:3, :].all()  # the south wall's rows
+    # the south wall's rows: a pier (x 6.0..6.3) is structure, the glass between piers is not
+    assert cells[0:3, 41:45].all()
+    assert not cells[0:3, 60:80].any()
 
 
 def test_pipeline_finds_walking_people(short_run):
@@ -205,13 +219,13 @@ def test_pipeline_finds_walking_people(short_run):
         short_run, [moving_eval.config(n) for n in ("paper, plain", "defaults",
                                                      "defaults, true poses")])
     assert plain.steps == defaults.steps == len(short_run.scans)
-    # measured 0.92 (103 of 112) plain, 0.91 with the defaults, at seed 0
+    # measured 0.98 (115 of 117) plain, 0.88 with the defaults, at seed 0
     assert plain.people.walking > 100
     assert plain.people.recall >= 0.85 and defaults.people.recall >= 0.85
-    # the laser model keeps walls from being flagged: measured 4.89 -> 2.00 objects per step
+    # the laser model keeps walls from being flagged: measured 4.00 -> 1.76 objects per step
     assert plain.static_per_step > 1.0
     assert defaults.static_per_step < 0.6 * plain.static_per_step
-    # the drifting, late odometry puts walls where they were not: measured 2.00 -> 1.09
+    # the drifting, late odometry puts walls where they were not: measured 1.76 -> 0.98
     assert truth.static_per_step < 0.75 * defaults.static_per_step
 
 
@@ -292,8 +306,8 @@ def test_scan_matching_corrects_the_odometry_between_scans(short_run):
     odom_xy, odom_yaw = errors("defaults")
     matched_xy, matched_yaw = errors("defaults + scan matching")
     laser_xy, laser_yaw = errors("defaults, laser odometry")
-    # measured per scan: odometry 5.5 mm and 0.22 deg, --scan-matching 5.4 mm and 0.18 deg,
-    # laser odometry 3.9 mm and 0.12 deg
+    # measured per scan: odometry 12.1 mm and 0.30 deg, --scan-matching 6.8 mm and 0.13 deg,
+    # laser odometry 3.8 mm and 0.07 deg
     assert matched_yaw < 0.9 * odom_yaw and matched_xy < odom_xy
     assert laser_yaw < 0.75 * odom_yaw and laser_xy < 0.8 * odom_xy
 
@@ -303,8 +317,8 @@ def test_standing_people_are_flagged_through_beams_without_a_return(short_run, p
     # the laser model before silent_turn and dropout_gap, beams of the never-return sectors and
     # dropouts pass through her unseen, free her cells, and the next scan flags them; with a
     # laser whose beams always return (same world, same true poses) that cause is gone.
-    # Measured at seed 0: near standing 16 -> 0, on structure 1.09 -> 0.01 per step, and recall
-    # 0.89 -> 0.80: some walking people too were "found" through beams that passed through them.
+    # Measured at seed 0: near standing 13 -> 0, on structure 1.04 -> 0.00 per step, and recall
+    # 0.91 -> 0.90: some walking people too were "found" through beams that passed through them.
     old = dataclasses.replace(moving_eval.config("defaults, no silent turn"),
                               pipeline={"silent_turn": None, "dropout_gap": 0}, poses="truth")
     new = moving_eval.config("defaults, true poses")
@@ -315,7 +329,37 @@ def test_standing_people_are_flagged_through_beams_without_a_return(short_run, p
     assert old_perfect.static_per_step < 0.1 * old_real.static_per_step
     assert old_perfect.people.recall < old_real.people.recall
     # the defaults take some of it away before the robot has turned through 45 degrees
-    # (measured 0.97 per step on structure, 15 near standing, recall 0.87)
+    # (measured 0.98 per step on structure, 13 near standing, recall 0.91)
     assert new_real.static_per_step < old_real.static_per_step
     assert new_real.people.near_standing <= old_real.people.near_standing
     assert new_real.people.recall >= 0.8
+
+
+def test_legs_stand_and_swing():
+    from evgrid.sim.moving import Person
+    from evgrid.sim.scene import Track
+
+    # walking +x at 1.2 m/s: one 1.2 m gait cycle a second
+    walker = Person(Track.from_path(np.array([[0.0, 0.0], [20.0, 0.0]]), 1.2), lean=0.0)
+    t = np.arange(2.0, 6.0, 0.01)
+    legs = walker.legs(t)  # (T, 2, 2)
+    speed = np.hypot(*np.diff(legs, axis=0).transpose(2, 0, 1)) / 0.01  # (T - 1, 2)
+    for leg in range(2):
+        standing = speed[:, leg] < 1e-9
+        # a foot stands for the stance share of the cycle (60 %) and swings in the rest, at
+        # 2.5 times the body's speed on average and pi / 2 of that at its fastest
+        assert standing.mean() == pytest.approx(walker.stance, abs=0.02)
+        assert speed[~standing, leg].mean() == pytest.approx(1.2 / (1 - walker.stance), rel=0.05)
+        assert speed[:, leg].max() == pytest.approx(0.5 * math.pi * 3.0, rel=0.05)
+    # the feet a step width apart sideways, half a cycle apart: at most a 0.6 m step between them
+    np.testing.assert_allclose(np.abs(legs[:, 0, 1] - legs[:, 1, 1]), walker.leg_spread)
+    assert np.abs(legs[:, 0, 0] - legs[:, 1, 0]).max() == pytest.approx(0.6, abs=0.01)
+    # the scan plane lean of the way up to the hip: a stance leg moves at lean times the body
+    leaning = Person(walker.track, lean=0.39).legs(t)
+    slow = np.hypot(*np.diff(leaning, axis=0).transpose(2, 0, 1)) / 0.01
+    assert slow.min() == pytest.approx(0.39 * 1.2, rel=0.01)
+    # standing still from the start: both feet under the body
+    still = Person(Track.still(3.0, 4.0, 0.5))
+    np.testing.assert_allclose(still.legs(np.array([0.0, 7.0])).mean(axis=1), [[3.0, 4.0]] * 2)
+    with pytest.raises(ParameterError, match="stance"):
+        Person(walker.track, stance=0.4)

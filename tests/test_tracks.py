@@ -398,7 +398,7 @@ def test_simulated_crossing_people_velocity_and_no_false_tracks():
 
 
 def test_moving_robot_simulation_tracks_against_ground_truth():
-    """``evgrid.sim.moving``'s first 12 s (90 scans, 112 sightings of walking people, seed 0),
+    """``evgrid.sim.moving``'s first 12 s (90 scans, 117 sightings of walking people, seed 0),
     through the pipeline as ``evgrid run --odom`` (``evgrid.sim.moving_eval``), scored per
     sighting with the truth (walking people within 0.75 m in the laser frame)."""
     from evgrid.sim import moving_eval
@@ -409,16 +409,17 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
              "defaults, tracks, backfill 2")
     scores = moving_eval.run_configs(run, [moving_eval.config(n) for n in names])
     now, before, cut, backfill = (s.people for s in scores)
-    assert now.walking == 112
-    # measured (laser model with dropout_gap 5 and silent_turn 45, the defaults since dc6df74):
-    # recall 0.29 (32 found), precision 0.97, 0.011 false per scan
-    assert now.recall >= 0.25 and now.precision >= 0.9 and now.false_per_scan <= 0.05
-    # the settings before (0.3 m to confirm, reported through 3 misses): 0.022 false per scan
+    assert now.walking == 117
+    # measured on the simulation with walking legs and the recording's laser figures
+    # (docs/sim_vs_real.py): recall 0.21 (25 found), precision 0.83, 0.056 false per scan
+    assert now.recall >= 0.18 and now.precision >= 0.75 and now.false_per_scan <= 0.08
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.10 false per scan
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # here a walker's blob often touches cells the short memory holds for structure (its own
-    # smeared trail): cutting it at the margin keeps it. Measured: recall 0.80, precision 0.96
+    # cells, a stance leg's or its trail): cutting it at the margin keeps it. Measured: recall
+    # 0.81, precision 0.86
     assert cut.recall >= 0.75 and cut.recall > 1.8 * now.recall and cut.precision >= 0.6
-    # offline backfill of 2 steps: 36 found against 32
+    # offline backfill of 2 steps: 30 found against 25
     assert backfill.found > now.found
     assert now.near_standing == cut.near_standing == 0
 

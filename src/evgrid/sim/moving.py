@@ -8,25 +8,34 @@ behind them, so that evgrid runs on it through the same code path as on a real b
 
 The world
     A corridor loop: an outer wall of 20 x 12 m around an inner block, corridors 3.2 m wide, two
-    recesses in the inner block and a pillar. Along the outer walls stand tables and chairs on
-    thin legs (radius 12-20 mm, well under a 0.05 m cell), a coat stand and a cabinet. Only what
-    crosses the laser's plane (0.3 m high) is cast: table and chair legs, not their tops.
-People
-    Legs, not discs: two circles of radius 0.06 m, 0.2 m apart, swinging along the walking
-    direction while the person walks (a 0.15 m amplitude at 1 m/s, still when standing), as a
-    leg detector sees people. Six walk (oncoming, overtaking, crossing the corridor, pacing up and
-    down); two stand still where the robot only sees them after a corner, and must not be flagged.
+    recesses in the inner block and a pillar. The outer wall is glazed between piers 0.3 m wide
+    every 2.5 m: the laser sees through the glass into open space beyond (no return). Along the
+    outer walls stand tables and chairs on thin legs (radius 12-20 mm, well under a 0.05 m cell),
+    a coat stand and a cabinet. Only what crosses the laser's plane (0.4 m high) is cast: table
+    and chair legs, not their tops.
+People (:class:`Person`)
+    Legs, not discs: two circles 0.11 m across, 0.1 m apart sideways, that walk: each foot
+    stands still on the floor for 60 % of a 1.2 m gait cycle and swings to its next place in the
+    rest, the two half a cycle apart; the scan plane cuts each leg (a line from foot to hip) 39 %
+    of the way up, where a leg in stance moves at 0.39 times the body's speed and a swinging one
+    at up to about 3 times it. Six walk, most of them towards the robot as on the recording
+    (three oncoming, one overtaking, one crossing the corridor, one pacing up and down); two
+    stand still where the robot only sees them after a corner, and must not be flagged.
 The robot
     Drives the loop counter-clockwise at 1 m/s along the corridors' middle, through rounded
     corners of radius 1.2 m (0.83 rad/s), starting in the middle of the south corridor.
 The laser (:class:`MovingLaser`)
-    270 deg in 768 beams at 7.5 Hz, 0.03-11 m, as the wheelchair's. Beams are taken one after the
-    other over the scan period (``time_increment``), from the pose the sensor has at that instant:
-    a scan taken while turning is skewed, and deskewing by the beam times undoes it. Two fixed
-    sectors never return (+inf, as in the real recording: 71-99.5 deg and -122..-117 deg); beyond
-    ``dropout_from`` metres a growing share of beams gives no return (+inf), beyond ``range_max``
-    none returns; beams at grazing incidence drop more often; returns have Gaussian noise; a few
-    beams give NaN.
+    270 deg in 768 beams at 7.5 Hz, 0.03-11 m, 0.4 m above the floor, as the wheelchair's. Beams
+    are taken one after the other (``time_increment``, the recording's: 0.05 s for the 768 beams),
+    from the pose the sensor has at that instant: a scan taken while turning is skewed, and
+    deskewing by the beam times undoes it. Three fixed sectors never return (+inf, as measured on
+    the recording by ``docs/silent_sectors.py``: -135..-116.7 deg, 71..99.5 deg and the last
+    beams from 133.9 deg); a surface returns nearly always up to ``dropout_from`` (5 m), beyond
+    it a growing share of beams gives no return (+inf), to a quarter at ``range_max``, beyond
+    which none returns; beams at grazing incidence drop more often; returns have Gaussian noise;
+    a share of the beams without a return give NaN instead. With the glazed outer walls
+    (below), 58 % of the beams return nothing and the median return is at 2.1 m, as on the
+    recording (``docs/sim_vs_real.py``).
 The odometry (:class:`OdometryModel`)
     ``base_link`` in ``odom`` at 50 Hz, starting at the origin: the true motion, integrated with a
     scale error and random-walk noise on every increment (so it drifts), and stamped ``lag``
@@ -96,8 +105,8 @@ class MovingLaser:
     scan_period : float
         Seconds between scans (the header stamp is the first beam's time).
     time_increment : float
-        Seconds between consecutive beams (a Hokuyo sweeping 1024 steps a turn: ``scan_period /
-        1024``).
+        Seconds between consecutive beams: the wheelchair's laser's 6.51e-5 s (1024 steps a
+        turn at 15 turns a second; its 768 beams take 0.05 s, every other turn is published).
     height : float
         The scan plane above the floor, metres: the static objects crossing it are cast.
     never_return : tuple of (float, float)
@@ -113,7 +122,10 @@ class MovingLaser:
     range_noise : float
         Standard deviation of the range noise, metres.
     nan_rate : float
-        Probability that a beam reports NaN (no measurement).
+        Probability that a beam without a return (outside the never-returning sectors) reports
+        NaN (no measurement) instead of +inf: the wheelchair's laser reports NaN on 7 % of its
+        beams outside its silent sectors, next to beams without a return, of 51 % without one
+        (``docs/sim_vs_real.py``).
     """
 
     extrinsic: tuple[float, float, float] = (0.35, 0.0, 0.0)
@@ -122,18 +134,19 @@ class MovingLaser:
     range_min: float = 0.03
     range_max: float = 11.0
     scan_period: float = 1.0 / 7.5
-    time_increment: float = 1.0 / 7.5 / 1024
-    height: float = 0.3
+    time_increment: float = 1.0 / 15.0 / 1024
+    height: float = 0.4
     never_return: tuple[tuple[float, float], ...] = (
+        (math.radians(-135.0), math.radians(-116.7)),
         (math.radians(71.0), math.radians(99.5)),
-        (math.radians(-122.0), math.radians(-117.0)),
+        (math.radians(133.9), math.radians(135.0)),
     )
-    dropout_from: float = 3.0
-    dropout_at_max: float = 0.6
+    dropout_from: float = 5.0
+    dropout_at_max: float = 0.25
     grazing_from: float = math.radians(75.0)
     grazing_dropout: float = 0.5
     range_noise: float = 0.01
-    nan_rate: float = 0.01
+    nan_rate: float = 0.14
 
     def __post_init__(self) -> None:
         checks = (
@@ -209,7 +222,7 @@ class OdometryModel:
     rate: float = 50.0
     lag: float = 0.15
     scale_error: tuple[float, float] = (0.01, 0.015)
-    noise: tuple[float, float] = (0.005, 0.003)
+    noise: tuple[float, float] = (0.02, 0.008)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate) and self.rate > 0):
@@ -257,9 +270,25 @@ def _track_speed(track: Track, times: np.ndarray) -> np.ndarray:
     return np.where(inside, seg[np.clip(index, 0, len(seg) - 1)], 0.0)
 
 
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    """``(1 - cos(pi x)) / 2`` on [0, 1]: a swing that starts and ends at rest."""
+    return 0.5 - 0.5 * np.cos(math.pi * np.clip(x, 0.0, 1.0))
+
+
 @dataclass(frozen=True, eq=False)
 class Person:
-    """A person seen at leg height: two legs that swing while walking.
+    """A person seen at leg height: two legs, each alternately standing and swinging.
+
+    The gait is parameterised by the distance walked along the track: in each cycle of
+    ``stride`` metres a foot stands still on the floor for the ``stance`` share of the cycle
+    (placed where the body passes over it halfway through its stance, on its side of the path),
+    then swings to its next placement, ``stride`` metres on, while the body walks the rest of
+    the cycle (about 2.5 times the body's speed); the two legs are half a cycle apart, so both
+    stand at the turn of each step. The scan plane cuts the leg, a straight line from the foot to
+    the hip (above the body, on the same side), at ``lean`` of the way up: a leg in stance stands
+    nearly still there (``lean`` times the body's speed) and the swinging leg moves fast. A
+    person who stops keeps their feet where they are; one who stands still from the start has
+    both feet under the body.
 
     Attributes
     ----------
@@ -267,19 +296,42 @@ class Person:
         The body's ``(x, y, yaw)`` over time (yaw: walking direction).
     name : str
     leg_radius : float
-        Metres.
+        Metres (a shin at the scan plane: 0.1-0.12 m across).
     leg_spread : float
-        Lateral distance between the legs' centres, metres.
+        Lateral distance between the legs' centres, metres (a walker's step width: seen from
+        ahead or behind, one leg partly hides the other).
     stride : float
-        Distance walked per gait cycle, metres; the legs swing ``+-0.15 * min(1, speed)`` metres
-        along the walking direction, in opposition.
+        Distance walked per gait cycle (two steps), metres.
+    stance : float
+        Share of the cycle each foot stands on the floor, in (0.5, 1): both feet stand for
+        ``stance - 0.5`` of each half cycle (0.6: human walking's 60 % stance).
+    lean : float
+        Where the scan plane cuts the leg, as a share of the way from the foot to the hip, in
+        [0, 1]: for :class:`MovingLaser`'s plane 0.4 m above the floor, ankles at 0.08 m and
+        hips at 0.9 m, ``(0.4 - 0.08) / (0.9 - 0.08) = 0.39``. There a leg in stance moves at
+        0.39 times the body's speed.
     """
 
     track: Track
     name: str = ""
-    leg_radius: float = 0.06
-    leg_spread: float = 0.2
+    leg_radius: float = 0.055
+    leg_spread: float = 0.1
     stride: float = 1.2
+    stance: float = 0.6
+    lean: float = 0.39
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("leg_radius", self.leg_radius > 0.0, "> 0 metres"),
+            ("leg_spread", self.leg_spread >= 0.0, ">= 0 metres"),
+            ("stride", self.stride > 0.0, "> 0 metres"),
+            ("stance", 0.5 < self.stance < 1.0, "in (0.5, 1)"),
+            ("lean", 0.0 <= self.lean <= 1.0, "in [0, 1]"),
+        )
+        for name, ok, allowed in checks:
+            if not (ok and math.isfinite(getattr(self, name))):
+                raise ParameterError(
+                    f"Person.{name} must be {allowed}, got {getattr(self, name)!r}")
 
     def positions(self, times) -> np.ndarray:
         """(..., 2) body positions at ``times``."""
@@ -289,18 +341,52 @@ class Person:
         """(...,) speeds at ``times``, m/s."""
         return _track_speed(self.track, times)
 
+    @cached_property
+    def _path(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The walked path by arc length: the moving segments' start arc lengths (S,), start
+        points (S, 2), unit directions (S, 2), and the whole length (0-d)."""
+        points = self.track.poses[:, :2]
+        steps = np.diff(points, axis=0)
+        lengths = np.hypot(steps[:, 0], steps[:, 1]) if len(points) > 1 else np.zeros(0)
+        moving = lengths > 0.0
+        arc = np.concatenate(([0.0], np.cumsum(lengths)))
+        return (arc[:-1][moving], points[:-1][moving], steps[moving] / lengths[moving, None],
+                np.asarray(arc[-1]))
+
+    def _foot(self, arc: np.ndarray, side: float) -> np.ndarray:
+        """(..., 2) where a foot stands when placed at arc length ``arc`` on its ``side``
+        (+1 left, -1 right) of the path."""
+        starts, points, directions, total = self._path
+        if len(starts) == 0:  # never walks: the body's place and facing
+            x, y, yaw = self.track.poses[0]
+            base = np.broadcast_to(np.array([x, y]), np.shape(arc) + (2,))
+            direction = np.broadcast_to(np.array([math.cos(yaw), math.sin(yaw)]),
+                                        np.shape(arc) + (2,))
+        else:
+            a = np.clip(arc, 0.0, total)
+            k = np.clip(np.searchsorted(starts, a, side="right") - 1, 0, len(starts) - 1)
+            direction = directions[k]
+            base = points[k] + (a - starts[k])[..., None] * direction
+        normal = np.stack((-direction[..., 1], direction[..., 0]), axis=-1)
+        return base + (side * 0.5 * self.leg_spread) * normal
+
     def legs(self, times) -> np.ndarray:
-        """(..., 2, 2) the two legs' centres at ``times`` (left, right; x, y)."""
+        """(..., 2, 2) the two legs' centres in the scan plane at ``times`` (left, right; x, y)."""
         pose = _track_arrays(self.track, times)
-        swing = 0.15 * np.minimum(1.0, self.speeds(times)) * np.sin(
-            2.0 * math.pi * _track_distance(self.track, times) / self.stride
-        )
+        walked = _track_distance(self.track, times)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        half = 0.5 * self.leg_spread
         out = np.empty(pose.shape[:-1] + (2, 2))
-        for leg, (along, side) in enumerate(((swing, half), (-swing, -half))):
-            out[..., leg, 0] = pose[..., 0] + c * along - s * side
-            out[..., leg, 1] = pose[..., 1] + s * along + c * side
+        for leg, (phase, side) in enumerate(((0.0, 1.0), (0.5, -1.0))):
+            cycles = walked / self.stride + phase
+            n = np.floor(cycles)
+            within = cycles - n
+            placed = (n + 0.5 * self.stance - phase) * self.stride
+            here, there = self._foot(placed, side), self._foot(placed + self.stride, side)
+            swing = _smoothstep((within - self.stance) / (1.0 - self.stance))
+            foot = here + swing[..., None] * (there - here)
+            hip = np.stack((pose[..., 0] - s * side * 0.5 * self.leg_spread,
+                            pose[..., 1] + c * side * 0.5 * self.leg_spread), axis=-1)
+            out[..., leg, :] = foot + self.lean * (hip - foot)
         return out
 
 
@@ -370,6 +456,8 @@ _WALL = 0.15
 # The robot's centreline: a rounded rectangle in the corridors' middle (counter-clockwise).
 _LOOP = (1.6, 1.6, 18.4, 10.4)
 _CORNER = 1.2
+# The outer walls' glazing: piers 0.3 m wide every 2.5 m, solid 1 m from each corner.
+_PIER, _PIER_PITCH, _SOLID_END = 0.3, 2.5, 1.0
 
 
 def _loop_length() -> float:
@@ -420,12 +508,25 @@ def _loop_path(s0: float, length: float, offset: float, *, direction: int = 1) -
 def _walls() -> list[StaticObject]:
     x0, y0, x1, y1 = _OUTER
     w = _WALL
-    outer = [
-        StaticObject(box(x0, y0, x1, y0 + w), (0.0, 2.5), "wall south", "wall"),
-        StaticObject(box(x0, y1 - w, x1, y1), (0.0, 2.5), "wall north", "wall"),
-        StaticObject(box(x0, y0, x0 + w, y1), (0.0, 2.5), "wall west", "wall"),
-        StaticObject(box(x1 - w, y0, x1, y1), (0.0, 2.5), "wall east", "wall"),
-    ]
+    # The outer walls are glazed from floor to ceiling between piers (_PIER wide, every
+    # _PIER_PITCH metres, solid within _SOLID_END of the corners): a laser sees through the glass
+    # and gets no return from the open space beyond, as the wheelchair's laser gets none on
+    # half of its beams outside its silent sectors (docs/sim_vs_real.py). Only the piers are
+    # structure.
+    outer = []
+    for name, horizontal, lo, hi, fixed in (("south", True, x0, x1, (y0, y0 + w)),
+                                            ("north", True, x0, x1, (y1 - w, y1)),
+                                            ("west", False, y0, y1, (x0, x0 + w)),
+                                            ("east", False, y0, y1, (x1 - w, x1))):
+        solid = [(lo, lo + _SOLID_END), (hi - _SOLID_END, hi)]
+        centre = lo + _SOLID_END + 0.5 * _PIER
+        while centre + 0.5 * _PIER <= hi - _SOLID_END:
+            solid.append((centre - 0.5 * _PIER, centre + 0.5 * _PIER))
+            centre += _PIER_PITCH
+        for i, (a, b) in enumerate(sorted(solid)):
+            footprint = (box(a, fixed[0], b, fixed[1]) if horizontal
+                         else box(fixed[0], a, fixed[1], b))
+            outer.append(StaticObject(footprint, (0.0, 2.5), f"wall {name} {i}", "wall"))
     ix0, iy0, ix1, iy1 = _INNER
     # The inner block with two recesses (doorways 1.0 m wide, 0.5 m deep) on its south and north
     # faces: wall ends and corners that beams graze.
@@ -507,8 +608,9 @@ def _people(rng: np.random.Generator, duration: float) -> tuple[Person, ...]:
                 "oncoming 2"),
         # Paces up and down the west corridor.
         _pacing((2.3, 3.0), (2.3, 9.0 + jitter()), 0.8, 0.5 + jitter(), 40, "pacer"),
-        # Walks ahead of the robot from the east corridor on, slower than it.
-        _person(_loop_path(17.5 + jitter(), 1.0 * far, 0.6), 0.7, 4.0, "ahead"),
+        # Oncoming on the outer side, from the north-east corner onwards.
+        _person(_loop_path(29.0 + jitter(), 1.3 * far, -0.6, direction=-1), 1.3 + 0.1 * jitter(),
+                3.0, "oncoming 3"),
     ]
     standing = [
         # In the east corridor by the inner wall: in view only after the south-east corner.
@@ -549,9 +651,10 @@ def moving_scenario(*, seed: int = 0, duration: float | None = None) -> MovingSc
         robot=robot,
         duration=duration,
         description=(
-            "a robot drives a corridor loop at 1 m/s among walls, furniture on thin legs, six "
-            "walking and two standing people; odometry drifts and lags 0.15 s; the laser has two "
-            "never-returning sectors, long-range dropouts and beams taken over the scan period"
+            "a robot drives a glazed corridor loop at 1 m/s among walls, furniture on thin legs, "
+            "six walking people (on legs that stand and swing) and two standing ones; odometry "
+            "drifts and lags 0.15 s; the laser has three never-returning sectors, long-range "
+            "dropouts and beams taken one after the other"
         ),
     )
 
@@ -867,7 +970,8 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         drop = rng.random(ranges.shape) < p_drop
         out = np.where(drop | never, np.inf, np.maximum(noisy, laser.range_min))
         out = np.where(np.isfinite(out) & (out >= laser.range_max), np.inf, out)
-        out = np.where(rng.random(ranges.shape) < laser.nan_rate, np.nan, out)
+        out = np.where(~np.isfinite(out) & ~never & (rng.random(ranges.shape) < laser.nan_rate),
+                       np.nan, out)
         scans.append(Scan(out, angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                           range_min=laser.range_min, range_max=laser.range_max, stamp=stamp,
                           frame_id="laser", time_increment=laser.time_increment))
