@@ -468,7 +468,7 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # here a walker's blob often touches cells the short memory holds for structure (its own
     # cells, a stance leg's or its trail): cutting it at the margin keeps it. Measured: recall
-    # 0.81, precision 0.86
+    # 0.81, precision 0.83
     assert cut.recall >= 0.75 and cut.recall > 1.8 * now.recall and cut.precision >= 0.6
     # offline backfill of 2 steps: 30 found against 25
     assert backfill.found > now.found
