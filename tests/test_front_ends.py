@@ -106,3 +106,24 @@ def test_no_front_end_imports_another():
     assert out.stdout.strip() == "[]"
     node = (REPO / "src" / "evgrid" / "ros" / "node.py").read_text()
     assert "evgrid.cli" not in node
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "x.bag", "--sensor", "/scan", "--hit-margin", "abc"],
+     "argument --hit-margin: --hit-margin must be a number, got 'abc'"),
+    (["run", "x.bag", "--sensor", "/scan", "--dropout-gap", "2.5"],
+     "argument --dropout-gap: --dropout-gap must be an integer, got '2.5'"),
+    (["replay", "x.bag", "--rate", "fast"], "argument --rate: --rate must be a number, got 'fast'"),
+])
+def test_a_malformed_option_value_is_one_line_naming_the_option(argv, message, capsys):
+    """argparse reports a type error as ``invalid <type name> value``; evgrid's options say
+    what the option needs instead (ParameterError is a ValueError, so argparse would catch it
+    and print ``invalid parse_text value: 'abc'``)."""
+    parser = build_parser()
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "parse_text" not in err
+    if message is not None:
+        assert err.endswith(message), err

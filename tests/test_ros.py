@@ -89,6 +89,16 @@ def test_commands_without_the_ros_extra_fail_in_one_line(monkeypatch, capsys, sh
     assert err.startswith("error: ROS 2 is not available") and err.count("\n") == 1
 
 
+def test_a_malformed_ros_domain_id_is_one_line(monkeypatch, capsys):
+    pytest.importorskip("rclpy")
+    from evgrid.ros.node import main
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", "seven")
+    assert main(["--localhost"]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: ROS_DOMAIN_ID must be a whole number 0..101, got 'seven'\n"
+
+
 def test_core_never_imports_rclpy():
     code = ("import sys, evgrid, evgrid.io, evgrid.pipeline, evgrid.cli, evgrid.ros; "
             "import evgrid.cli.run, evgrid.cli.replay; "

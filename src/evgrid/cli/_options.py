@@ -24,6 +24,20 @@ def _shown(option: FrontEndOption) -> str:
     return f"{option.default:g}" if option.kind == "float" else str(option.default)
 
 
+def _argparse_type(option: FrontEndOption):
+    """``option.parse_text`` as an argparse type: its one-line error becomes argparse's (argparse
+    would otherwise print ``invalid parse_text value``, since the error is also a ValueError)."""
+
+    def parse(text: str) -> Any:
+        try:
+            return option.parse_text(text)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    parse.__name__ = option.name
+    return parse
+
+
 def add_options(parser: argparse.ArgumentParser, options: Sequence[FrontEndOption]) -> None:
     """Add one command-line option per field, in the records' order."""
     for option in options:
@@ -40,7 +54,8 @@ def add_options(parser: argparse.ArgumentParser, options: Sequence[FrontEndOptio
             kwargs.update(action="append", default=None, metavar=option.metavar or "TEXT")
         else:
             kwargs.update(
-                type=option.parse_text, default=None if option.per_sensor else option.default
+                type=_argparse_type(option),
+                default=None if option.per_sensor else option.default,
             )
             if option.choices is not None:
                 kwargs["choices"] = option.choices

@@ -793,7 +793,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     localhost, rest = _split_localhost(argv)
     if localhost:
-        os.environ.update(localhost_environment(int(os.environ.get("ROS_DOMAIN_ID") or 0)))
+        try:
+            os.environ.update(localhost_environment(os.environ.get("ROS_DOMAIN_ID") or 0))
+        except EvgridError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     rclpy.init(args=["evgrid-ros", *rest])
     node = None
     try:
