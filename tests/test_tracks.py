@@ -740,3 +740,7 @@ def test_the_pipeline_passes_the_scans_hit_cells_to_the_tracker():
     np.testing.assert_array_equal(given[1], raw[0] | raw[1])
     # the memory still holds the first scan's returns at 1 m: occupied, not hit
     assert ((outs[1].sensor_grids[0] == 100) & ~given[1]).any()
+    # and StepOutput.hit is that mask, for callers that run trackers of their own
+    # (evgrid.sim.moving_eval's per-configuration trackers)
+    for out, hit in zip(outs, given):
+        assert out.hit is hit

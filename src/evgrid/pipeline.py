@@ -314,6 +314,10 @@ class StepOutput:
         Offline only (``track_backfill_steps``): ``(steps back, stamp, record)`` of earlier
         steps of the tracks confirmed at this step (:attr:`evgrid.tracks.Tracker.backfill`);
         empty when off.
+    hit : (H, W) ndarray of bool or None
+        Cells a beam of this step's scans ended in (raw returns, before the hit/miss memory):
+        the mask the tracker's ``track_unhit_steps`` reads. None for :meth:`Pipeline.step_grids`
+        (maps have no beams).
     """
 
     stamp: float
@@ -327,6 +331,7 @@ class StepOutput:
     sensor_poses: tuple = ()
     tracks: list[Track] = field(default_factory=list)
     backfill: list[tuple[int, float, Track]] = field(default_factory=list)
+    hit: np.ndarray | None = field(default=None, repr=False)
 
 
 class Pipeline:
@@ -545,7 +550,7 @@ class Pipeline:
             stamp=float(stamp), step=self.n_steps, geometry=geometry, state=result.state,
             recently_occupied=recently_occupied, recently_free=recently_free, objects=objects,
             sensor_grids=tuple(grids), sensor_poses=tuple(poses), tracks=tracks,
-            backfill=list(self.tracker.backfill),
+            backfill=list(self.tracker.backfill), hit=hit,
         )
         self.n_steps += 1
         return out

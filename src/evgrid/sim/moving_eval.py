@@ -490,7 +490,7 @@ def run_configs(
                     tallies[c.name].add_tracks(run, k, out.tracks, pose, out.backfill)
                 elif c.tracking:
                     tracks = trackers[c.name].update(scan.stamp, geometry, state, ro,
-                                                     sensor_pose=pose)
+                                                     sensor_pose=pose, hit=out.hit)
                     tallies[c.name].add_tracks(run, k, tracks, pose, trackers[c.name].backfill)
                 else:
                     tallies[c.name].add(run, k, ro, rf, geometry, pose, params.min_object_cells)
