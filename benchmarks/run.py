@@ -744,8 +744,7 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "and posterior write) of one compilation; a packed division (`vdivpd`, "
                   "`vdivps`) divides 4 float64 or 8 float32 cells at once on ymm registers.", "",
                   "| | float64 | float32 |", "|---|---|---|"]
-        lines += [f"| {k} | {basm.get('float64', {}).get(k, 0)} | "
-                  f"{basm.get('float32', {}).get(k, 0)} |" for k in keys]
+        lines += _dtype_count_rows(basm, keys)
     fasm = results.get("frame_assembly")
     if fasm:
         keys = list(dict.fromkeys(k for counts in fasm.values() for k in counts))
@@ -756,8 +755,7 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
                   "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.", "",
                   "| | float64 | float32 |", "|---|---|---|"]
-        lines += [f"| {k} | {fasm.get('float64', {}).get(k, 0)} | "
-                  f"{fasm.get('float32', {}).get(k, 0)} |" for k in keys]
+        lines += _dtype_count_rows(fasm, keys)
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
@@ -805,6 +803,12 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                          f"{_rate(fold['side'] ** 2 / f)} | "
                          f"{b / f:.2f} |")
     return lines
+
+
+def _dtype_count_rows(counts: dict, keys: list) -> list:
+    """Markdown rows ``| key | float64 count | float32 count |`` of assembly counts by dtype."""
+    return [f"| {k} | {counts.get('float64', {}).get(k, 0)} | "
+            f"{counts.get('float32', {}).get(k, 0)} |" for k in keys]
 
 
 def report(results: dict, quick: bool) -> str:

@@ -114,18 +114,26 @@ def test_a_static_robot_needs_extrinsics_for_several_sensors():
         pose_source([a, b], ["la", "lb"], StreamParams())
 
 
-def test_odometry_lag_is_measured_from_heading_rates():
-    """A laser in a corridor turning back and forth (yaw = 0.6 sin(1.3 t)); the odometry stamps
-    each pose 0.15 s late. The scans' rotation against the odometry's gives the lag back."""
-    lag, rate = 0.15, 12.0
+def _turning_corridor_scans(time_increment: float = 0.0):
+    """120 scans at 12 Hz of a laser in a corridor turning back and forth (yaw = 0.6 sin(1.3 t),
+    x = 0.1 t): the beams' angles and the scans."""
     angles = np.linspace(-2.0, 2.0, 361)
     scans = []
     for k in range(120):
-        t = k / rate
+        t = k / 12.0
         yaw = 0.6 * math.sin(1.3 * t)
         ranges = corridor_ranges((0.1 * t, 0.2, yaw), angles, half_width=1.5)
         scans.append(Scan(ranges, angle_min=-2.0, angle_increment=float(angles[1] - angles[0]),
-                          range_min=0.05, range_max=10.0, stamp=t))
+                          range_min=0.05, range_max=10.0, stamp=t,
+                          time_increment=time_increment))
+    return angles, scans
+
+
+def test_odometry_lag_is_measured_from_heading_rates():
+    """A laser in a corridor turning back and forth (yaw = 0.6 sin(1.3 t)); the odometry stamps
+    each pose 0.15 s late. The scans' rotation against the odometry's gives the lag back."""
+    lag = 0.15
+    angles, scans = _turning_corridor_scans()
     t_odom = np.arange(0.0, 10.0, 0.02)
     poses = np.stack([0.1 * t_odom, np.full_like(t_odom, 0.2), 0.6 * np.sin(1.3 * t_odom)], -1)
     found = estimate_pose_lag(scans, Odometry("/odom", t_odom + lag, poses))
@@ -263,15 +271,8 @@ def test_the_lazy_lag_estimate_is_the_whole_one():
     """As in the test above, the odometry 0.15 s late; fed one odometry message and one scan at
     a time (each scan 20 ms after its last beam) it keeps a window of the odometry and finds
     the estimate the whole stream gives."""
-    lag, rate = 0.15, 12.0
-    angles = np.linspace(-2.0, 2.0, 361)
-    scans = []
-    for k in range(120):
-        t = k / rate
-        yaw = 0.6 * math.sin(1.3 * t)
-        ranges = corridor_ranges((0.1 * t, 0.2, yaw), angles, half_width=1.5)
-        scans.append(Scan(ranges, angle_min=-2.0, angle_increment=float(angles[1] - angles[0]),
-                          range_min=0.05, range_max=10.0, stamp=t, time_increment=1e-4))
+    lag = 0.15
+    _, scans = _turning_corridor_scans(time_increment=1e-4)
     t_odom = np.arange(-1.0, 11.0, 0.01) + lag
     t_odom[::7] += 0.003  # uneven
     yaw = 0.6 * np.sin(1.3 * (t_odom - lag))
