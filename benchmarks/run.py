@@ -735,27 +735,19 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
                   "`evgrid._kernels.detector.categorical_2.inspect_asm(...)`, counted:", "",
                   "| | count |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in asm.items()]
-    basm = results.get("binary_assembly")
-    if basm:
-        keys = list(dict.fromkeys(k for counts in basm.values() for k in counts))
-        lines += ["", "### What the compiler made of the binary kernel", "",
-                  "`evgrid._kernels.detector.binary_2.inspect_asm(...)` (graded, the posterior "
-                  "carried over), counted: the six specialised cell loops (one per prior mode "
-                  "and posterior write) of one compilation; a packed division (`vdivpd`, "
-                  "`vdivps`) divides 4 float64 or 8 float32 cells at once on ymm registers.", "",
-                  "| | float64 | float32 |", "|---|---|---|"]
-        lines += _dtype_count_rows(basm, keys)
-    fasm = results.get("frame_assembly")
-    if fasm:
-        keys = list(dict.fromkeys(k for counts in fasm.values() for k in counts))
-        lines += ["", "### What the compiler made of the 4-element frame kernel", "",
-                  "`evgrid._kernels.frames.frame_kernel(4, PRIOR_MASSES, True).inspect_asm(...)` "
-                  "(two sensors, graded, the posterior carried over; one cell loop), counted: "
-                  "packed ops on ymm registers work on 4 float64 or 8 float32 cells at once; "
-                  "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
-                  "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.", "",
-                  "| | float64 | float32 |", "|---|---|---|"]
-        lines += _dtype_count_rows(fasm, keys)
+    lines += _assembly_by_dtype(
+        results.get("binary_assembly"), "the binary kernel",
+        "`evgrid._kernels.detector.binary_2.inspect_asm(...)` (graded, the posterior "
+        "carried over), counted: the six specialised cell loops (one per prior mode "
+        "and posterior write) of one compilation; a packed division (`vdivpd`, "
+        "`vdivps`) divides 4 float64 or 8 float32 cells at once on ymm registers.")
+    lines += _assembly_by_dtype(
+        results.get("frame_assembly"), "the 4-element frame kernel",
+        "`evgrid._kernels.frames.frame_kernel(4, PRIOR_MASSES, True).inspect_asm(...)` "
+        "(two sensors, graded, the posterior carried over; one cell loop), counted: "
+        "packed ops on ymm registers work on 4 float64 or 8 float32 cells at once; "
+        "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
+        "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.")
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
@@ -805,10 +797,17 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
     return lines
 
 
-def _dtype_count_rows(counts: dict, keys: list) -> list:
-    """Markdown rows ``| key | float64 count | float32 count |`` of assembly counts by dtype."""
-    return [f"| {k} | {counts.get('float64', {}).get(k, 0)} | "
-            f"{counts.get('float32', {}).get(k, 0)} |" for k in keys]
+def _assembly_by_dtype(counts: dict | None, kernel: str, text: str) -> list:
+    """The report section "What the compiler made of ``kernel``": ``text``, then a table of the
+    instruction counts by dtype (``counts``: {"float64": {op: n}, "float32": {...}}); none
+    when the run has no counts."""
+    if not counts:
+        return []
+    keys = list(dict.fromkeys(k for by_op in counts.values() for k in by_op))
+    return (["", f"### What the compiler made of {kernel}", "", text, "",
+             "| | float64 | float32 |", "|---|---|---|"]
+            + [f"| {k} | {counts.get('float64', {}).get(k, 0)} | "
+               f"{counts.get('float32', {}).get(k, 0)} |" for k in keys])
 
 
 def report(results: dict, quick: bool) -> str:
