@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 import xml.etree.ElementTree as ET
+from collections import deque
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -310,11 +311,11 @@ def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
     processed = []
     real_process = node.process
 
-    def slow_process(members, poses, end_poses=None):
+    def slow_process(members, poses, end_poses=None, **placing):
         started.set()
         gate.wait(10.0)
         processed.append(members[0].stamp)
-        return real_process(members, poses, end_poses)
+        return real_process(members, poses, end_poses, **placing)
 
     node.process = slow_process
     try:
@@ -438,6 +439,69 @@ def test_node_pose_buffers_hold_the_cache_not_the_run(ros):
         with pytest.raises(PoseUnavailableError, match="outside the poses. time span"):
             source.sensor_pose(spec, "laser", 29.999 - 12.0)
     finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_node_worker_never_reads_the_pose_buffers_the_callbacks_change(ros):
+    """The worker thread placed a set's pipeline (its fixed frame, laser odometry or not) by
+    reading the odometry deque and the tf buffer while the executor's callbacks changed them
+    (main: ``np.asarray(self._odom)`` in ``_pose_source``, from ``process`` ->
+    ``fixed_frame`` on the first set and after each reset). Here the odometry buffer lets one
+    odometry message in between the worker's reads, deterministically: on main the deque
+    changed under the worker's iteration and the set failed ("deque mutated during
+    iteration"). The worker now gets what it needs with the set, decided on the executor
+    thread when the set was placed, and touches no pose buffer."""
+    from nav_msgs.msg import Odometry
+
+    from evgrid.ros.convert import seconds_to_time
+
+    def odometry(stamp):
+        msg = Odometry()
+        msg.header.stamp = seconds_to_time(stamp)
+        msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+        msg.pose.pose.position.x = 0.5 * stamp
+        msg.pose.pose.orientation.w = 1.0
+        return msg
+
+    executor = threading.current_thread()
+    paused, resumed = threading.Event(), threading.Event()
+    readers: list[str] = []
+
+    class Interleaving(deque):
+        """Lets the executor add a message after the first item another thread reads."""
+
+        def __iter__(self):
+            inner = super().__iter__()
+            if threading.current_thread() is executor:
+                yield from inner
+                return
+            readers.append(threading.current_thread().name)
+            yield next(inner)
+            paused.set()
+            resumed.wait(10.0)
+            yield from inner
+
+    node = _node(ros, odom_topic="/t_odom")
+    try:
+        for k in range(11):
+            node._on_odom(odometry(0.1 * k))
+        node._odom = Interleaving(node._odom)
+        node._on_sensor(0, _scan_msg(0.25))
+        node._on_sensor(1, _scan_msg(0.26))  # the set is complete: the worker takes it
+        deadline = time.monotonic() + 20.0
+        while (not paused.is_set() and node.stats.processed + node.stats.failed < 1
+               and time.monotonic() < deadline):
+            time.sleep(0.01)
+        if paused.is_set():  # the worker is inside its read: a message comes, as at 100 Hz
+            node._on_odom(odometry(1.1))
+            resumed.set()
+        while node.stats.processed + node.stats.failed < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert readers == [] and node.stats.failed == 0 and node.stats.processed == 1
+        assert node._pipeline.params.fixed_frame == "odom"
+    finally:
+        resumed.set()
         node.close()
         node.destroy_node()
 

@@ -38,6 +38,10 @@ empties; when a new set arrives while the queue is full, the oldest waiting set 
 counted (``dropped``), so the node always works on the newest data instead of queueing.
 A message that cannot be converted (malformed) is logged, counted and skipped; an error while
 processing a set is logged, counted (``failed``) and skipped. Neither stops the node.
+The odometry and tf buffers are read and changed on the executor thread only (callbacks and
+timers); the worker gets each set with its poses and what it needs of their source (the fixed
+frame; whether the robot is static, for ``scan_matching``), so it reads no buffer that a
+callback changes.
 
 **Poses** are ``evgrid run``'s (:func:`evgrid.streams.pose_source` over what has been received):
 with ``odom_topic``, the robot's odometry pose (interpolated at each scan's stamp plus its
@@ -76,7 +80,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import rclpy
@@ -140,6 +144,14 @@ class NodeStats:
              "max": float(lat.max()), "last": float(lat[-1])} if lat.size else None
         )
         return out
+
+
+class _Placing(NamedTuple):
+    """What the worker needs of a set's pose source to start a pipeline, decided on the
+    executor thread when the set was placed (the worker reads no pose buffer)."""
+
+    fixed_frame: str  # the outputs' frame
+    static: bool  # no odometry and no tf: scan matching is laser odometry
 
 
 @dataclass
@@ -546,16 +558,27 @@ class EvgridNode(Node):
             self.stats.no_pose += 1  # counted and logged per sensor by _poses
             return
         end_poses = self._end_poses(members, poses)
+        placing = self._placing(members)
         complete = max(m.arrival for m in members if m is not None)
         with self._ready:
             self.stats.sets += 1
             while len(self._queue) >= self.queue_size:
                 self._queue.popleft()
                 self.stats.dropped += 1
-            self._queue.append((members, poses, end_poses, complete))
+            self._queue.append((members, poses, end_poses, placing, complete))
             self._ready.notify()
 
-    # -- poses -----------------------------------------------------------------------------
+    # -- poses (executor thread: the callbacks change these buffers) -----------------------
+    def _placing(self, members: list) -> _Placing | None:
+        """The fixed frame and kind of the pose source that placed ``members`` (by
+        :meth:`_poses`), for the worker; None for OccupancyGrid sensors (no pose source)."""
+        source = self._set_source
+        if self.grid_inputs or source is None:
+            return None
+        from evgrid.streams import StaticPoses
+
+        return _Placing(source.fixed_frame, isinstance(source, StaticPoses))
+
     def _tf(self):
         return self._tf_buffer if self._tf_buffer.frames else None
 
@@ -677,9 +700,9 @@ class EvgridNode(Node):
                     self._ready.wait(0.5)
                 if self._stopping:
                     return
-                members, poses, end_poses, complete = self._queue.popleft()
+                members, poses, end_poses, placing, complete = self._queue.popleft()
             try:
-                out = self.process(members, poses, end_poses)
+                out = self.process(members, poses, end_poses, placing=placing)
                 self._publish(out, members[0].header_stamp)
                 published = time.monotonic()
                 with self._lock:
@@ -695,9 +718,15 @@ class EvgridNode(Node):
                 continue
             self._publish_status()
 
-    def process(self, members: list, poses: list, end_poses: list | None = None):
+    def process(self, members: list, poses: list, end_poses: list | None = None, *,
+                placing: _Placing | None = None):
         """Run one synchronised set through the pipeline (``end_poses``: each scan's pose at
-        its last beam, for deskewing); returns its :class:`evgrid.pipeline.StepOutput`."""
+        its last beam, for deskewing); returns its :class:`evgrid.pipeline.StepOutput`.
+
+        ``placing``: the fixed frame and kind of the pose source that placed the set
+        (:meth:`_placing`), as the worker thread gets it with each set: the odometry and tf
+        buffers belong to the executor thread, whose callbacks change them while the worker
+        runs. Without it (a caller on the executor thread) they are read here."""
         stamp = members[0].stamp
         if self._last_stamp is not None and stamp < self._last_stamp:
             self.get_logger().info(
@@ -711,9 +740,10 @@ class EvgridNode(Node):
         if self._pipeline is None:
             from evgrid.pipeline import Pipeline
 
-            frame = self.fixed_frame(self.specs[0].frame or members[0].record.frame_id)
+            frame = (placing.fixed_frame if placing is not None
+                     else self.fixed_frame(self.specs[0].frame or members[0].record.frame_id))
             self._pipeline = Pipeline(replace(self.pipeline_params, fixed_frame=frame))
-            self._corrector = self._pose_corrector(members)
+            self._corrector = self._pose_corrector(members, placing)
         scans = [m.record if m is not None and p is not None else None
                  for m, p in zip(members, poses)]
         if self._corrector is not None:  # evgrid run's --scan-matching, one set at a time
@@ -727,7 +757,7 @@ class EvgridNode(Node):
                 self.stats.scan_matching = self._corrector.summary()
         return self._pipeline.step(stamp, scans, poses, scan_end_poses=end_poses)
 
-    def _pose_corrector(self, members: list):
+    def _pose_corrector(self, members: list, placing: _Placing | None = None):
         """With ``scan_matching``: a :class:`evgrid.registration.PoseCorrector`, laser odometry
         when the poses come from no odometry and no tf (a static robot), as in ``evgrid run``."""
         if not self.stream.scan_matching:
@@ -735,12 +765,15 @@ class EvgridNode(Node):
         from evgrid.registration import PoseCorrector
         from evgrid.streams import StaticPoses
 
-        frames = [spec.frame or (m.record.frame_id if m is not None else "")
-                  for spec, m in zip(self.specs, members)]
-        try:
-            static = isinstance(self._pose_source(frames), StaticPoses)
-        except EvgridError:
-            static = False
+        if placing is not None:
+            static = placing.static
+        else:
+            frames = [spec.frame or (m.record.frame_id if m is not None else "")
+                      for spec, m in zip(self.specs, members)]
+            try:
+                static = isinstance(self._pose_source(frames), StaticPoses)
+            except EvgridError:
+                static = False
         return PoseCorrector(laser_odometry=static, max_range=self.pipeline_params.max_range)
 
     def _process_grids(self, members: list):
