@@ -938,6 +938,9 @@ def report(results: dict, quick: bool) -> str:
                      f"{'yes' if ratio >= 1000 else 'no'} |")
     # What bounds each path: a kernel whose in-cache rate (160², inputs in L1/L2) is no better
     # than its rate at 4096² (inputs in DRAM) is bound by its arithmetic, not by memory.
+    # These notes are derived here, never stored in ``results``: report() changes nothing it is
+    # given, so a second call (or a rebuild from RESULTS.json) gives the same text.
+    notes = list(results.get("notes", ()))
     for path in PATHS:
         rows = {r["side"]: r for r in results[path] if "skipped" not in r}
         if 160 in rows and len(rows) > 1:
@@ -961,11 +964,12 @@ def report(results: dict, quick: bool) -> str:
                 overhead = (f"the step costs the kernel's time at {big['side']}² (within 5 %): its "
                             "outputs come from the detector's pool of dropped results, not from "
                             "freshly paged memory")
-            results["notes"].append(
-                f"{path}: kernel {_rate(small_rate)}cells/s at 160² (in cache) vs {_rate(big_rate)}"
-                f"cells/s at {big['side']}²: {kind}; {overhead}.")
-    if results.get("notes"):
-        lines += ["", "## Notes", ""] + [f"- {n}" for n in results["notes"]]
+            note = (f"{path}: kernel {_rate(small_rate)}cells/s at 160² (in cache) vs "
+                    f"{_rate(big_rate)}cells/s at {big['side']}²: {kind}; {overhead}.")
+            if note not in notes:  # a RESULTS.json written before holds them already
+                notes.append(note)
+    if notes:
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
