@@ -127,3 +127,37 @@ def test_a_malformed_option_value_is_one_line_naming_the_option(argv, message, c
     assert "parse_text" not in err
     if message is not None:
         assert err.endswith(message), err
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--start", "-1"], "error: start must be a number of seconds >= 0, got -1.0"),
+    (["--start", "nan"], "error: start must be a number of seconds >= 0, got nan"),
+    (["--duration", "0"], "error: duration must be a number of seconds > 0, got 0.0"),
+    (["--duration", "-2"], "error: duration must be a number of seconds > 0, got -2.0"),
+    (["--duration", "inf"], "error: duration must be a number of seconds > 0, got inf"),
+    (["--start", "soon"], "argument --start: --start must be a number, got 'soon'"),
+    (["--duration", "1s"], "argument --duration: --duration must be a number, got '1s'"),
+])
+def test_run_and_replay_check_start_and_duration_alike(option, message, monkeypatch, capsys,
+                                                       shared_data, tmp_path):
+    """``evgrid run --start/--duration`` are the fields of
+    :class:`evgrid.io.playback.PlaybackParams`, as ``evgrid replay``'s: one check, one line,
+    the same words, before the recording is read (main: run had its own check of --duration
+    only, after reading; a negative or NaN --start and an infinite --duration passed)."""
+    from evgrid.cli import main
+
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # replay: the check comes before ROS
+    bag = str(shared_data / "obstacle_detector" / "scans_demo.bag")
+    lines = []
+    for command in (["run", bag, "--sensor", "/front_scan", "--out", str(tmp_path / "o")],
+                    ["replay", bag]):
+        try:
+            code = main([*command, *option])
+        except SystemExit as exit:  # argparse's error
+            code = exit.code
+        assert code == 2, command[0]
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 or err.startswith("usage:"), err
+        lines.append(err.strip().splitlines()[-1])
+        assert lines[-1].endswith(message), (command[0], lines[-1])
+    assert not (tmp_path / "o").exists()  # nothing was written

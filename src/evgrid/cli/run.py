@@ -55,6 +55,7 @@ from evgrid.errors import InputFormatError, ParameterError
 
 if TYPE_CHECKING:
     from evgrid.io.bag_writer import OutputFormat
+    from evgrid.io.playback import PlaybackParams
     from evgrid.pipeline import PipelineParams, StepOutput
 
 _FORMAT_NAMES = {"bag": "evgrid.bag", "mcap": "evgrid.mcap", "rosbag2": "evgrid"}
@@ -62,6 +63,7 @@ _FORMAT_NAMES = {"bag": "evgrid.bag", "mcap": "evgrid.mcap", "rosbag2": "evgrid"
 
 def register(subparsers) -> None:
     from evgrid.cli._options import add_options
+    from evgrid.io.playback import window_options
     from evgrid.pipeline import run_options
 
     p = subparsers.add_parser(
@@ -91,10 +93,9 @@ def register(subparsers) -> None:
     p.add_argument("--format", choices=tuple(_FORMAT_NAMES), default="bag",
                    help="output recording: ROS1 evgrid.bag (default), evgrid.mcap, or a ROS2 "
                    "folder evgrid/")
-    p.add_argument("--start", type=float, default=0.0, metavar="S",
-                   help="skip the first S seconds of the first sensor")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="process only S seconds")
+    # the fields of evgrid.io.playback.PlaybackParams, as evgrid replay's (one check)
+    add_options(p, window_options(start="skip the first S seconds of the first sensor",
+                                  duration="process only S seconds"))
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="process at most N steps")
     p.add_argument("--gif-frames", type=int, default=80, metavar="N",
@@ -548,20 +549,22 @@ def _window_size(size, max_range, loaded: _Loaded) -> float:
     return window_size(reach, max_range)
 
 
+def _window(args: argparse.Namespace) -> PlaybackParams:
+    """``--start`` and ``--duration`` as the record that checks them (``evgrid replay``'s)."""
+    from evgrid.cli._options import option_values
+    from evgrid.io.playback import PlaybackParams, window_options
+
+    return PlaybackParams(**option_values(args, window_options()))
+
+
 def _select_steps(args, stream, loaded: _Loaded) -> np.ndarray:
     from evgrid.streams import synchronise
 
     stamps = [sensor.stamps for sensor in loaded.sensors]
     pairs = synchronise(stamps, tolerance=stream.sync_tolerance)
     clock = stamps[0]
-    keep = np.ones(len(clock), dtype=bool)
-    t0 = clock.min()
-    if args.start:
-        keep &= clock >= t0 + args.start
-    if args.duration is not None:
-        if args.duration <= 0:
-            raise ParameterError(f"--duration must be > 0 seconds, got {args.duration}")
-        keep &= clock < t0 + args.start + args.duration
+    low, high = _window(args).window(float(clock.min()))
+    keep = (clock >= low) & (clock < high)
     keep &= np.isfinite(loaded.poses[0]).all(axis=1)  # the clock sensor needs a pose
     pairs = pairs[keep]
     if args.max_steps is not None:
@@ -595,6 +598,7 @@ def _prepare(args: argparse.Namespace) -> _Run:
     from evgrid.pipeline import pipeline_params, run_options, stream_params
     from evgrid.streams import parse_sensor
 
+    _window(args)  # a bad --start or --duration is one line before anything is read
     path = Path(args.input)
     if not path.exists():
         raise InputFormatError(f"input {str(path)!r} does not exist")

@@ -2,20 +2,23 @@
 
 :class:`PlaybackParams` is shared by ``evgrid replay`` (its options are generated from the
 record's fields) and :class:`evgrid.ros.replay.BagPlayer`, so that a bad rate, start, duration or
-wait is the same one-line :class:`~evgrid.errors.ParameterError` from both. This module imports
-no ROS package: the command checks its options before ROS is imported.
+wait is the same one-line :class:`~evgrid.errors.ParameterError` from both. ``evgrid run``'s
+``--start`` and ``--duration`` are its ``start`` and ``duration`` fields too
+(:func:`window_options`, :meth:`PlaybackParams.window`), checked by the same code. This module
+imports no ROS package: the commands check their options before ROS is imported.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass
 
-from evgrid._params import option
+from evgrid._params import FrontEndOption, front_end_options, option
 from evgrid.errors import ParameterError
 
-__all__ = ["PlaybackParams"]
+__all__ = ["PlaybackParams", "window_options"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,26 @@ class PlaybackParams:
                 f"wait_for_subscribers must be a number of seconds >= 0, got "
                 f"{self.wait_for_subscribers!r}"
             )
+
+    def window(self, first: float) -> tuple[float, float]:
+        """The span ``[low, high)`` of stamps that ``start`` and ``duration`` select in a
+        recording whose first stamp is ``first`` (``high`` is infinite without a duration).
+
+        Examples
+        --------
+        >>> PlaybackParams(start=2.0, duration=3.0).window(100.0)
+        (102.0, 105.0)
+        """
+        low = first + self.start
+        return low, math.inf if self.duration is None else low + self.duration
+
+
+def window_options(**help_lines: str) -> list[FrontEndOption]:
+    """The ``start`` and ``duration`` fields as command-line options (``evgrid run``'s
+    ``--start`` and ``--duration``), with the help lines given by field name where a command
+    words them for itself; their values go to :class:`PlaybackParams`, which checks them."""
+    options = [o for o in front_end_options(PlaybackParams) if o.name in ("start", "duration")]
+    return [dataclasses.replace(o, help=help_lines.get(o.name, o.help)) for o in options]
 
 
 def _finite(value: object) -> bool:
