@@ -39,6 +39,8 @@ REAR = "/rear_scan=-0.23832,0.00542,3.141592"
 PARAMS_FILE = REPO / "examples" / "ros" / "evgrid.params.yaml"
 PROFILE = REPO / "src" / "evgrid" / "ros" / "fastdds_localhost.xml"
 LIVE_SECONDS = 16.0  # recording seconds replayed at 1x (the 4x pass replays all 33 s)
+LIVE_QUEUE = 50  # the live node's queue_size: 5 s of sets at 1x, 1.25 s at 4x
+STALL_SECONDS = 0.4  # the live node's process is stopped this long in the 1x pass
 
 
 # ---------------------------------------------------------------------------------------------
@@ -593,14 +595,44 @@ class _Listener:
         out["/evgrid/tracks"] = list(self.tracks)
         return out
 
-    def wait_quiet(self, expected: int, timeout: float = 10.0):
+    def wait_settled(self, before: dict, sent: dict[str, int], *, timeout: float = 120.0,
+                     lost_after: float = 5.0) -> dict:
+        """Wait until the node is done with what the player sent and this listener has every
+        message the node published since ``before`` (a status), by the node's own counters;
+        return the status that says so (the newest one at ``timeout``).
+
+        Done: a status in which every sensor scan sent was received (or, for scans that never
+        came, nothing changed for ``lost_after`` s: best-effort delivery may lose some), each
+        clock scan received became a set or a counted ``no_pose``, each set was processed,
+        dropped or failed (none waits in the queue), and this listener holds exactly the
+        number of messages published on each output topic. The node sends a status after each
+        set and every second."""
+        def delta(status, key):
+            return status[key] - before[key]
+
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if min(len(v) for v in self.grids.values()) >= expected and \
-                    len(self.markers) >= expected:
-                break
+        seen, since = None, time.monotonic()
+        while True:
+            status = self.status[-1]
+            counts = {**{t: len(v) for t, v in self.grids.items()},
+                      "/evgrid/objects": len(self.markers), "/evgrid/tracks": len(self.tracks)}
+            received = {t: n - before["received"][t] for t, n in status["received"].items()}
+            published = {t: n - before["published"].get(t, 0)
+                         for t, n in status["published"].items()}
+            clock = next(iter(received))  # the first sensor is the clock
+            idle = (delta(status, "sets") == delta(status, "processed") + delta(status, "dropped")
+                    + delta(status, "failed")
+                    and received[clock] == delta(status, "sets") + delta(status, "no_pose"))
+            delivered = published == counts
+            everything = all(received[t] >= sent.get(t, 0) for t in received)
+            now = time.monotonic()
+            if (status, counts) != seen:
+                seen, since = (status, counts), now
+            if idle and delivered and (everything or now - since >= lost_after):
+                return status
+            if now >= deadline:
+                return status
             time.sleep(0.05)
-        time.sleep(0.3)
 
     def close(self):
         self.executor.shutdown()
@@ -700,6 +732,16 @@ def _first_missing(listener) -> float:
     return min(missing) if missing else math.inf
 
 
+def _stall(pid: int, seconds: float) -> None:
+    """Stop a process for ``seconds`` (SIGSTOP, then SIGCONT), as a loaded machine's scheduler
+    may leave it without a CPU."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
@@ -707,8 +749,11 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
 
     log = tmp_path / "node.err"
     with open(log, "w") as err:  # the node starts (a few seconds) while evgrid run runs
+        # queue_size: sets that may wait for the worker (the example's 1 drops a set whenever
+        # the node's process is descheduled for about a scan period, as on a loaded machine)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "evgrid.ros", "--ros-args", "--params-file", str(PARAMS_FILE)],
+            [sys.executable, "-m", "evgrid.ros", "--ros-args", "--params-file", str(PARAMS_FILE),
+             "-p", f"queue_size:={LIVE_QUEUE}"],
             env=ros.env, stdout=subprocess.PIPE, stderr=err, text=True,
         )
     try:
@@ -724,24 +769,31 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
     try:
         first = BagPlayer(player_node, shared_data / BAG, duration=LIVE_SECONDS, rate=1.0)
         assert first.wait_for_subscribers(60.0), log.read_text()
-        deadline = time.monotonic() + 30.0
-        while not listener.connected() and time.monotonic() < deadline:
+        # both ways: this listener's readers see the node's writers, and a status came through
+        # (the node sends one a second)
+        deadline = time.monotonic() + 60.0
+        while not (listener.connected() and listener.status) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert listener.connected(), log.read_text()
-        time.sleep(0.5)
+        assert listener.connected() and listener.status, log.read_text()
         for name, player in (("1x", first),
                              ("4x", BagPlayer(player_node, shared_data / BAG, rate=4.0))):
             listener.reset()
-            before = listener.status[-1] if listener.status else None
+            before = listener.status[-1]  # the node is idle: the previous pass has settled
+            # 5 s into the 1x pass: what a loaded machine does now and then, here on purpose
+            stall = (threading.Timer(5.0, _stall, args=(proc.pid, STALL_SECONDS))
+                     if name == "1x" else None)
+            if stall is not None:
+                stall.start()
             stats = player.play(on_publish=listener.on_publish)
+            if stall is not None:
+                stall.join()
             n_front = stats.published["/front_scan"]
-            listener.wait_quiet(n_front)
-            status = listener.status[-1]
+            status = listener.wait_settled(before, stats.published)
             from_clock, from_complete = _latencies(listener)
-            dropped = status["dropped"] - (before["dropped"] if before else 0)
-            sets = status["sets"] - (before["sets"] if before else 0)
+            dropped = status["dropped"] - before["dropped"]
+            sets = status["sets"] - before["sets"]
             stamps = listener.stamps()
-            published = {t: n - (before["published"].get(t, 0) if before else 0)
+            published = {t: n - before["published"].get(t, 0)
                          for t, n in status["published"].items()}
             results[name] = {
                 "front_scans": n_front, "outputs": len(listener.grids["/evgrid/state"]),
@@ -781,8 +833,10 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
         assert len(set(result["received_per_topic"].values())) == 1, name
         assert result["steps_missing_on_a_topic"] == 0 and result["duplicates"] == 0, name
     one = results["1x"]
-    # At the recording's rate the node keeps up: every front scan gives one step, none dropped,
-    # and each step equals evgrid run's on the same stamps (grids cell for cell, objects).
+    # At the recording's rate the node keeps up: every front scan gives one step, none dropped
+    # (the sets that complete while its process is stopped for STALL_SECONDS wait in its queue;
+    # with the example's queue_size 1 two were dropped), and each step equals evgrid run's on
+    # the same stamps (grids cell for cell, objects).
     assert one["dropped"] == 0
     assert one["outputs"] == one["front_scans"] == one["markers"]
     assert one["differ"] == []
@@ -791,9 +845,9 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
     # Latency is printed above and measured, not asserted: timing belongs to benchmarks on a
     # quiet machine, and this one may be shared (README: "On a robot").
     four = results["4x"]
-    # At 4x every set is either published or counted as dropped, never queued: the outputs plus
-    # the drops are the sets of that pass. The scans come with the sensor-data QoS (best effort,
-    # as from a sensor), so on a loaded machine a few may not reach the node at all.
+    # At 4x every set is either published or counted as dropped, none is left in the queue: the
+    # outputs plus the drops are the sets of that pass. The scans come with the sensor-data QoS
+    # (best effort, as from a sensor), so on a loaded machine a few may not reach the node.
     assert four["outputs"] + four["dropped"] == four["sets"] <= four["front_scans"]
     # Up to the first dropped set (if any) the steps equal evgrid run's too.
     assert four["differ"] == []
