@@ -140,7 +140,13 @@ def score_file(path: Path, annotations: Annotations, *, kinds=None,
     ``sector``: ``(min, max)`` degrees; only detections whose bearing in the laser frame lies
     within it are scored (the annotations of the shared bag all lie within -48..23 degrees).
     """
-    found = read_detections(path, kinds=kinds)
+    return score_found(read_detections(path, kinds=kinds), annotations, radius=radius,
+                       sector=sector)
+
+
+def score_found(found: dict, annotations: Annotations, *, radius: float = 0.75,
+                sector=None) -> DetectionScore:
+    """:func:`score_file` of detections already read (:func:`read_detections`' dict)."""
     detections, people, walking = [], [], []
     for stamp in annotations.scans():
         sel = annotations.stamps == stamp

@@ -758,6 +758,17 @@ def _track_block(tracks) -> np.ndarray:
     return np.array([[t.id, t.x, t.y, t.vx, t.vy] for t in tracks], dtype=np.float64)
 
 
+def track_csv_row(step: int, stamp: float, track, to_sensor) -> list:
+    """One ``tracks.csv`` row (``stamp,step,track_id,x,y,vx,vy,sensor_x,sensor_y,age``) of a
+    :class:`evgrid.tracks.Track` at a step; ``to_sensor`` takes the fixed frame into the first
+    sensor's frame at that step."""
+    from evgrid.transforms import transform_points
+
+    sx, sy = transform_points(to_sensor, [[track.x, track.y]])[0]
+    return [f"{stamp:.9f}", step, track.id, f"{track.x:.4f}", f"{track.y:.4f}",
+            f"{track.vx:.4f}", f"{track.vy:.4f}", f"{sx:.4f}", f"{sy:.4f}", track.age]
+
+
 def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                   force: bool = False) -> dict:
     """Consume the steps and write every output of ``evgrid run`` into ``out``, under the output
@@ -831,11 +842,8 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
                 placed = [(0, stamp, track) for track in step.tracks] + list(step.backfill)
                 for back, track_stamp, track in placed:
                     number = step.step - back
-                    sx, sy = transform_points(to_sensors[number], [[track.x, track.y]])[0]
-                    heapq.heappush(pending, (number, track.id, [
-                        f"{track_stamp:.9f}", number, track.id, f"{track.x:.4f}",
-                        f"{track.y:.4f}", f"{track.vx:.4f}", f"{track.vy:.4f}", f"{sx:.4f}",
-                        f"{sy:.4f}", track.age]))
+                    heapq.heappush(pending, (number, track.id, track_csv_row(
+                        number, track_stamp, track, to_sensors[number])))
                     track_ids.add(track.id)
                     track_rows += 1
                 while pending and pending[0][0] <= step.step - horizon:

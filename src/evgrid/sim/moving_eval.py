@@ -69,6 +69,7 @@ __all__ = [
     "run_config",
     "run_configs",
     "scan_poses",
+    "score_tracks",
 ]
 
 PoseSource = Literal["odometry", "scan matching", "laser odometry", "truth"]
@@ -500,6 +501,32 @@ def run_configs(
         for c in members:
             scores[c.name] = tallies[c.name].score(c.name, seconds)
     return [scores[c.name] for c in configs]
+
+
+def score_tracks(run: MovingRun, steps, *, name: str = "tracks",
+                 min_beams: int = 3) -> MovingScore:
+    """Score confirmed tracks given step by step, as :func:`run_configs` scores a tracking
+    configuration (a tracker replayed over a pass's recorded steps, ``docs/replay_tracks.py``).
+
+    Parameters
+    ----------
+    run : MovingRun
+    steps : iterable of (int, list of Track, (x, y, yaw), list)
+        Per step: the scan index, the confirmed tracks, the laser pose the pipeline used, and
+        :attr:`evgrid.tracks.Tracker.backfill` (``(steps back, stamp, Track)``).
+    name : str, keyword-only
+    min_beams : int, keyword-only
+        Beams that must hit a person for the person to be annotated.
+
+    Returns
+    -------
+    MovingScore
+        ``seconds`` is 0 (nothing was timed).
+    """
+    tally = _Tally(min_beams)
+    for k, tracks, pose, backfill in steps:
+        tally.add_tracks(run, k, tracks, pose, backfill)
+    return tally.score(name, 0.0)
 
 
 def run_config(run: MovingRun, cfg: MovingConfig, **kwargs) -> MovingScore:

@@ -1,0 +1,353 @@
+"""Replay the tracker over recorded pipeline steps: ``python docs/replay_tracks.py``.
+
+::
+
+    python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,carmen,carmen-odom]
+                                 [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
+                                 [--check RUN_DIR] [--tracks-out CSV]
+
+:class:`evgrid.tracks.Tracker` is the last stage of a pipeline step and nothing before it reads
+what it did, so its inputs can be recorded once and the tracker alone replayed with other
+:class:`~evgrid.tracks.TrackerParams`. Per source, the pipeline runs once and each step's
+tracker inputs go into ``DIR/SOURCE-KEY.npz`` (default ``DIR``: ``/tmp/evgrid-replay``; it is
+never the repository): the stamp, the window (geometry), the decided state, the recently
+occupied cells, the raw-return (hit) mask and the first sensor's pose. ``KEY`` hashes the
+source's arguments and every evgrid source file but ``tracks.py``: a change to the pipeline
+records anew, a change to the tracker does not. The sources:
+
+- ``bag``, ``bag-sm``: the moving wheelchair recording
+  (``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``) through
+  ``evgrid run``'s own reading and pipeline (``--sensor /scan --odom /odom``, and with
+  ``--scan-matching``), scored as ``docs/score_moving.py`` scores ``tracks.csv`` (its functions),
+  over the full field and in the annotated sector (-50..25 degrees);
+- ``sim``: the simulated moving lap (``simulate_moving(moving_scenario(seed=0), seed=0)``),
+  :mod:`evgrid.sim.moving_eval`'s ``defaults, tracks`` configuration, scored by its
+  :func:`~evgrid.sim.moving_eval.score_tracks`;
+- ``carmen``, ``carmen-odom``: the CARMEN Intel log with its corrected poses and with
+  ``--odom ODOM``, where nearly every track is false: confirmed-track rows per scan (run.json's
+  ``tracks.rows`` over its ``steps``).
+
+The rows of ``tracks.csv`` are made as ``evgrid run`` makes them
+(:func:`evgrid.cli.run.track_csv_row`, backfill included); ``--check RUN_DIR`` compares the
+replayed rows of the first source, byte for byte, with ``RUN_DIR/tracks.csv`` of an
+``evgrid run`` with the same options (``tests/test_replay_tracks.py`` does so on the bag's first
+steps). The first row of the table is always the tracker's defaults; ``--set`` makes one more
+configuration, each ``--try`` another. Writes only into the cache folder (and ``--tracks-out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import os
+import pickle
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from score_moving import BAG, read_annotations, score_found  # noqa: E402
+
+from evgrid.grid import GridGeometry  # noqa: E402
+from evgrid.tracks import Tracker, TrackerParams  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CARMEN = ROOT / ".." / "shared" / "data" / "carmen" / "intel-corrected.log.gz"
+SECTOR = (-50.0, 25.0)
+#: ``evgrid run`` arguments of the recorded sources (``sim`` is the simulation).
+SOURCES: dict[str, list[str]] = {
+    "bag": [str(BAG), "--sensor", "/scan", "--odom", "/odom"],
+    "bag-sm": [str(BAG), "--sensor", "/scan", "--odom", "/odom", "--scan-matching"],
+    "sim": [],
+    "carmen": [str(CARMEN)],
+    "carmen-odom": [str(CARMEN), "--odom", "ODOM"],
+}
+
+
+@dataclasses.dataclass
+class Recorded:
+    """One source's tracker inputs, step by step (what :meth:`Tracker.update` takes)."""
+
+    stamps: np.ndarray  # (N,)
+    steps: np.ndarray  # (N,) the pipeline's step numbers
+    origins: np.ndarray  # (N, 2)
+    resolution: float
+    frame_id: str
+    states: np.ndarray  # (N, H, W) int8
+    dynamic: np.ndarray  # (N, H, W) bool
+    hit: np.ndarray | None  # (N, H, W) bool
+    poses: np.ndarray  # (N, 3) the first sensor's pose (the tracker's and tracks.csv's)
+    scans: np.ndarray  # (N,) the simulation's scan index (-1 for recordings)
+
+    def geometry(self, i: int) -> GridGeometry:
+        return GridGeometry(self.resolution, tuple(self.states.shape[1:]),
+                            (float(self.origins[i, 0]), float(self.origins[i, 1])),
+                            self.frame_id)
+
+
+def _key(name: str, argv: list[str]) -> str:
+    digest = hashlib.sha256("\0".join([name, *argv]).encode())
+    for path in sorted((ROOT / "src" / "evgrid").rglob("*.py")):
+        if path.name != "tracks.py":
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def _collect(outputs) -> Recorded:
+    stamps, steps, origins, states, dynamic, hits, poses, scans = ([] for _ in range(8))
+    geometry = None
+    for out, pose, scan in outputs:
+        geometry = out.geometry
+        stamps.append(out.stamp)
+        steps.append(out.step)
+        origins.append(geometry.origin)
+        states.append(np.asarray(out.state, np.int8))
+        dynamic.append(np.asarray(out.recently_occupied, bool))
+        hits.append(out.hit)
+        poses.append(pose)
+        scans.append(scan)
+    assert geometry is not None, "no step"
+    hit = None if any(h is None for h in hits) else np.stack(hits)
+    return Recorded(np.asarray(stamps, np.float64), np.asarray(steps, np.int64),
+                    np.asarray(origins, np.float64), float(geometry.resolution),
+                    geometry.frame_id, np.stack(states), np.stack(dynamic), hit,
+                    np.asarray(poses, np.float64), np.asarray(scans, np.int64))
+
+
+def record_run(argv: list[str]) -> Recorded:
+    """The tracker inputs of ``evgrid run ARGV``, through its own reading and pipeline."""
+    from evgrid.cli import build_parser
+    from evgrid.cli.run import _prepare, _steps
+
+    args = build_parser().parse_args(["run", *argv])
+    prepared = _prepare(args)
+    return _collect((item.output, item.clock_pose, -1) for item in _steps(prepared))
+
+
+def record_sim():
+    """The tracker inputs of the simulated lap's ``defaults, tracks`` pass, and the run."""
+    from evgrid.sim import moving_scenario, simulate_moving
+    from evgrid.sim.moving_eval import config, run_configs
+
+    run = simulate_moving(moving_scenario(seed=0), seed=0)
+    seen = []
+    run_configs(run, [config("defaults, tracks")],
+                on_step=lambda name, k, out, ro, pose: seen.append((out, pose, k)))
+    return _collect(seen), run
+
+
+def _save(path: Path, rec: Recorded, run=None) -> None:
+    """Atomically: a temporary file in the cache folder, then renamed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f.name: getattr(rec, f.name) for f in dataclasses.fields(Recorded)
+              if getattr(rec, f.name) is not None}
+    arrays["dynamic"] = np.packbits(rec.dynamic, axis=-1)
+    if rec.hit is not None:
+        arrays["hit"] = np.packbits(rec.hit, axis=-1)
+    arrays["run"] = np.frombuffer(pickle.dumps(run), np.uint8)
+    handle, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.part")
+    os.close(handle)
+    try:
+        with open(tmp, "wb") as out:
+            np.savez_compressed(out, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _load(path: Path):
+    with np.load(path) as data:
+        width = data["states"].shape[-1]
+        unpack = lambda a: np.unpackbits(a, axis=-1, count=width).astype(bool)  # noqa: E731
+        rec = Recorded(data["stamps"], data["steps"], data["origins"],
+                       float(data["resolution"]), str(data["frame_id"]), data["states"],
+                       unpack(data["dynamic"]), unpack(data["hit"]) if "hit" in data else None,
+                       data["poses"], data["scans"])
+        run = pickle.loads(data["run"].tobytes())
+    return rec, run
+
+
+def recorded(name: str, cache: Path, *, argv: list[str] | None = None):
+    """``(Recorded, MovingRun or None)`` of a source, from the cache or recorded into it."""
+    argv = SOURCES[name] if argv is None else argv
+    path = Path(cache) / f"{name}-{_key(name, argv)}.npz"
+    if not path.is_file():
+        start = time.perf_counter()
+        rec, run = record_sim() if name == "sim" else (record_run(argv), None)
+        _save(path, rec, run)
+        print(f"recorded {name}: {len(rec.stamps)} steps in {time.perf_counter() - start:.0f} s "
+              f"-> {path}", file=sys.stderr)
+    return _load(path)
+
+
+def replay(rec: Recorded, params: TrackerParams) -> list[tuple[int, list, list]]:
+    """Per step ``(index, confirmed tracks, backfill)`` of a fresh :class:`Tracker`."""
+    tracker = Tracker(params)
+    out = []
+    for i in range(len(rec.stamps)):
+        tracks = tracker.update(float(rec.stamps[i]), rec.geometry(i), rec.states[i],
+                                rec.dynamic[i], sensor_pose=rec.poses[i],
+                                hit=None if rec.hit is None else rec.hit[i])
+        out.append((i, tracks, list(tracker.backfill)))
+    return out
+
+
+def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
+    """The rows ``evgrid run`` writes into ``tracks.csv`` for these steps, in its order."""
+    from evgrid.cli.run import track_csv_row
+    from evgrid.transforms import inverse
+
+    index = {int(s): i for i, s in enumerate(rec.steps)}
+    keyed = []
+    for i, tracks, backfill in replayed:
+        step = int(rec.steps[i])
+        for back, stamp, track in [(0, float(rec.stamps[i]), t) for t in tracks] + backfill:
+            to_sensor = inverse(rec.poses[index[step - back]])
+            keyed.append(((step - back, track.id),
+                          track_csv_row(step - back, stamp, track, to_sensor)))
+    return [row for _, row in sorted(keyed, key=lambda item: item[0])]
+
+
+def _found(rows) -> dict[float, np.ndarray]:
+    """``docs/score_moving.py``'s ``read_detections`` of these rows (the CSV's text)."""
+    out: dict[float, list] = {}
+    for row in rows:
+        out.setdefault(round(float(row[0]), 6), []).append((float(row[7]), float(row[8])))
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+def score(name: str, rec: Recorded, run, replayed, annotations=None) -> dict:
+    """The source's scores of the replayed tracks."""
+    rows = tracks_csv_rows(rec, replayed)
+    if name.startswith("bag"):
+        full = score_found(_found(rows), annotations)
+        sector = score_found(_found(rows), annotations, sector=SECTOR)
+        return {"recall": full.recall, "found": full.found, "precision": full.precision,
+                "false": full.false_per_scan, "sector_precision": sector.precision,
+                "sector_false": sector.false_per_scan}
+    if name.startswith("sim"):
+        from evgrid.sim.moving_eval import score_tracks
+
+        s = score_tracks(run, [(int(rec.scans[i]), tracks, rec.poses[i], backfill)
+                               for i, tracks, backfill in replayed]).people
+        return {"recall": s.recall, "found": s.found, "precision": s.precision,
+                "false": s.false_per_scan, "near_standing": s.near_standing}
+    return {"rows_per_scan": len(rows) / len(rec.stamps)}
+
+
+def _cell(name: str, s: dict) -> str:
+    if name.startswith("bag"):
+        return (f"{s['recall']:.3f} ({s['found']}), {s['precision']:.3f}, {s['false']:.2f} | "
+                f"{s['sector_precision']:.3f}, {s['sector_false']:.2f}")
+    if name.startswith("sim"):
+        return (f"{s['found']} ({s['recall']:.3f}), {s['precision']:.3f}, {s['false']:.3f}, "
+                f"{s['near_standing']}")
+    return f"{s['rows_per_scan']:.3f}"
+
+
+_HEADS = {"bag": "bag: recall (found), precision, false/scan | sector: precision, false/scan",
+          "sim": "sim: found (recall), precision, false/scan, near standing",
+          "carmen": "CARMEN rows/scan"}
+
+
+def parse_overrides(items) -> dict:
+    """``track_X=V`` strings as :class:`TrackerParams` overrides, typed by the field."""
+    known = {f.name: f for f in dataclasses.fields(TrackerParams)}
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in known:
+            raise SystemExit(f"error: --set/--try take track_X=V with X a TrackerParams field, "
+                             f"got {item!r}")
+        default = known[key].default
+        if text.strip().lower() == "none" and default is None:
+            out[key] = None
+        elif isinstance(default, bool):
+            words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
+            if text.strip().lower() not in words:
+                raise SystemExit(f"error: {key} takes true or false, got {text!r}")
+            out[key] = words[text.strip().lower()]
+        elif isinstance(default, int) and not isinstance(default, bool):
+            out[key] = int(text)
+        elif isinstance(default, float) or default is None:
+            out[key] = float(text)
+        else:
+            out[key] = text.strip()
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cache", default="/tmp/evgrid-replay", help="the cache folder")
+    parser.add_argument("--sources", default=",".join(SOURCES),
+                        help=f"comma-separated, of {', '.join(SOURCES)}")
+    parser.add_argument("--set", action="append", default=[], metavar="track_X=V",
+                        help="a TrackerParams override of one more configuration (repeatable)")
+    parser.add_argument("--try", dest="tries", action="append", default=[],
+                        metavar="track_X=V,...", help="one more configuration (repeatable)")
+    parser.add_argument("--check", metavar="RUN_DIR", default=None,
+                        help="compare the first source's replayed rows (the --set configuration, "
+                        "else the defaults) with RUN_DIR/tracks.csv")
+    parser.add_argument("--tracks-out", metavar="CSV", default=None,
+                        help="write the first source's replayed tracks.csv there")
+    args = parser.parse_args(argv)
+    cache = Path(args.cache).resolve()
+    if cache == ROOT or ROOT in cache.parents:
+        print(f"error: --cache must lie outside the repository ({ROOT}), got {cache}",
+              file=sys.stderr)
+        return 2
+    names = [n for n in args.sources.split(",") if n]
+    unknown = [n for n in names if n not in SOURCES]
+    if unknown or not names:
+        print(f"error: --sources takes {', '.join(SOURCES)}, got {args.sources!r}",
+              file=sys.stderr)
+        return 2
+    configs = [("defaults", {})]
+    if args.set:
+        configs.append((" ".join(args.set), parse_overrides(args.set)))
+    configs += [(t, parse_overrides(t.split(","))) for t in args.tries]
+    params = [(label, TrackerParams(**over)) for label, over in configs]
+    annotations = read_annotations() if any(n.startswith("bag") for n in names) else None
+    table = {label: {} for label, _ in params}
+    for n, name in enumerate(names):
+        rec, run = recorded(name, cache)
+        for k, (label, p) in enumerate(params):
+            replayed = replay(rec, p)
+            table[label][name] = score(name, rec, run, replayed, annotations)
+            chosen = k == (1 if args.set else 0)
+            if n == 0 and chosen and (args.check or args.tracks_out):
+                text = _csv_text(tracks_csv_rows(rec, replayed))
+                if args.tracks_out:
+                    with open(args.tracks_out, "w", newline="") as handle:
+                        handle.write(text)
+                if args.check:
+                    same = (Path(args.check) / "tracks.csv").read_bytes() == text.encode()
+                    print(f"{name}, {label}: replayed tracks.csv "
+                          f"{'is' if same else 'is NOT'} {args.check}/tracks.csv")
+    heads = [_HEADS[n.split("-")[0]] + f" [{n}]" for n in names]
+    print("| configuration | " + " | ".join(heads) + " |")
+    for label, _ in params:
+        print(f"| {label} | " + " | ".join(_cell(n, table[label][n]) for n in names) + " |")
+    return 0
+
+
+def _csv_text(rows) -> str:
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["stamp", "step", "track_id", "x", "y", "vx", "vy", "sensor_x", "sensor_y",
+                     "age"])
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
