@@ -2,7 +2,7 @@
 
 ::
 
-    python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,carmen,carmen-odom]
+    python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,carmen-odom]
                                  [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
                                  [--check RUN_DIR] [--tracks-out CSV]
 
@@ -20,9 +20,9 @@ records anew, a change to the tracker does not. The sources:
   ``evgrid run``'s own reading and pipeline (``--sensor /scan --odom /odom``, and with
   ``--scan-matching``), scored as ``docs/score_moving.py`` scores ``tracks.csv`` (its functions),
   over the full field and in the annotated sector (-50..25 degrees);
-- ``sim``: the simulated moving lap (``simulate_moving(moving_scenario(seed=0), seed=0)``),
-  :mod:`evgrid.sim.moving_eval`'s ``defaults, tracks`` configuration, scored by its
-  :func:`~evgrid.sim.moving_eval.score_tracks`;
+- ``sim``, ``sim-sm``: the simulated moving lap (``simulate_moving(moving_scenario(seed=0),
+  seed=0)``), :mod:`evgrid.sim.moving_eval`'s ``defaults, tracks`` and ``defaults + scan
+  matching, tracks`` configurations, scored by its :func:`~evgrid.sim.moving_eval.score_tracks`;
 - ``carmen``, ``carmen-odom``: the CARMEN Intel log with its corrected poses and with
   ``--odom ODOM``, where nearly every track is false: confirmed-track rows per scan (run.json's
   ``tracks.rows`` over its ``steps``).
@@ -63,9 +63,14 @@ SOURCES: dict[str, list[str]] = {
     "bag": [str(BAG), "--sensor", "/scan", "--odom", "/odom"],
     "bag-sm": [str(BAG), "--sensor", "/scan", "--odom", "/odom", "--scan-matching"],
     "sim": [],
+    "sim-sm": [],
     "carmen": [str(CARMEN)],
     "carmen-odom": [str(CARMEN), "--odom", "ODOM"],
 }
+
+
+#: The :mod:`evgrid.sim.moving_eval` configuration of each simulated source.
+SIM_CONFIGS = {"sim": "defaults, tracks", "sim-sm": "defaults + scan matching, tracks"}
 
 
 @dataclasses.dataclass
@@ -128,14 +133,14 @@ def record_run(argv: list[str]) -> Recorded:
     return _collect((item.output, item.clock_pose, -1) for item in _steps(prepared))
 
 
-def record_sim():
-    """The tracker inputs of the simulated lap's ``defaults, tracks`` pass, and the run."""
+def record_sim(name: str = "defaults, tracks"):
+    """The tracker inputs of a pass of the simulated lap (:data:`SIM_CONFIGS`), and the run."""
     from evgrid.sim import moving_scenario, simulate_moving
     from evgrid.sim.moving_eval import config, run_configs
 
     run = simulate_moving(moving_scenario(seed=0), seed=0)
     seen = []
-    run_configs(run, [config("defaults, tracks")],
+    run_configs(run, [config(name)],
                 on_step=lambda name, k, out, ro, pose: seen.append((out, pose, k)))
     return _collect(seen), run
 
@@ -178,7 +183,8 @@ def recorded(name: str, cache: Path, *, argv: list[str] | None = None):
     path = Path(cache) / f"{name}-{_key(name, argv)}.npz"
     if not path.is_file():
         start = time.perf_counter()
-        rec, run = record_sim() if name == "sim" else (record_run(argv), None)
+        rec, run = (record_sim(SIM_CONFIGS[name]) if name in SIM_CONFIGS
+                    else (record_run(argv), None))
         _save(path, rec, run)
         print(f"recorded {name}: {len(rec.stamps)} steps in {time.perf_counter() - start:.0f} s "
               f"-> {path}", file=sys.stderr)

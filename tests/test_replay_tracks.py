@@ -46,9 +46,11 @@ def test_a_replay_gives_evgrid_runs_tracks_csv_byte_for_byte(shared_data, tmp_pa
 
 def test_overrides_are_typed_by_the_field_and_bad_ones_are_named():
     over = replay_tracks.parse_overrides(["track_max_missed=4", "track-gate=inf",
-                                          "track_touching=cut_moving", "track_max_range=none"])
+                                          "track_touching=cut_moving", "track_max_range=none",
+                                          "track_reacquire=true"])
     assert over == {"track_max_missed": 4, "track_gate": float("inf"),
-                    "track_touching": "cut_moving", "track_max_range": None}
+                    "track_touching": "cut_moving", "track_max_range": None,
+                    "track_reacquire": True}
     with pytest.raises(SystemExit, match="track_nonsense"):
         replay_tracks.parse_overrides(["track_nonsense=1"])
 

@@ -282,6 +282,62 @@ def test_coasting_is_reported_for_report_missed_steps_only():
     assert ids[13] == ids[19] == [1]  # the blob is back: the same track
 
 
+def _turn(tracker, *, unknown_before=False, dy=0.7):
+    """The walk of ``_walk`` to step 9, no blob at step 10, and at step 11 the blob ``dy`` off
+    the constant-velocity prediction, sideways (``unknown_before``: those cells were unknown
+    until then, so the blob enters no free space)."""
+    out = _walk(tracker, 10)
+    state, dynamic = _free()
+    if unknown_before:
+        xs, ys = GEO.cell_centers()
+        state[np.hypot(xs - 2.1, ys - (2.0 + dy)) <= 0.2] = -1
+    out.append(tracker.update(1.0, GEO, state, dynamic))
+    state, dynamic = _free()
+    _blob(state, dynamic, 2.1, 2.0 + dy)
+    out.append(tracker.update(1.1, GEO, state, dynamic))
+    return out
+
+
+def test_a_lost_confirmed_track_is_reacquired_under_the_manoeuvre_gate():
+    """Hand-worked (the numbers the filter holds): after the 10th blob (at x = 1.9 m, 1 m/s)
+    the position variance is 0.00612 m^2 per axis; two predictions of 0.1 s without a blob
+    make it 0.03617 at step 11, so S = 0.03617 + 0.1^2 = 0.04617. The blob 0.7 m beside the
+    prediction (2.1022, 2.0) gives d2 = 0.7^2 / 0.04617 = 10.61 > 9.21: out of the gate, and
+    0.7 m > 0.5 m from the track, so a new track starts there. Re-acquisition does not trust
+    the velocity since the last blob (0.2 s): an unknown change of 1 m/s per component adds
+    1^2 * 0.2^2 = 0.04 m^2, S = 0.08617, d2 = 5.69 <= 9.21: the blob, flagged and entering free
+    space, continues track 1, confirmed, reported at once."""
+    plain = Tracker()
+    without = _turn(plain)
+    assert [(t.id, t.missed) for t in without[10]] == [(1, 1)]
+    assert [(t.id, t.missed) for t in without[11]] == [(1, 2)]  # coasting, reported
+    assert [(t.id, t.confirmed) for t in plain.tracks] == [(1, True), (2, False)]
+    tracker = Tracker(TrackerParams(track_reacquire=True))
+    steps = _turn(tracker)
+    assert [(t.id, t.missed, t.hits) for t in steps[11]] == [(1, 0, 11)]
+    assert [t.id for t in tracker.tracks] == [1]  # no second track
+    assert steps[11][0].y > 2.3  # corrected towards the blob
+    # nearer (0.4 m: d2 3.47) the ordinary association takes it, with or without the option
+    assert [(t.id, t.missed) for t in _turn(Tracker(), dy=0.4)[11]] == [(1, 0)]
+
+
+def test_reacquisition_needs_motion_evidence_and_a_confirmed_track():
+    # the blob enters cells that were unknown: no free-space entry, no re-acquisition
+    tracker = Tracker(TrackerParams(track_reacquire=True))
+    steps = _turn(tracker, unknown_before=True)
+    assert [(t.id, t.missed) for t in steps[11]] == [(1, 2)]
+    # a tentative track is not re-acquired: it must confirm on its own blobs
+    tentative = TrackerParams(track_reacquire=True, track_min_hits=50, track_early_chi2=math.inf)
+    tracker = Tracker(tentative)
+    _turn(tracker)
+    assert [t.id for t in tracker.tracks] == [1, 2]
+    # beyond the manoeuvre gate too (0.95 m: d2 10.47 > 9.21): a new track starts
+    tracker = Tracker(TrackerParams(track_reacquire=True))
+    steps = _turn(tracker, dy=0.95)
+    assert [(t.id, t.missed) for t in steps[11]] == [(1, 2)]
+    assert [t.id for t in tracker.tracks] == [1, 2]
+
+
 def _walk_unseen(tracker, *, unseen_from=10, steps=14, mask=True, seen_cells=0):
     """The walk of ``_walk``, every cell of the blob hit by a beam until ``unseen_from``; from
     then on the blob goes on but no beam hits it (the grid's memory after the person left the

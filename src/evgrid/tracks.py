@@ -74,6 +74,18 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    walked into a sector that never returns, or out of range), so a blob none of whose cells a
    beam hit this scan starts no track, and a track paired with such blobs ``n`` scans in a row
    is not updated by them: it coasts (a miss) and ends after ``track_max_missed`` as any.
+   **Re-acquisition** (``track_reacquire``, off by default): a confirmed track that found no
+   blob in the association (coasting, or about to end) may take an unpaired blob with motion
+   evidence (flagged, and entered confident free space: one that would start a track) under a
+   gate that no longer trusts its velocity: the velocity is taken to have changed at its last
+   blob, ``since`` seconds ago, by an unknown amount of ``track_initial_speed_sigma`` per
+   component (the prior of a new track), ``P' = P + s^2 G G^T`` with ``G = [[since I], [I]]``.
+   The blob is gated on ``P'`` as the association gates (``track_gate``,
+   ``track_max_distance``), pairs are taken in order of their squared Mahalanobis distance,
+   and the track is corrected with ``P'``: it keeps its id and stays confirmed, instead of a
+   new tentative track starting there that must confirm anew. A walker's single visible leg
+   stands still for most of a stride and then swings, and a track may take a stray blob while
+   its person's is missing: both leave a good blob beyond the constant-velocity gate.
 8. **Offline backfill.** :meth:`Tracker.update` returns the present only: a track is reported
    from the step it is confirmed on (the node publishes these). With
    ``track_backfill_steps = n > 0``, the step that confirms a track also puts its last ``n``
@@ -212,6 +224,11 @@ class TrackerParams:
         "not a measurement: such a blob starts no track, and a track whose blobs had no hit "
         "for this many consecutive scans is not updated by them and coasts (a miss; needs the "
         "scan's hit cells, which evgrid run and the node pass; 0: off)")
+    track_reacquire: bool = option(
+        False, help="tracks: a confirmed track that lost its blob (coasting) is re-acquired by a "
+        "new blob with motion evidence (flagged, entered free space) that its gate holds once its "
+        "velocity is no longer trusted (a velocity change of track_initial_speed_sigma since its "
+        "last blob), instead of a new tentative track starting there")
     track_max_range: float | None = option(
         None, help="tracks: ignore blobs farther than this from the sensor, metres "
         "(default: no limit)")
@@ -335,6 +352,7 @@ class _State:
     max_displacement: float = 0.0
     vacated: float = 0.0
     unhit: int = 0  # consecutive paired blobs that no beam hit (track_unhit_steps)
+    since: float = 0.0  # seconds since its last blob (track_reacquire)
     history: deque = field(default_factory=lambda: deque(maxlen=_HISTORY))
     past: list = field(default_factory=list)  # (update, stamp, Track): measured, tentative
 
@@ -617,6 +635,11 @@ class Tracker:
             if ti not in assigned:
                 track.missed += 1
         used = {mi for _, mi in pairs}
+        if p.track_reacquire:
+            for ti, mi in self._reacquire(measurements, used, assigned):
+                self._vacate(self._tracks[ti], self._blob_keys[mi], geometry, free)
+                assigned.add(ti)
+                used.add(mi)
         for mi, m in enumerate(measurements):
             if mi in used or m.flagged == 0 or m.hit == 0:
                 continue
@@ -644,6 +667,49 @@ class Tracker:
         Q[np.ix_([1, 3], [1, 3])] = Q1
         track.mean = F @ track.mean
         track.cov = F @ track.cov @ F.T + Q
+        track.since += dt
+
+    def _manoeuvre(self, track: _State) -> np.ndarray:
+        """The track's covariance had its velocity changed by ``track_initial_speed_sigma`` (per
+        component, unknown) at its last blob, ``since`` seconds ago: ``P + s^2 G G^T``,
+        ``G = [[since I], [I]]``."""
+        sigma2 = self.params.track_initial_speed_sigma ** 2
+        G = np.vstack((track.since * np.eye(2), np.eye(2)))
+        return track.cov + sigma2 * (G @ G.T)
+
+    def _reacquire(self, measurements: list[Measurement], used: set,
+                   assigned: set) -> list[tuple[int, int]]:
+        """Re-acquisition (``track_reacquire``): confirmed tracks that missed this step and the
+        unpaired blobs with motion evidence that would start a track, paired greedily by the
+        squared Mahalanobis distance under the manoeuvre covariance (:meth:`_manoeuvre`), gated
+        as the association is; each pair's track is corrected with that covariance."""
+        p = self.params
+        r = p.track_measurement_sigma ** 2
+        candidates = []
+        for ti, track in enumerate(self._tracks):
+            if not track.confirmed or ti in assigned:
+                continue
+            cov = self._manoeuvre(track)
+            for mi, m in enumerate(measurements):
+                if mi in used or m.flagged == 0 or m.entered_free == 0 or m.hit == 0:
+                    continue
+                innovation = np.array([m.x - track.mean[0], m.y - track.mean[1]])
+                if math.hypot(*innovation) > p.track_max_distance:
+                    continue
+                d2 = float(innovation @ np.linalg.solve(cov[:2, :2] + r * np.eye(2),
+                                                        innovation))
+                if d2 <= p.track_gate:
+                    candidates.append((d2, ti, mi))
+        pairs: list[tuple[int, int]] = []
+        for _, ti, mi in sorted(candidates):
+            if ti in assigned or mi in used or any(ti == a or mi == b for a, b in pairs):
+                continue
+            track = self._tracks[ti]
+            track.cov = self._manoeuvre(track)
+            track.unhit = 0
+            self._correct(track, measurements[mi])
+            pairs.append((ti, mi))
+        return pairs
 
     def _innovation(self, track: _State, m: Measurement):
         r = self.params.track_measurement_sigma ** 2
@@ -679,6 +745,7 @@ class Tracker:
         track.cov = 0.5 * (track.cov + track.cov.T)
         track.hits += 1
         track.missed = 0
+        track.since = 0.0
         if m.entered_free > 0:
             track.free_steps += 1
         track.max_displacement = max(
