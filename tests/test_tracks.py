@@ -763,6 +763,29 @@ def test_moving_bag_early_confirmation_finds_more_at_no_cost(moving_run, moving_
     assert ahead.false_per_scan <= 0.2
 
 
+@pytest.fixture(scope="module")
+def moving_run_reacquire(tmp_path_factory):
+    """The moving bag with re-acquisition of lost confirmed tracks (``--track-reacquire``)."""
+    return _run_moving_bag(tmp_path_factory, "reacquire", "--track-reacquire")
+
+
+def test_moving_bag_reacquisition_finds_more_at_no_cost_in_the_sector(moving_run,
+                                                                      moving_run_reacquire):
+    """Re-acquisition against the defaults: measured 43 of 55 walking people against 39, 1.00
+    false per scan both, 0.16 in the annotated sector both."""
+    path, plain = moving_run
+    _, reacquired = moving_run_reacquire
+    scorer = _score_moving_module()
+    annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
+    now = scorer.score_file(reacquired / "tracks.csv", annotations)
+    before = scorer.score_file(plain / "tracks.csv", annotations)
+    assert now.found >= before.found + 2
+    assert now.false_per_scan <= before.false_per_scan + 0.05
+    ahead = scorer.score_file(reacquired / "tracks.csv", annotations, sector=(-50.0, 25.0))
+    was = scorer.score_file(plain / "tracks.csv", annotations, sector=(-50.0, 25.0))
+    assert ahead.false_per_scan <= was.false_per_scan + 0.02
+
+
 def test_the_pipeline_passes_the_scans_hit_cells_to_the_tracker():
     """``Pipeline.step`` hands the tracker the cells its scans' beams ended in (two scans: the
     union), not the memory's occupied cells."""
