@@ -521,3 +521,53 @@ def test_memory_does_not_grow_with_the_odometry(tmp_path, monkeypatch):
     assert main([*argv, "--out", str(tmp_path / "long")]) == 0
     assert 0 < most[0] <= 1500, most
     assert json.loads((tmp_path / "long" / "run.json").read_text())["steps"] == 12
+
+
+def test_memory_does_not_grow_with_the_carmen_odom_lines(tmp_path, monkeypatch):
+    # the same for a CARMEN log with --odom ODOM: two logs with the same 12 FLASER lines over
+    # 20 s and over 80 s of 100 Hz ODOM lines (6000 more). The most evgrid holds while reading
+    # and placing (tracemalloc's peak) does not grow with them; main read the ODOM lines whole
+    # (read_carmen's lists: its peak grew by 390 bytes a line).
+    import argparse
+    import tracemalloc
+
+    from test_io_carmen import _odometry_log
+
+    from evgrid.cli import run as run_command
+
+    logs = {}
+    for name, seconds in (("short", 20.0), ("long", 80.0)):
+        logs[name] = tmp_path / f"{name}.log"
+        _odometry_log(logs[name], seconds=seconds, rate=100.0, backwards=False)
+    parser = argparse.ArgumentParser()
+    run_command.register(parser.add_subparsers())
+    peak = {}
+    for name, log in (("warm-up", logs["short"]), *logs.items()):  # imports come first
+        args = parser.parse_args(["run", str(log), "--odom", "ODOM", "--size", "10"])
+        tracemalloc.start()
+        try:
+            prepared = run_command._prepare(args)
+            peak[name] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert np.isfinite(prepared.loaded.poses[0]).all()
+        del prepared
+    per_line = (peak["long"] - peak["short"]) / 6000
+    assert per_line < 20, f"{per_line:.1f} bytes held per ODOM line ({peak})"
+    # the placing holds a window of lines: tf2's 10 s that a late line may lie back, and the
+    # lines between two scans (7 s), never the log's 8000
+    from evgrid.transforms import PoseHistory
+
+    most = [0]
+    add = PoseHistory.add
+
+    def counting(self, *a):
+        add(self, *a)
+        most[0] = max(most[0], len(self))
+
+    monkeypatch.setattr(PoseHistory, "add", counting)
+    out = tmp_path / "long"
+    assert main(["run", str(logs["long"]), "--odom", "ODOM", "--size", "10", "--gif-frames",
+                 "2", "--out", str(out)]) == 0
+    assert 0 < most[0] <= 2000, most
+    assert json.loads((out / "run.json").read_text())["steps"] == 12

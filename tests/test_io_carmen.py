@@ -230,3 +230,96 @@ def test_evgrid_run_counts_and_warns_about_odom_lines_out_of_order(tmp_path, cap
     assert main(["run", str(path), "--size", "10", "--out", str(tmp_path / "own")]) == 0
     assert "warning" not in capsys.readouterr().err
     assert "odom_order" not in json.loads((tmp_path / "own" / "run.json").read_text())
+
+
+def _odometry_log(path, *, seconds: float, rate: float = 50.0, scans: int = 12,
+                  backwards: bool = True) -> None:
+    """A CARMEN log with ``scans`` FLASER lines over ``seconds`` of ODOM lines at ``rate`` Hz:
+    yaw winding through +-pi, lines stamped up to 0.3 s late (sorted in), a stray line stamped 0
+    after each FLASER line (dropped, as in the Intel log), repeated stamps (the later wins), a
+    FLASER line stamped before the one above it, and scans before the first ODOM line and
+    after the last."""
+    rng = np.random.default_rng(7)
+    ranges = " ".join(["2.0"] * 180)
+    t0 = 100.0
+    n = int(seconds * rate)
+    odom = [(t0 + k / rate, 0.5 * k / rate, 0.1 * math.sin(k / rate),
+             (0.9 * k / rate + math.pi) % (2 * math.pi) - math.pi) for k in range(n)]
+    order = list(range(n))
+    for k in rng.choice(n - 20, size=n // 20, replace=False):  # late by up to 0.3 s
+        j = int(k + rng.integers(1, 16))
+        order[k], order[j] = order[j], order[k]
+    flaser = [float(s) for s in np.linspace(t0 - 0.5, t0 + seconds + 0.5, scans)]
+    if backwards:
+        flaser[5], flaser[6] = flaser[6], flaser[5]
+    lines = ["PARAM robot_frontlaser_offset 0.2 nohost 0"]
+    pending = list(flaser)
+    for position, k in enumerate(order):
+        t, x, y, yaw = odom[k]
+        while pending and pending[0] <= odom[order[max(position - 1, 0)]][0]:
+            s = pending.pop(0)
+            lines.append(f"FLASER 180 {ranges} 0 0 0 0 0 0 {s!r} host {s!r}")
+            if position:  # the stray line after it, stamped 0: dropped
+                lines.append(f"ODOM 9.0 9.0 0 0 0 0 0 host {s!r}")
+        lines.append(f"ODOM {x!r} {y!r} {yaw!r} 0 0 0 {t!r} host {t!r}")
+        if k % 97 == 0:  # the same stamp again, another pose: the later line wins
+            lines.append(f"ODOM {x + 0.01!r} {y!r} {yaw!r} 0 0 0 {t!r} host {t!r}")
+    for s in pending:
+        lines.append(f"FLASER 180 {ranges} 0 0 0 0 0 0 {s!r} host {s!r}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("seconds", [3.0, 40.0])
+def test_the_index_places_scans_as_the_whole_log(tmp_path, seconds):
+    """index_carmen keeps no ODOM line (a second pass places the scans in a sliding window of
+    them) and gives what read_carmen's whole log gives, bit for bit."""
+    from evgrid.io.carmen import index_carmen
+
+    path = tmp_path / "odom.log"
+    _odometry_log(path, seconds=seconds)
+    whole = read_carmen(path, ranges=False)
+    order = whole.odom_order()
+    assert order["late"] > 0 and order["dropped"] > 0
+    kept = whole.odom_stamps[~whole.odom_dropped]
+    assert whole.stamps[0] < kept.min() and whole.stamps[-1] > kept.max()
+    index = index_carmen(path)
+    np.testing.assert_array_equal(index.stamps, whole.stamps)
+    np.testing.assert_array_equal(index.laser_poses, whole.laser_poses)
+    assert index.params == whole.params and index.odom_order() == whole.odom_order()
+    assert index.odometry_laser_poses().tobytes() == whole.odometry_laser_poses().tobytes()
+
+
+def test_the_index_refuses_what_the_whole_log_refuses(tmp_path):
+    from evgrid.io.carmen import index_carmen
+
+    path = tmp_path / "a.log"
+    text = LOG.format(ranges=_ranges())
+    for body, match in (
+        ("\n".join(line for line in text.splitlines() if not line.startswith("ODOM")),
+         "no ODOM line"),
+        (text.replace("robot_frontlaser_offset 0.0", "robot_frontlaser_offset far"),
+         "robot_frontlaser_offset must be a number"),
+        (text.replace("ODOM 0.6 0.25", "ODOM nan 0.25"), "must be finite"),
+    ):
+        path.write_text(body)
+        with pytest.raises(InputFormatError, match=match) as whole:
+            read_carmen(path, ranges=False).odometry_laser_poses()
+        with pytest.raises(InputFormatError, match=match) as index:
+            index_carmen(path).odometry_laser_poses()
+        assert str(index.value) == str(whole.value)
+    path.write_text("ODOM 0 0 0 0 0 0 1.0 host 1.0\n")
+    with pytest.raises(InputFormatError, match="no FLASER line"):
+        index_carmen(path)
+
+
+@pytest.mark.realdata
+def test_intel_index_is_the_whole_log():
+    if not INTEL.exists():
+        pytest.skip("../shared/data is absent")
+    from evgrid.io.carmen import index_carmen
+
+    whole, index = read_carmen(INTEL, ranges=False), index_carmen(INTEL)
+    np.testing.assert_array_equal(index.stamps, whole.stamps)
+    np.testing.assert_array_equal(index.laser_poses, whole.laser_poses)
+    assert index.odom_order() == whole.odom_order()
+    assert index.odometry_laser_poses().tobytes() == whole.odometry_laser_poses().tobytes()

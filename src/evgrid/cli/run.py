@@ -201,7 +201,7 @@ class _Loaded:
     static: bool = False  # the pose source is a robot standing still (no odometry, no tf)
     lag_odometry: Any = None  # the OdometryIndex to measure each sensor's lag against, or None
     odom_topic: str | None = None  # read again with the scans for the lag (lag_odometry)
-    odom_order: dict | None = None  # CARMEN --odom ODOM: CarmenLog.odom_order()
+    odom_order: dict | None = None  # CARMEN --odom ODOM: CarmenIndex.odom_order()
 
     @property
     def grid_inputs(self) -> bool:
@@ -364,7 +364,7 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
-    from evgrid.io.carmen import DEFAULT_MAX_RANGE, CarmenLaser, iter_carmen, read_carmen
+    from evgrid.io.carmen import DEFAULT_MAX_RANGE, CarmenLaser, index_carmen, iter_carmen
     from evgrid.streams import SensorSpec
 
     if len(specs) > 1 or (specs and specs[0].topic != "FLASER"):
@@ -378,7 +378,7 @@ def _load_carmen(path: Path, stream, specs) -> _Loaded:
             f"--odom {stream.odom}: a CARMEN log's odometry is its ODOM lines (--odom ODOM); "
             "without --odom the FLASER lines' own poses are used"
         )
-    log = read_carmen(path, ranges=False)  # the index: stamps, poses and ODOM lines
+    log = index_carmen(path)  # stamps and poses of the FLASER lines; no ODOM line is kept
     spec = SensorSpec("FLASER", frame="laser")
     odom_order = None
     if stream.odom == "ODOM":

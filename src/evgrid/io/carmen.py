@@ -22,6 +22,10 @@ newest line above it is sorted in by its stamp; an older one is dropped
 (:attr:`CarmenLog.odom_dropped`). In the Intel log the 1602 late lines are IPC jitter (at most
 0.9 s); the 910 dropped ones are the line that follows each FLASER line, which repeats the
 corrected pose with a stamp of 0 (841 of them) or another stray value (69: 1.51, 81.83, ...).
+
+:func:`read_carmen` holds a log whole; :func:`index_carmen` (what ``evgrid run`` reads) keeps a
+few numbers per FLASER line and none per ODOM line, and places the scans on the ODOM lines in a
+second pass over a sliding window of them, with the same poses bit for bit.
 """  # noqa: E501 -- the FLASER record format above is quoted verbatim, on one line
 
 from __future__ import annotations
@@ -48,7 +52,9 @@ __all__ = [
     "ODOM_CACHE_TIME",
     "CarmenLaser",
     "CarmenLog",
+    "CarmenIndex",
     "CarmenOdom",
+    "index_carmen",
     "iter_carmen",
     "odom_out_of_order",
     "read_carmen",
@@ -137,21 +143,182 @@ class CarmenLog:
         InputFormatError
             When the log has no ODOM line.
         """
-        from evgrid.transforms import compose, interpolate_poses
+        from evgrid.transforms import interpolate_poses
 
         if self.odom.shape[0] == 0:
-            raise InputFormatError("the CARMEN log has no ODOM line to take poses from")
-        try:
-            offset = float(self.params.get("robot_frontlaser_offset", 0.0))
-        except ValueError:
-            raise InputFormatError(
-                "PARAM robot_frontlaser_offset must be a number of metres, got "
-                f"{self.params['robot_frontlaser_offset']!r}"
-            ) from None
+            raise InputFormatError(_NO_ODOM)
+        offset = _frontlaser_offset(self.params)
         kept = ~self.odom_dropped
         robot = interpolate_poses(self.odom_stamps[kept], self.odom[kept], self.stamps,
-                                  tolerance=np.inf, what="CARMEN ODOM lines").reshape(-1, 3)
-        return np.array([compose(pose, (offset, 0.0, 0.0)) for pose in robot]).reshape(-1, 3)
+                                  tolerance=np.inf, what=_ODOM_WHAT).reshape(-1, 3)
+        return _laser_poses(robot, offset)
+
+
+_NO_ODOM = "the CARMEN log has no ODOM line to take poses from"
+_ODOM_WHAT = "CARMEN ODOM lines"
+
+
+def _frontlaser_offset(params: dict) -> float:
+    """``PARAM robot_frontlaser_offset`` (m, 0 when absent)."""
+    try:
+        return float(params.get("robot_frontlaser_offset", 0.0))
+    except ValueError:
+        raise InputFormatError(
+            "PARAM robot_frontlaser_offset must be a number of metres, got "
+            f"{params['robot_frontlaser_offset']!r}"
+        ) from None
+
+
+def _laser_poses(robot: np.ndarray, offset: float) -> np.ndarray:
+    """The robot's poses moved ``offset`` metres forward: the front laser's."""
+    from evgrid.transforms import compose
+
+    return np.array([compose(pose, (offset, 0.0, 0.0)) for pose in robot]).reshape(-1, 3)
+
+
+class _OdomOrder:
+    """:func:`odom_out_of_order` one stamp at a time (the same comparisons, NaN included)."""
+
+    def __init__(self, cache_time: float = ODOM_CACHE_TIME) -> None:
+        self.cache_time = cache_time
+        self.newest = -math.inf  # np.maximum.accumulate of the stamps so far
+        self.lines = self.late = self.dropped = 0
+
+    def add(self, stamp: float) -> bool:
+        """Count one line; whether it is kept (not dropped)."""
+        behind = self.newest - stamp
+        late, dropped = 0 < behind <= self.cache_time, behind > self.cache_time
+        self.lines += 1
+        self.late += late
+        self.dropped += dropped
+        # np.maximum: a NaN stays
+        self.newest = math.nan if math.isnan(stamp) else max(self.newest, stamp)
+        return not dropped
+
+
+@dataclass(frozen=True)
+class CarmenIndex:
+    """What one pass over a CARMEN log keeps for a run: per FLASER line its stamp and poses,
+    the PARAM lines, and how the ODOM lines keep their order; no ODOM line itself, so its
+    memory grows with the scans, not with the odometry (:func:`index_carmen`).
+
+    Attributes
+    ----------
+    path : Path
+        The log, read again by :meth:`odometry_laser_poses`.
+    stamps, laser_poses, odom_poses, params
+        As :class:`CarmenLog`'s ``stamps``, ``laser_poses``, ``odom_poses`` and ``params``.
+    odom_lines, odom_late, odom_dropped : int
+        ODOM lines in all, sorted in and dropped (:func:`odom_out_of_order`).
+    """
+
+    path: Path
+    stamps: np.ndarray = field(repr=False)
+    laser_poses: np.ndarray = field(repr=False)
+    odom_poses: np.ndarray = field(repr=False)
+    params: dict = field(default_factory=dict)
+    odom_lines: int = 0
+    odom_late: int = 0
+    odom_dropped: int = 0
+
+    def odom_order(self) -> dict:
+        """:meth:`CarmenLog.odom_order`: ``lines``, ``late``, ``dropped``, ``cache_time``."""
+        return {"lines": self.odom_lines, "late": self.odom_late, "dropped": self.odom_dropped,
+                "cache_time": ODOM_CACHE_TIME}
+
+    def odometry_laser_poses(self) -> np.ndarray:
+        """:meth:`CarmenLog.odometry_laser_poses`, bit for bit, from a second pass over the
+        ODOM lines that holds a sliding window of them.
+
+        The kept lines go to a :class:`evgrid.transforms.PoseHistory` (a later line wins a
+        tie, as :func:`~evgrid.transforms.interpolate_poses` keeps it); a scan is placed once
+        no line to come can change its pose: a kept line lies at most
+        :data:`ODOM_CACHE_TIME` before the newest one above it (the history's ``backstep``),
+        so a line at or after the scan's stamp, older than the newest by more than that, is
+        final. The lines no remaining scan needs are dropped. The window is thus the lines of
+        ODOM_CACHE_TIME seconds and of the time between two scans.
+
+        Returns
+        -------
+        (N, 3) ndarray of float64
+
+        Raises
+        ------
+        InputFormatError
+            No ODOM line, a bad ``robot_frontlaser_offset``, a line that is not finite, or the
+            log changed since it was indexed.
+        """
+        from evgrid.transforms import PoseHistory
+
+        if self.odom_lines == 0:
+            raise InputFormatError(_NO_ODOM)
+        offset = _frontlaser_offset(self.params)
+        kept = self.odom_lines - self.odom_dropped
+        history = PoseHistory(ties="last", what=_ODOM_WHAT, expected=kept,
+                              backstep=ODOM_CACHE_TIME)
+        order = np.argsort(self.stamps, kind="stable")
+        queries = self.stamps[order].tolist()
+        robot = np.full((len(queries), 3), np.nan)
+        placed = 0
+
+        def place() -> None:
+            nonlocal placed
+            start = placed
+            while placed < len(queries) and history.settled(queries[placed]):
+                robot[order[placed]] = history.lookup(queries[placed], tolerance=math.inf)
+                placed += 1
+            if placed > start and placed < len(queries):
+                history.forget(queries[placed])
+
+        lines = _OdomOrder()
+        for record in iter_carmen(self.path, ranges=False):
+            if isinstance(record, CarmenOdom) and lines.add(record.stamp):
+                history.add(record.stamp, *record.pose.tolist())
+                place()
+        if lines.lines != self.odom_lines or history.received != kept:
+            raise InputFormatError(
+                f"CARMEN log {str(self.path)!r} changed since it was indexed: "
+                f"{lines.lines} ODOM lines, {self.odom_lines} before"
+            )
+        place()
+        return _laser_poses(robot, offset)
+
+
+def index_carmen(path) -> CarmenIndex:
+    """One pass over a CARMEN log, keeping what :class:`CarmenIndex` says (no ranges, no ODOM
+    line): the index ``evgrid run`` reads before its steps.
+
+    Raises
+    ------
+    InputFormatError
+        As :func:`read_carmen` with ``ranges=False``.
+    """
+    from array import array
+
+    path = Path(path)
+    stamps = array("d")
+    laser_poses, odom_poses = array("d"), array("d")
+    params: dict[str, str] = {}
+    lines = _OdomOrder()
+    for record in iter_carmen(path, ranges=False):
+        if isinstance(record, CarmenLaser):
+            stamps.append(record.stamp)
+            laser_poses.extend(record.laser_pose.tolist())
+            odom_poses.extend(record.odom_pose.tolist())
+        elif isinstance(record, CarmenOdom):
+            lines.add(record.stamp)
+        else:
+            params[record[1]] = record[2]
+    if not stamps:
+        raise InputFormatError(_NO_FLASER.format(name=path.name))
+    return CarmenIndex(
+        path=path,
+        stamps=np.array(stamps, dtype=np.float64),
+        laser_poses=np.array(laser_poses, dtype=np.float64).reshape(-1, 3),
+        odom_poses=np.array(odom_poses, dtype=np.float64).reshape(-1, 3),
+        params=params, odom_lines=lines.lines, odom_late=lines.late,
+        odom_dropped=lines.dropped,
+    )
 
 
 def odom_out_of_order(stamps, *, cache_time: float = ODOM_CACHE_TIME):
@@ -187,6 +354,9 @@ def odom_out_of_order(stamps, *, cache_time: float = ODOM_CACHE_TIME):
     newest_above = np.concatenate([[-np.inf], np.maximum.accumulate(stamps)[:-1]])
     behind = newest_above - stamps
     return (behind > 0) & (behind <= cache_time), behind > cache_time
+
+
+_NO_FLASER = "{name} has no FLASER line; evgrid reads CARMEN front lasers"
 
 
 def _beam_geometry(count: int) -> tuple[float, float]:
@@ -324,7 +494,8 @@ def read_carmen(path, *, max_range: float = DEFAULT_MAX_RANGE, range_min: float 
         Stop after this many FLASER lines.
     ranges : bool, keyword-only
         ``False``: keep no scans (``scans`` is empty), only the poses, stamps and ODOM lines:
-        the index of a log, in memory that grows by a few numbers a line.
+        the index of a log, in memory that grows by a few numbers a line
+        (:func:`index_carmen` keeps none per ODOM line).
 
     Returns
     -------
@@ -351,7 +522,7 @@ def read_carmen(path, *, max_range: float = DEFAULT_MAX_RANGE, range_min: float 
         else:
             params[record[1]] = record[2]
     if not stamps:
-        raise InputFormatError(f"{path.name} has no FLASER line; evgrid reads CARMEN front lasers")
+        raise InputFormatError(_NO_FLASER.format(name=path.name))
     return CarmenLog(
         scans=tuple(scans),
         laser_poses=np.asarray(laser_poses, dtype=np.float64).reshape(-1, 3),
