@@ -643,7 +643,9 @@ _NO_STATE = np.empty(0, np.int8)
 @pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2"), reason="needs AVX2")
 def test_written_out_frame_kernel_is_vectorised():
     # A fresh compilation (numba shows no assembly for cached code): the cell loop multiplies
-    # and divides whole ymm registers (4 cells), its loads gathered.
+    # and divides whole ymm registers (4 cells). Its loads depend on the host's cost model:
+    # gathered (vgatherqpd) on the Intel AVX-512 machines, assembled from 128-bit halves
+    # (vinsertf128, 48 of them) on AMD Zen 3 (znver3), whose LLVM model prices gathers high.
     det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR))
     kernel = numba.njit(nogil=True, error_model="numpy")(
         frames.frame_kernel(4, kernels.PRIOR_MASSES, True).py_func)
@@ -654,7 +656,8 @@ def test_written_out_frame_kernel_is_vectorised():
     asm = kernel.inspect_asm(kernel.signatures[0])
     assert re.search(r"\bvdivpd\s+[^\n]*%ymm", asm)
     assert len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)) > 50
-    assert re.search(r"\bvgatherqpd\b", asm)
+    assert (re.search(r"\bvgatherqpd\b", asm)
+            or len(re.findall(r"\bvinsertf128\s+[^\n]*%ymm", asm)) >= 16)
 
 
 def test_written_out_frame_kernels_refuse_strided_arrays():
