@@ -363,3 +363,101 @@ def test_legs_stand_and_swing():
     np.testing.assert_allclose(still.legs(np.array([0.0, 7.0])).mean(axis=1), [[3.0, 4.0]] * 2)
     with pytest.raises(ParameterError, match="stance"):
         Person(walker.track, stance=0.4)
+
+
+def test_legs_swing_in_the_rest_of_the_cycle():
+    from evgrid.sim.moving import Person
+    from evgrid.sim.scene import Track
+
+    walker = Person(Track.from_path(np.array([[0.0, 0.0], [20.0, 0.0]]), 1.2), lean=0.0)
+    t = np.arange(2.0, 6.0, 0.01)
+    swinging = walker.swinging(t)  # (T, 2)
+    speed = np.hypot(*np.diff(walker.legs(t), axis=0).transpose(2, 0, 1)) / 0.01
+    for leg in range(2):
+        # a leg swings exactly while its foot moves: the share of the cycle off the floor
+        assert swinging[:, leg].mean() == pytest.approx(1.0 - walker.stance, abs=0.02)
+        # a foot on the floor stands still; a foot in the air moves (but for the instants it
+        # lifts and sets down, where the swing starts and ends at rest)
+        step_swings = swinging[:-1, leg] & swinging[1:, leg]
+        assert (speed[~swinging[:-1, leg] & ~swinging[1:, leg], leg] < 1e-9).all()
+        assert (speed[step_swings, leg] > 0.05).mean() > 0.95
+    assert not (swinging[:, 0] & swinging[:, 1]).any()  # one foot always on the floor
+    assert not Person(Track.still(3.0, 4.0)).swinging(t).any()
+    with pytest.raises(ParameterError, match="swing_returns"):
+        Person(walker.track, swing_returns=1.5)
+
+
+def _leg_beams(run):
+    """Per scan: the beams whose first hit is a leg, and whether that leg was swinging."""
+    from evgrid.sim.moving import _segments
+
+    sc = run.scenario
+    laser = sc.laser
+    segments = _segments(sc.in_plane())
+    out = []
+    for k in range(0, len(run.scans), 2):
+        times = run.scans[k].stamp + laser.beam_offsets()
+        sensor = compose(run.true_robot(times), laser.extrinsic)
+        legs = np.concatenate([p.legs(times) for p in sc.people], axis=1)
+        swinging = np.concatenate([p.swinging(times) for p in sc.people], axis=1)
+        ranges, hit, _ = cast_scene(sensor[:, :2], sensor[:, 2] + run.scans[k].angles,
+                                    segments, legs, sc.people[0].leg_radius, laser.range_max)
+        on = np.flatnonzero((hit < 0) & (hit >= -legs.shape[1]) & ~laser.never_returns(
+            run.scans[k].angles))
+        leg = -1 - hit[on]
+        out.append((k, on, ranges[on], swinging[on, leg]))
+    return out
+
+
+def _one_leg_share(run):
+    """Share of the walking people's sightings (3 beams or more, 1-7.5 m) whose returns within
+    0.4 m form one run (consecutive returns at most 5 cm apart), as docs/sim_vs_real.py counts."""
+    single = total = 0
+    for scan, truth in zip(run.scans, run.people):
+        hit = scan.returns()
+        points = np.column_stack((scan.ranges[hit] * np.cos(scan.angles[hit]),
+                                  scan.ranges[hit] * np.sin(scan.angles[hit])))
+        distance = np.hypot(*truth.sensor.T)
+        for i in np.flatnonzero(truth.visible(3) & truth.walking & (distance >= 1.0)
+                                & (distance <= 7.5)):
+            on = points[np.hypot(*(points - truth.sensor[i]).T) <= 0.4]
+            gaps = np.hypot(*np.diff(on, axis=0).T) > 0.05
+            runs = [r for r in np.split(on, np.flatnonzero(gaps) + 1) if len(r) >= 2]
+            total += 1
+            single += len(runs) == 1
+    return single / total, total
+
+
+def test_a_swinging_leg_returns_nothing_and_hides_what_is_behind(short_run):
+    swung = stood = stood_returned = 0
+    for k, beams, ranges, swinging in _leg_beams(short_run):
+        got = short_run.scans[k].ranges[beams]
+        # on a swinging leg: no return (inf or NaN), never a range from behind it
+        assert not np.isfinite(got[swinging]).any()
+        swung += int(swinging.sum())
+        # on a leg in stance: its range, up to the noise (the rest: dropouts)
+        standing = ~swinging
+        stood += int(standing.sum())
+        with np.errstate(invalid="ignore"):  # inf - inf
+            stood_returned += int((np.abs(got[standing] - ranges[standing]) < 0.05).sum())
+    assert swung > 100 and stood > 100
+    assert stood_returned / stood > 0.9
+    share, sightings = _one_leg_share(short_run)
+    assert sightings > 50
+    assert share > 0.6, share  # the recording: 0.80 (docs/legs.py)
+
+
+def test_swing_returns_one_gives_both_legs():
+    sc = moving_scenario(duration=SHORT)
+    both = dataclasses.replace(sc, people=tuple(dataclasses.replace(p, swing_returns=1.0)
+                                                for p in sc.people))
+    run = simulate_moving(both, seed=0)
+    returned = total = 0
+    for k, beams, ranges, swinging in _leg_beams(run):
+        got = run.scans[k].ranges[beams][swinging]
+        total += len(got)
+        with np.errstate(invalid="ignore"):  # inf - inf
+            returned += int((np.abs(got - ranges[swinging]) < 0.05).sum())
+    assert total > 100 and returned / total > 0.9
+    share, _ = _one_leg_share(run)
+    assert share < 0.4, share  # both legs seen in most sightings (the simulation before)

@@ -310,6 +310,15 @@ class Person:
         [0, 1]: for :class:`MovingLaser`'s plane 0.4 m above the floor, ankles at 0.08 m and
         hips at 0.9 m, ``(0.4 - 0.08) / (0.9 - 0.08) = 0.39``. There a leg in stance moves at
         0.39 times the body's speed.
+    swing_returns : float
+        Probability, in [0, 1], that a beam on a *swinging* leg returns its range. The rest
+        return nothing (like the laser's other beams without a return: +inf, or NaN at the
+        laser's ``nan_rate``) but do not pass through the leg. In swing the knee bends and the
+        shank slopes steeply, so the laser meets it far from its surface normal and, on
+        clothing, gets no echo back; a leg in stance stands nearly upright and returns. On the
+        wheelchair recording a walker's visible leg stands still for several scans and then
+        jumps a step ahead, and a swinging leg is hardly ever seen (``docs/legs.py``). 1 gives
+        every leg's returns whatever its phase.
     """
 
     track: Track
@@ -319,6 +328,7 @@ class Person:
     stride: float = 1.2
     stance: float = 0.6
     lean: float = 0.39
+    swing_returns: float = 0.0
 
     def __post_init__(self) -> None:
         checks = (
@@ -327,6 +337,7 @@ class Person:
             ("stride", self.stride > 0.0, "> 0 metres"),
             ("stance", 0.5 < self.stance < 1.0, "in (0.5, 1)"),
             ("lean", 0.0 <= self.lean <= 1.0, "in [0, 1]"),
+            ("swing_returns", 0.0 <= self.swing_returns <= 1.0, "in [0, 1]"),
         )
         for name, ok, allowed in checks:
             if not (ok and math.isfinite(getattr(self, name))):
@@ -369,6 +380,17 @@ class Person:
             base = points[k] + (a - starts[k])[..., None] * direction
         normal = np.stack((-direction[..., 1], direction[..., 0]), axis=-1)
         return base + (side * 0.5 * self.leg_spread) * normal
+
+    def swinging(self, times) -> np.ndarray:
+        """(..., 2) bool: whether each leg (left, right) swings at ``times`` (its foot off the
+        floor, the person walking)."""
+        walked = _track_distance(self.track, times)
+        moving = _track_speed(self.track, times) > 0.0
+        out = np.empty(np.shape(walked) + (2,), dtype=bool)
+        for leg, phase in enumerate((0.0, 0.5)):
+            cycles = walked / self.stride + phase
+            out[..., leg] = moving & (cycles - np.floor(cycles) > self.stance)
+        return out
 
     def legs(self, times) -> np.ndarray:
         """(..., 2, 2) the two legs' centres in the scan plane at ``times`` (left, right; x, y)."""
@@ -959,6 +981,17 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         ranges, hit, cos_inc = cast_scene(
             sensor[:, :2], sensor[:, 2] + angles, segments, legs, radius, laser.range_max
         )
+        # beams on a swinging leg: most return nothing (Person.swing_returns)
+        leg_of_beam = np.where((hit < 0) & (hit >= -2 * n_people), -1 - hit, -1)
+        leg_beams = np.flatnonzero(leg_of_beam >= 0)
+        unseen = np.zeros(len(ranges), dtype=bool)
+        if len(leg_beams):
+            swinging = np.concatenate([p.swinging(times[leg_beams]) for p in scenario.people],
+                                      axis=1)  # (B, 2P)
+            swings = swinging[np.arange(len(leg_beams)), leg_of_beam[leg_beams]]
+            keep = np.array([scenario.people[c // 2].swing_returns
+                             for c in leg_of_beam[leg_beams]])
+            unseen[leg_beams] = swings & (rng.random(len(leg_beams)) >= keep)
         # the laser's failings, in the order a real one has them
         noisy = ranges + rng.normal(0.0, laser.range_noise, ranges.shape)
         p_drop = laser.dropout_at_max * np.clip(
@@ -968,7 +1001,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         grazing = cos_inc < math.cos(laser.grazing_from)
         p_drop = np.where(grazing, 1.0 - (1.0 - p_drop) * (1.0 - laser.grazing_dropout), p_drop)
         drop = rng.random(ranges.shape) < p_drop
-        out = np.where(drop | never, np.inf, np.maximum(noisy, laser.range_min))
+        out = np.where(drop | never | unseen, np.inf, np.maximum(noisy, laser.range_min))
         out = np.where(np.isfinite(out) & (out >= laser.range_max), np.inf, out)
         out = np.where(~np.isfinite(out) & ~never & (rng.random(ranges.shape) < laser.nan_rate),
                        np.nan, out)

@@ -1,0 +1,509 @@
+"""How many legs of a walking person the laser sees, on the moving bag and in the simulation:
+``python docs/legs.py``.
+
+::
+
+    python docs/legs.py [--seed N] [--duration S] [--sequences]
+
+Per walking-person sighting (on the bag the annotated walking people, by issue 14's rule
+(``docs/score_moving.py``), and the people :func:`moving_returns` finds on every scan; in the
+simulation the truth's walking people that 3 or more beams hit between 1 and 7.5 m, and the same
+detector), from the raw scan only:
+
+- the returns within 0.4 m of the person and how they split: runs of consecutive returns at most
+  5 cm apart (``docs/sim_vs_real.py``'s legs, which step over beams without a return), runs of
+  consecutive *beams* (a beam without a return, or a return off the person, ends a run), and
+  clusters 0.13 m apart (leg_tracker's ``cluster_dist``);
+- the beams without a return between the first and the last return on the person (NaN, 0, inf:
+  returns that may be dropped where a second leg is), and what the beam next to each side of the
+  person returned;
+- the walking direction against the line of sight (``|cos|``: 1 walking straight towards or
+  away from the laser, where one leg stands behind the other, 0 across it), the distance, the
+  beam spacing there, and the person's lateral extent in the scan (first to last return, across
+  the line of sight);
+- where the annotation (or the truth) lies against the nearest run: across the line of sight and
+  along it (behind the run: positive);
+- in the simulation also the truth: whether the two legs' silhouettes overlap as the laser sees
+  them (the far leg hidden behind the near one) and how far apart the legs are across the line
+  of sight.
+
+``--sequences`` prints each bag person's run counts over consecutive scans (the gait phase).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from score_moving import BAG, LASER_ON_BASE, read_annotations  # noqa: E402
+
+from evgrid.io.bag import Recording  # noqa: E402
+from evgrid.sim import moving_scenario, simulate_moving  # noqa: E402
+from evgrid.sim.moving import MovingRun  # noqa: E402
+from evgrid.transforms import compose, interpolate_poses, inverse, transform_points  # noqa: E402
+
+NEAR = 0.4  # m: a scan's returns on a person (docs/sim_vs_real.py)
+LEG_GAP = 0.05  # m: consecutive returns farther apart start another leg (docs/sim_vs_real.py)
+CLUSTER = 0.13  # m: leg_tracker's cluster_dist
+SPAN = (1.0, 7.5)  # m: the annotated people's distances on the bag
+SECTOR = (-48.0, 23.0)  # degrees: the annotated people's bearings on the bag (score_moving.py)
+
+
+@dataclass
+class Sighting:
+    """One walking person on one scan."""
+
+    k: int  # scan index
+    person: int  # id (bag) or index into the scenario's people (simulation)
+    xy: np.ndarray  # (2,) laser frame, metres
+    heading: np.ndarray | None  # (2,) unit walking direction in the laser frame
+    legs: np.ndarray | None = None  # (2, 2) the true legs in the laser frame (simulation)
+    source: str = "annotated"
+    stats: dict = field(default_factory=dict)
+
+
+def _points(scan) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bool returns and (N, 2) their laser-frame points (NaN elsewhere)."""
+    valid = scan.returns()
+    r = np.where(valid, scan.ranges, np.nan)
+    return valid, np.column_stack((r * np.cos(scan.angles), r * np.sin(scan.angles)))
+
+
+def _split(points: np.ndarray, breaks: np.ndarray) -> list[np.ndarray]:
+    return [g for g in np.split(np.arange(len(points)), np.flatnonzero(breaks) + 1) if len(g) >= 2]
+
+
+def leg_statistics(scan, xy: np.ndarray, heading: np.ndarray | None,
+                   legs: np.ndarray | None = None, leg_radius: float = 0.055) -> dict:
+    """The statistics of the module docstring for one person at ``xy`` on ``scan``."""
+    valid, pts = _points(scan)
+    d = float(np.hypot(*xy))
+    los = xy / d
+    perp = np.array([-los[1], los[0]])
+    on = valid & (np.hypot(pts[:, 0] - xy[0], pts[:, 1] - xy[1]) <= NEAR)
+    idx = np.flatnonzero(on)
+    out: dict = {"distance": d, "spacing": d * scan.angle_increment, "returns": len(idx)}
+    if heading is not None:
+        out["aspect"] = abs(float(heading @ los))
+    if legs is not None:
+        # the true legs' silhouettes: angular half-widths and centres, near and far
+        rng = np.hypot(*legs.T)
+        near, far = np.argsort(rng)
+        bearing = np.arctan2(legs[:, 1], legs[:, 0])
+        half = np.arcsin(np.clip(leg_radius / rng, 0.0, 1.0))
+        gap = abs(math.remainder(bearing[far] - bearing[near], 2 * math.pi))
+        # share of the far leg's silhouette behind the near one
+        lo = max(bearing[far] - half[far], bearing[near] - half[near])
+        hi = min(bearing[far] + half[far], bearing[near] + half[near])
+        out["hidden"] = max(0.0, hi - lo) / (2 * half[far])
+        out["true across"] = abs(float((legs[far] - legs[near]) @ perp))
+        out["true along"] = abs(float((legs[far] - legs[near]) @ los))
+        out["true gap"] = gap * d - leg_radius * 2  # edge to edge across the line of sight
+    if len(idx) == 0:
+        out.update({"runs": 0, "beam runs": 0, "clusters": 0})
+        return out
+    p = pts[idx]
+    steps = np.hypot(*np.diff(p, axis=0).T)
+    runs = _split(p, steps > LEG_GAP)
+    beam_runs = _split(p, (np.diff(idx) > 1) | (steps > LEG_GAP))
+    clusters = _split(p, steps > CLUSTER)
+    out["runs"] = len(runs)
+    out["beam runs"] = len(beam_runs)
+    out["clusters"] = len(clusters)
+    out["widths"] = [float(np.hypot(*(p[g[-1]] - p[g[0]]))) for g in runs]
+    out["lateral extent"] = float(d * (scan.angles[idx[-1]] - scan.angles[idx[0]]))
+    inner = np.arange(idx[0], idx[-1] + 1)
+    inner = inner[~on[inner]]
+    r = scan.ranges[inner]
+    out["inner NaN"] = int(np.isnan(r).sum())
+    out["inner 0"] = int((r == 0).sum())
+    out["inner inf"] = int(np.isinf(r).sum())
+    out["inner other"] = int(np.isfinite(r).sum() - (r == 0).sum())
+    sides = []
+    for j in (idx[0] - 1, idx[-1] + 1):
+        if 0 <= j < len(scan.ranges):
+            v = scan.ranges[j]
+            sides.append("NaN" if np.isnan(v) else "0" if v == 0 else "inf" if np.isinf(v)
+                         else "nearer" if v < d else "farther")
+    out["sides"] = sides
+    if runs:
+        centres = np.array([p[g].mean(axis=0) for g in runs])
+        rel = xy - centres
+        j = int(np.argmin(np.hypot(*rel.T)))
+        out["across"] = abs(float(rel[j] @ perp))
+        out["behind"] = float(rel[j] @ los)
+        # a run's range profile: its nearest return against its ends (a cylinder bulges)
+        g = runs[j]
+        rr = np.hypot(*p[g].T)
+        out["bulge"] = float(0.5 * (rr[0] + rr[-1]) - rr.min())
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The bag
+# --------------------------------------------------------------------------------------------
+
+
+def _bag_poses(scans) -> np.ndarray:
+    with Recording(BAG) as rec:
+        odom = sorted(rec.read("/odom"), key=lambda o: o.stamp)
+    stamps = np.array([o.stamp for o in odom])
+    poses = np.array([[o.x, o.y, o.yaw] for o in odom])
+    out = np.full((len(scans), 3), np.nan)
+    for k, s in enumerate(scans):
+        if stamps[0] - 0.1 <= s.stamp <= stamps[-1] + 0.1:
+            robot = interpolate_poses(stamps, poses, s.stamp, tolerance=0.1, what="/odom")
+            out[k] = compose(robot, LASER_ON_BASE)
+    return out
+
+
+def bag_sightings(scans, poses) -> list[Sighting]:
+    """The annotated walking people, with their walking direction (the same fit over +-0.6 s
+    as :func:`evgrid.scoring.label_walking`)."""
+    ann = read_annotations(BAG)
+    index = {s.stamp: k for k, s in enumerate(scans)}
+    out = []
+    for i in np.flatnonzero(ann.walking):
+        st, pid = float(ann.stamps[i]), int(ann.ids[i])
+        k = index[st]
+        same = (ann.ids == pid) & (np.abs(ann.stamps - st) <= 0.6)
+        v = np.array([np.polyfit(ann.stamps[same] - st, ann.world_xy[same, j], 1)[0]
+                      for j in range(2)])
+        yaw = poses[k, 2]
+        c, s = math.cos(-yaw), math.sin(-yaw)
+        h = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+        out.append(Sighting(k, pid, ann.laser_xy[i].copy(), h / np.hypot(*h)))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# People found on every scan: returns where other scans see through
+# --------------------------------------------------------------------------------------------
+
+
+def moving_returns(scans, poses, k: int, *, window: int = 4, margin: float = 0.3,
+                   needed: int = 3) -> np.ndarray:
+    """(N,) bool: the returns of scan ``k`` that at least ``needed`` of the scans within
+    ``window`` before or after it see through (their beam at that bearing returns more than
+    ``margin`` farther, or not at all while a surface at that range would return): the returns
+    on things that moved, whatever the annotators looked at."""
+    valid, pts = _points(scans[k])
+    world = transform_points(poses[k], pts[valid])
+    through = np.zeros(len(world), dtype=int)
+    for j in range(max(0, k - window), min(len(scans), k + window + 1)):
+        if j == k or not np.isfinite(poses[j]).all():
+            continue
+        scan = scans[j]
+        local = transform_points(inverse(poses[j]), world)
+        rng = np.hypot(*local.T)
+        beam = np.rint((np.arctan2(local[:, 1], local[:, 0]) - scan.angle_min)
+                       / scan.angle_increment).astype(int)
+        inside = (beam >= 0) & (beam < len(scan.ranges))
+        r = scan.ranges[np.clip(beam, 0, len(scan.ranges) - 1)]
+        seen = inside & (np.isinf(r) | (np.isfinite(r) & (r > 0) & (r > rng + margin)))
+        through += seen
+    out = np.zeros(len(valid), dtype=bool)
+    out[np.flatnonzero(valid)] = through >= needed
+    return out
+
+
+def found_people(scans, poses, *, skip=(), sector=SECTOR) -> list[Sighting]:
+    """On every scan but those in ``skip``, the clusters of moving returns
+    (:func:`moving_returns`, joined when within 0.6 m) of 3 or more returns, at most 0.8 m
+    across, between 1 and 7.5 m and at bearings within ``sector`` (degrees), that a cluster of
+    the scan before or after lies within 0.8 m of in the odometry frame (a person is seen on
+    consecutive scans)."""
+    centres = []
+    for k in range(len(scans)):
+        if not np.isfinite(poses[k]).all():
+            centres.append(np.zeros((0, 2)))
+            continue
+        moving = moving_returns(scans, poses, k)
+        _, pts = _points(scans[k])
+        p = pts[moving]
+        here = []
+        if len(p):
+            steps = np.hypot(*np.diff(p, axis=0).T)
+            for g in np.split(np.arange(len(p)), np.flatnonzero(steps > 0.6) + 1):
+                q = p[g]
+                size = float(np.hypot(*(q.max(axis=0) - q.min(axis=0))))
+                c = q.mean(axis=0)
+                bearing = math.degrees(math.atan2(c[1], c[0]))
+                if len(g) >= 3 and size <= 0.8 and SPAN[0] <= np.hypot(*c) <= SPAN[1] \
+                        and sector[0] <= bearing <= sector[1]:
+                    here.append(c)
+        centres.append(np.array(here).reshape(-1, 2))
+    out = []
+    for k, here in enumerate(centres):
+        for c in here:
+            w = transform_points(poses[k], c[None])[0]
+            linked = False
+            for j in (k - 1, k + 1):
+                if 0 <= j < len(scans) and len(centres[j]):
+                    wj = transform_points(poses[j], centres[j])
+                    linked |= bool((np.hypot(*(wj - w).T) <= 0.8).any())
+            if linked and k not in skip:
+                out.append(Sighting(k, -1, c, None, source="found"))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The simulation
+# --------------------------------------------------------------------------------------------
+
+
+def sim_sightings(run: MovingRun) -> list[Sighting]:
+    out = []
+    laser = run.scenario.laser
+    for k, truth in enumerate(run.people):
+        distance = np.hypot(*truth.sensor.T)
+        keep = truth.visible(3) & truth.walking & (distance >= SPAN[0]) & (distance <= SPAN[1])
+        stamp = run.scans[k].stamp
+        to_laser = inverse(run.laser_poses[k])
+        for i in np.flatnonzero(keep):
+            person = run.scenario.people[i]
+            t = stamp + 0.5 * laser.time_increment * laser.n_beams
+            a, b = person.positions(t - 0.05), person.positions(t + 0.05)
+            v = transform_points(to_laser, np.array([b])) - transform_points(to_laser,
+                                                                              np.array([a]))
+            legs = transform_points(to_laser, person.legs(np.array([t]))[0])
+            out.append(Sighting(k, int(i), truth.sensor[i].copy(), v[0] / np.hypot(*v[0]),
+                                legs=legs, source="truth"))
+    return out
+
+
+def _runs_near(scan, xy: np.ndarray, near: float = NEAR) -> list[np.ndarray]:
+    """The runs (:data:`LEG_GAP`) of the returns within ``near`` of ``xy``: (n, 2) points."""
+    valid, pts = _points(scan)
+    p = pts[valid & (np.hypot(pts[:, 0] - xy[0], pts[:, 1] - xy[1]) <= near)]
+    if len(p) < 2:
+        return []
+    return [p[g] for g in _split(p, np.hypot(*np.diff(p, axis=0).T) > LEG_GAP)]
+
+
+def leg_moves(scans, poses, sightings: list[Sighting]) -> np.ndarray:
+    """Per run seen on a person: how far (fixed frame of ``poses``) it lies from the nearest run
+    within 0.9 m of the person on the scan before: a leg in stance hardly moves, a swinging leg
+    moves far, and a jump of a step (0.35 m or more) is another leg seen in its place."""
+    out = []
+    for s in sightings:
+        if s.k == 0 or not np.isfinite(poses[s.k - 1:s.k + 1]).all():
+            continue
+        here = [transform_points(poses[s.k], r.mean(axis=0)[None])[0]
+                for r in _runs_near(scans[s.k], s.xy)]
+        world = transform_points(poses[s.k], s.xy[None])
+        before_xy = transform_points(inverse(poses[s.k - 1]), world)[0]
+        before = [transform_points(poses[s.k - 1], r.mean(axis=0)[None])[0]
+                  for r in _runs_near(scans[s.k - 1], before_xy, 0.9)]
+        if before:
+            b = np.array(before)
+            out += [float(np.hypot(*(b - c).T).min()) for c in here]
+    return np.array(out)
+
+
+def swinging_runs(run: MovingRun, sightings: list[Sighting]) -> float:
+    """The share of the runs seen on the simulated walkers that lie on a swinging leg."""
+    laser = run.scenario.laser
+    swung = []
+    for s in sightings:
+        person = run.scenario.people[s.person]
+        t = np.array([run.scans[s.k].stamp + 0.5 * laser.time_increment * laser.n_beams])
+        legs, swinging = person.legs(t)[0], person.swinging(t)[0]
+        for r in _runs_near(run.scans[s.k], s.xy):
+            c = transform_points(run.laser_poses[s.k], r.mean(axis=0)[None])[0]
+            swung.append(bool(swinging[int(np.argmin(np.hypot(*(legs - c).T)))]))
+    return float(np.mean(swung)) if swung else float("nan")
+
+
+def nan_near(scans, sightings: list[Sighting], half: float = 0.15, *, later: int = 0) -> float:
+    """Of the beams without a return (outside the never-returning sectors) within ``half``
+    metres across the line of sight of each person, the share that are NaN; ``later``: the
+    same beams ``later`` scans on (where the person no longer is)."""
+    never = ~np.array([s.returns() for s in scans]).any(axis=0)
+    nan = none = 0
+    for s in sightings:
+        scan = scans[(s.k + later) % len(scans)]
+        d, b = float(np.hypot(*s.xy)), math.atan2(s.xy[1], s.xy[0])
+        r = scan.ranges[(np.abs(scan.angles - b) <= math.atan2(half, d)) & ~never]
+        nan += int(np.isnan(r).sum())
+        none += int((np.isnan(r) | np.isinf(r)).sum())
+    return nan / none if none else float("nan")
+
+
+# --------------------------------------------------------------------------------------------
+# Summaries
+# --------------------------------------------------------------------------------------------
+
+
+def moves_row(moves: np.ndarray) -> str:
+    bins = (0.0, 0.05, 0.10, 0.35, np.inf)
+    h = np.histogram(moves, bins)[0] / max(len(moves), 1)
+    return " / ".join(f"{v:.2f}" for v in h) + f" ({len(moves)})"
+
+
+def _share(values, test) -> str:
+    values = [v for v in values if v is not None]
+    if not values:
+        return "–"
+    return f"{np.mean([bool(test(v)) for v in values]):.2f}"
+
+
+def _median(values, scale=1.0, digits=2) -> str:
+    values = np.array([v for v in values if v is not None], dtype=float)
+    if values.size == 0:
+        return "–"
+    p10, p50, p90 = np.percentile(values * scale, [10, 50, 90])
+    return f"{p50:.{digits}f} ({p10:.{digits}f}-{p90:.{digits}f})"
+
+
+def summary(sightings: list[Sighting]) -> dict[str, str]:
+    s = [x.stats for x in sightings if x.stats.get("returns", 0) >= 2]
+    get = lambda key: [x.get(key) for x in s]  # noqa: E731
+    rows = {
+        "sightings (2 or more returns)": str(len(s)),
+        "distance, m": _median(get("distance")),
+        "beam spacing there, cm": _median(get("spacing"), 100, 1),
+        "returns within 0.4 m": _median(get("returns"), 1, 0),
+        "one run (5 cm, stepping over beams without a return)": _share(get("runs"),
+                                                                       lambda v: v == 1),
+        "two runs or more": _share(get("runs"), lambda v: v >= 2),
+        "one run of consecutive beams": _share(get("beam runs"), lambda v: v == 1),
+        "one cluster (0.13 m)": _share(get("clusters"), lambda v: v == 1),
+        "a run's width, cm": _median([w for x in s for w in x.get("widths", [])], 100, 1),
+        "lateral extent (first to last return), cm": _median(get("lateral extent"), 100, 1),
+        "a run's bulge (ends against nearest return), cm": _median(get("bulge"), 100, 1),
+        "beams without a return inside the person (NaN / 0 / inf)": (
+            f"{np.mean(get('inner NaN')):.2f} / {np.mean(get('inner 0')):.2f} / "
+            f"{np.mean(get('inner inf')):.2f}"),
+        "sightings with NaN or 0 inside": _share(
+            [x["inner NaN"] + x["inner 0"] for x in s], lambda v: v > 0),
+        "beam beside the person: NaN / 0 / inf / nearer / farther": " / ".join(
+            f"{np.mean([side == kind for x in s for side in x.get('sides', [])]):.2f}"
+            for kind in ("NaN", "0", "inf", "nearer", "farther")),
+        "person across the line of sight from its nearest run, cm": _median(get("across"),
+                                                                            100, 1),
+        "person behind its nearest run, cm": _median(get("behind"), 100, 1),
+    }
+    aspect = [x for x in s if "aspect" in x]
+    if aspect:
+        rows["walking along the line of sight (|cos| >= 0.7): share"] = _share(
+            get("aspect"), lambda v: v >= 0.7)
+        for name, test in (("along (|cos| >= 0.7)", lambda v: v >= 0.7),
+                           ("across (|cos| < 0.7)", lambda v: v < 0.7)):
+            sel = [x for x in aspect if test(x["aspect"])]
+            rows[f"one run, walking {name}"] = (
+                f"{_share([x['runs'] for x in sel], lambda v: v == 1)} of {len(sel)}")
+    for name, lo, hi in (("1-3 m", 1.0, 3.0), ("3-7.5 m", 3.0, 7.5)):
+        sel = [x for x in s if lo <= x["distance"] < hi]
+        rows[f"one run at {name}"] = f"{_share([x['runs'] for x in sel], lambda v: v == 1)} " \
+                                     f"of {len(sel)}"
+    if any("hidden" in x for x in s):
+        rows["truth: far leg at least half hidden behind the near one"] = _share(
+            get("hidden"), lambda v: v >= 0.5)
+        rows["truth: legs apart across the line of sight, cm"] = _median(get("true across"),
+                                                                          100, 1)
+        rows["truth: legs' edge-to-edge gap across the line of sight, cm"] = _median(
+            get("true gap"), 100, 1)
+        rows["truth: one run where the far leg is not hidden (< 0.5)"] = _share(
+            [x["runs"] for x in s if x["hidden"] < 0.5], lambda v: v == 1)
+    return rows
+
+
+def table(columns: dict[str, dict[str, str]]) -> str:
+    keys = list(dict.fromkeys(k for c in columns.values() for k in c))
+    lines = ["| statistic | " + " | ".join(columns) + " |",
+             "|---|" + "---|" * len(columns)]
+    for key in keys:
+        lines.append(f"| {key} | " + " | ".join(c.get(key, "–") for c in columns.values())
+                     + " |")
+    return "\n".join(lines)
+
+
+def sequences(scans, poses, sightings: list[Sighting]) -> str:
+    """Each annotated person scan by scan from the first annotation to the last (the body
+    interpolated in the odometry frame between annotations): the runs within 0.4 m and how far
+    each moved since the scan before (cm; ``*`` annotated scans)."""
+    lines = []
+    for pid in sorted({s.person for s in sightings}):
+        mine = sorted((s for s in sightings if s.person == pid), key=lambda s: s.k)
+        ks = np.array([s.k for s in mine])
+        world = np.array([transform_points(poses[s.k], s.xy[None])[0] for s in mine])
+        cells = []
+        for k in range(ks[0], ks[-1] + 1):
+            w = np.array([np.interp(k, ks, world[:, 0]), np.interp(k, ks, world[:, 1])])
+            xy = transform_points(inverse(poses[k]), w[None])[0]
+            moves = leg_moves(scans, poses, [Sighting(k, pid, xy, None)])
+            runs = len(_runs_near(scans[k], xy))
+            mark = "*" if k in ks else ""
+            cells.append(f"{k}{mark}:{runs}" + (f"[{','.join(f'{m * 100:.0f}' for m in moves)}]"
+                                               if len(moves) else ""))
+        lines.append(f"person {pid} ({mine[0].stats['distance']:.1f} to "
+                     f"{mine[-1].stats['distance']:.1f} m): " + " ".join(cells))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds simulated (default: one lap)")
+    parser.add_argument("--sequences", action="store_true",
+                        help="print each annotated person's runs scan by scan")
+    args = parser.parse_args(argv)
+
+    with Recording(BAG) as rec:
+        scans = sorted(rec.read("/scan"), key=lambda s: s.stamp)
+    poses = _bag_poses(scans)
+    annotated = bag_sightings(scans, poses)
+    found = found_people(scans, poses, skip={s.k for s in annotated})
+    for s in annotated + found:
+        s.stats = leg_statistics(scans[s.k], s.xy, s.heading)
+    columns = {"bag, annotated": summary(annotated),
+               "bag, found on the other scans": summary(found)}
+    extra = {"bag, annotated": {
+        "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
+            moves_row(leg_moves(scans, poses, annotated)),
+        "NaN share of the beams without a return within 0.15 m across": (
+            f"{nan_near(scans, annotated):.2f} (the same beams 60 scans later: "
+            f"{nan_near(scans, annotated, later=60):.2f})")}}
+    extra["bag, found on the other scans"] = {
+        "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
+            moves_row(leg_moves(scans, poses, found))}
+
+    scenario = moving_scenario(seed=args.seed, duration=args.duration)
+    every_leg = dataclasses.replace(scenario, people=tuple(
+        dataclasses.replace(p, swing_returns=1.0) for p in scenario.people))
+    for name, sc in (("simulation", scenario),
+                     ("simulation, swinging legs returning (swing_returns=1)", every_leg)):
+        run = simulate_moving(sc, seed=args.seed)
+        truth = sim_sightings(run)
+        radius = run.scenario.people[0].leg_radius
+        for s in truth:
+            s.stats = leg_statistics(run.scans[s.k], s.xy, s.heading, s.legs, radius)
+        columns[name] = summary(truth)
+        extra[name] = {
+            "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
+                moves_row(leg_moves(list(run.scans), run.laser_poses, truth)),
+            "NaN share of the beams without a return within 0.15 m across": (
+                f"{nan_near(list(run.scans), truth):.2f} (the same beams 60 scans later: "
+                f"{nan_near(list(run.scans), truth, later=60):.2f})"),
+            "truth: runs seen on a swinging leg": f"{swinging_runs(run, truth):.2f}"}
+    for name, rows in extra.items():
+        columns[name].update(rows)
+    print(table(columns))
+    if args.sequences:
+        print()
+        print(sequences(scans, poses, annotated))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
