@@ -255,6 +255,40 @@ def found_people(scans, poses, *, skip=(), sector=SECTOR) -> list[Sighting]:
     return out
 
 
+def other_scans(scans, poses, annotated: list[Sighting]) -> str:
+    """What :func:`found_people` finds: on the annotated scans, against the annotations; on the
+    other scans, how many candidates have no leg-sized run (returns at most 5 cm apart, at most
+    0.2 m end to end) or a run longer than 0.25 m within 0.4 m (a wall's end, which slides along
+    the wall as the robot drives by and looks moving), and the legs of the rest."""
+    from score_moving import read_annotations
+
+    ann = read_annotations(BAG)
+    index = {s.stamp: k for k, s in enumerate(scans)}
+    marked: dict[int, list] = {}
+    for stamp, xy in zip(ann.stamps, ann.laser_xy):
+        marked.setdefault(index[float(stamp)], []).append(xy)
+    every = found_people(scans, poses)
+    on_marked = [f for f in every if f.k in marked]
+    near = sum(bool((np.hypot(*(np.array(marked[f.k]) - f.xy).T) <= 0.75).any())
+               for f in on_marked)
+    other = [f for f in every if f.k not in marked]
+    rest = []
+    for f in other:
+        widths = [float(np.hypot(*(r[-1] - r[0]))) for r in _runs_near(scans[f.k], f.xy)]
+        if widths and max(widths) <= 0.25 and min(widths) <= 0.2:
+            f.stats = leg_statistics(scans[f.k], f.xy, None)
+            rest.append(f)
+    single = np.mean([f.stats["runs"] == 1 for f in rest]) if rest else float("nan")
+    return (f"moving returns (found_people, the annotators' sector {SECTOR[0]:.0f}..{SECTOR[1]:.0f}"
+            f" deg): on the {len(marked)} annotated scans {len(on_marked)} candidates, {near} "
+            f"within 0.75 m of an annotation; on the other {len(scans) - len(marked)} scans "
+            f"{len(other)} candidates, {len(other) - len(rest)} without a leg-sized run or with "
+            f"a run longer than 0.25 m (walls' ends), the other {len(rest)} on "
+            f"{len({f.k for f in rest})} scans: one run in {single:.2f} of them, "
+            f"{_median([f.stats['returns'] for f in rest], 1, 0)} returns, at "
+            f"{_median([f.stats['distance'] for f in rest])} m")
+
+
 # --------------------------------------------------------------------------------------------
 # The simulation
 # --------------------------------------------------------------------------------------------
@@ -463,20 +497,16 @@ def main(argv=None) -> int:
         scans = sorted(rec.read("/scan"), key=lambda s: s.stamp)
     poses = _bag_poses(scans)
     annotated = bag_sightings(scans, poses)
-    found = found_people(scans, poses, skip={s.k for s in annotated})
-    for s in annotated + found:
+    for s in annotated:
         s.stats = leg_statistics(scans[s.k], s.xy, s.heading)
-    columns = {"bag, annotated": summary(annotated),
-               "bag, found on the other scans": summary(found)}
+    columns = {"bag, annotated": summary(annotated)}
     extra = {"bag, annotated": {
         "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
             moves_row(leg_moves(scans, poses, annotated)),
         "NaN share of the beams without a return within 0.15 m across": (
             f"{nan_near(scans, annotated):.2f} (the same beams 60 scans later: "
             f"{nan_near(scans, annotated, later=60):.2f})")}}
-    extra["bag, found on the other scans"] = {
-        "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
-            moves_row(leg_moves(scans, poses, found))}
+    found_lines = other_scans(scans, poses, annotated)
 
     scenario = moving_scenario(seed=args.seed, duration=args.duration)
     every_leg = dataclasses.replace(scenario, people=tuple(
@@ -499,6 +529,8 @@ def main(argv=None) -> int:
     for name, rows in extra.items():
         columns[name].update(rows)
     print(table(columns))
+    print()
+    print(found_lines)
     if args.sequences:
         print()
         print(sequences(scans, poses, annotated))
