@@ -3,31 +3,41 @@
 
 ::
 
-    python docs/legs.py [--seed N] [--duration S] [--sequences]
+    python docs/legs.py [--seed N] [--duration S] [--sequences] [--person FIELD=VALUE ...]
 
 Per walking-person sighting (on the bag the annotated walking people, by issue 14's rule
-(``docs/score_moving.py``), and the people :func:`moving_returns` finds on every scan; in the
-simulation the truth's walking people that 3 or more beams hit between 1 and 7.5 m, and the same
-detector), from the raw scan only:
+(``docs/score_moving.py``), with the walking direction fitted as
+:func:`evgrid.scoring.label_walking` does; in the simulation the truth's walking people that 3
+or more beams hit between 1 and 7.5 m, once as simulated and once with the swinging legs
+returning, ``Person.swing_returns=1``), from the raw scan only:
 
 - the returns within 0.4 m of the person and how they split: runs of consecutive returns at most
   5 cm apart (``docs/sim_vs_real.py``'s legs, which step over beams without a return), runs of
   consecutive *beams* (a beam without a return, or a return off the person, ends a run), and
-  clusters 0.13 m apart (leg_tracker's ``cluster_dist``);
+  clusters 0.13 m apart (leg_tracker's ``cluster_dist``); by distance and by walking direction;
 - the beams without a return between the first and the last return on the person (NaN, 0, inf:
-  returns that may be dropped where a second leg is), and what the beam next to each side of the
-  person returned;
+  returns that may be dropped where a second leg is), what the beam next to each side of the
+  person returned, and the NaN share of the beams without a return near the person against the
+  same beams 60 scans later;
 - the walking direction against the line of sight (``|cos|``: 1 walking straight towards or
   away from the laser, where one leg stands behind the other, 0 across it), the distance, the
   beam spacing there, and the person's lateral extent in the scan (first to last return, across
   the line of sight);
 - where the annotation (or the truth) lies against the nearest run: across the line of sight and
   along it (behind the run: positive);
+- the gait: how far each run moved (fixed frame) since the scan before;
 - in the simulation also the truth: whether the two legs' silhouettes overlap as the laser sees
-  them (the far leg hidden behind the near one) and how far apart the legs are across the line
-  of sight.
+  them (the far leg hidden behind the near one), how far apart the legs are across the line of
+  sight, and the share of runs on a swinging leg;
+- the laser: invalid values and range noise over the whole recording.
 
-``--sequences`` prints each bag person's run counts over consecutive scans (the gait phase).
+Then the unannotated scans: the moving returns (:func:`found_people`) in the annotators' sector,
+checked against the annotations on the annotated scans, and on the other scans told from the
+walls' ends that slide along a wall as the robot drives by.
+
+``--sequences`` prints each annotated person's runs scan by scan, between annotations too (the
+gait phase). ``--person FIELD=VALUE`` changes a field of every simulated
+:class:`evgrid.sim.moving.Person`.
 """
 
 from __future__ import annotations
@@ -44,6 +54,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from score_moving import BAG, LASER_ON_BASE, read_annotations  # noqa: E402
+from sim_vs_real import person_changes  # noqa: E402
 
 from evgrid.io.bag import Recording  # noqa: E402
 from evgrid.sim import moving_scenario, simulate_moving  # noqa: E402
@@ -377,6 +388,26 @@ def nan_near(scans, sightings: list[Sighting], half: float = 0.15, *, later: int
 # --------------------------------------------------------------------------------------------
 
 
+def laser_rows(scans) -> dict[str, str]:
+    """The whole recording's invalid values outside the never-returning sectors, and its range
+    noise (the spread of second differences of consecutive returns, on smooth surfaces)."""
+    r = np.array([s.ranges for s in scans])
+    never = ~np.array([s.returns() for s in scans]).any(axis=0)
+    out = r[:, ~never]
+    below = np.isfinite(out) & (out > 0) & (out < scans[0].range_min)
+    second = []
+    for s in scans:
+        v = np.where(s.returns(), s.ranges, np.nan)
+        d2 = v[:-2] - 2 * v[1:-1] + v[2:]
+        second.append(d2[np.isfinite(d2) & (np.abs(d2) < 0.05)])
+    d2 = np.concatenate(second)
+    noise = 1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6)
+    return {"beams outside the never-return sectors: NaN / 0 / below range_min / inf": (
+                f"{np.isnan(out).mean():.3f} / {(out == 0).mean():.3f} / {below.mean():.3f} / "
+                f"{np.isinf(out).mean():.3f}"),
+            "range noise (robust, from second differences), mm": f"{noise * 1000:.1f}"}
+
+
 def moves_row(moves: np.ndarray) -> str:
     bins = (0.0, 0.05, 0.10, 0.35, np.inf)
     h = np.histogram(moves, bins)[0] / max(len(moves), 1)
@@ -491,7 +522,11 @@ def main(argv=None) -> int:
                         help="seconds simulated (default: one lap)")
     parser.add_argument("--sequences", action="store_true",
                         help="print each annotated person's runs scan by scan")
+    parser.add_argument("--person", action="append", metavar="FIELD=VALUE",
+                        help="change a field of every simulated Person (repeatable), e.g. "
+                        "leg_spread=0")
     args = parser.parse_args(argv)
+    changes = person_changes(args.person)
 
     with Recording(BAG) as rec:
         scans = sorted(rec.read("/scan"), key=lambda s: s.stamp)
@@ -506,9 +541,13 @@ def main(argv=None) -> int:
         "NaN share of the beams without a return within 0.15 m across": (
             f"{nan_near(scans, annotated):.2f} (the same beams 60 scans later: "
             f"{nan_near(scans, annotated, later=60):.2f})")}}
+    extra["bag, annotated"].update(laser_rows(scans))
     found_lines = other_scans(scans, poses, annotated)
 
     scenario = moving_scenario(seed=args.seed, duration=args.duration)
+    if changes:
+        scenario = dataclasses.replace(scenario, people=tuple(
+            dataclasses.replace(p, **changes) for p in scenario.people))
     every_leg = dataclasses.replace(scenario, people=tuple(
         dataclasses.replace(p, swing_returns=1.0) for p in scenario.people))
     for name, sc in (("simulation", scenario),
@@ -526,6 +565,7 @@ def main(argv=None) -> int:
                 f"{nan_near(list(run.scans), truth):.2f} (the same beams 60 scans later: "
                 f"{nan_near(list(run.scans), truth, later=60):.2f})"),
             "truth: runs seen on a swinging leg": f"{swinging_runs(run, truth):.2f}"}
+        extra[name].update(laser_rows(list(run.scans)))
     for name, rows in extra.items():
         columns[name].update(rows)
     print(table(columns))

@@ -2,7 +2,8 @@
 
 ::
 
-    python docs/sim_vs_real.py [--seed N] [--duration S]
+    python docs/sim_vs_real.py [--seed N] [--duration S] [--person FIELD=VALUE ...]
+                               [--true-poses]
 
 The same statistics on the shared moving wheelchair bag
 (``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``, SOURCES.md §4)
@@ -41,8 +42,10 @@ the laser's extrinsic):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +59,7 @@ from score_moving import BAG, LASER_ON_BASE, read_annotations  # noqa: E402
 from evgrid.io.bag import Recording  # noqa: E402
 from evgrid.pipeline import Pipeline, PipelineParams  # noqa: E402
 from evgrid.sim import moving_scenario, simulate_moving  # noqa: E402
+from evgrid.sim.moving import Person  # noqa: E402
 from evgrid.streams import (  # noqa: E402
     Odometry,
     OdometryPoses,
@@ -88,6 +92,7 @@ class Inputs:
     people: dict  # scan index -> (P, 2) laser-frame positions of walking people
     true_poses: np.ndarray | None = None  # (K, 3) the true laser poses (simulation only)
     true_end_poses: np.ndarray | None = None  # (K, 3) at each scan's last beam
+    static_distance: Callable | None = None  # world points -> distance to the structure (sim)
 
 
 def recording() -> Inputs:
@@ -105,8 +110,27 @@ def recording() -> Inputs:
                   scans[0].frame_id, {k: np.array(v) for k, v in people.items()})
 
 
-def simulation(seed: int, duration: float | None) -> Inputs:
-    run = simulate_moving(moving_scenario(seed=seed, duration=duration), seed=seed)
+def person_changes(items) -> dict:
+    """``FIELD=VALUE`` strings (``--person``) as :class:`evgrid.sim.moving.Person` field
+    changes."""
+    fields = {f.name: f.type for f in dataclasses.fields(Person)}
+    out = {}
+    for item in items or ():
+        name, _, value = item.partition("=")
+        if name not in fields or name in ("track", "name") or not value:
+            raise SystemExit(f"error: --person wants FIELD=NUMBER with FIELD one of "
+                             f"{', '.join(n for n in fields if n not in ('track', 'name'))}, "
+                             f"got {item!r}")
+        out[name] = float(value)
+    return out
+
+
+def simulation(seed: int, duration: float | None, person: dict | None = None) -> Inputs:
+    scenario = moving_scenario(seed=seed, duration=duration)
+    if person:
+        scenario = dataclasses.replace(scenario, people=tuple(
+            dataclasses.replace(p, **person) for p in scenario.people))
+    run = simulate_moving(scenario, seed=seed)
     people = {}
     for k, truth in enumerate(run.people):
         distance = np.hypot(*truth.sensor.T)
@@ -116,7 +140,8 @@ def simulation(seed: int, duration: float | None) -> Inputs:
     odometry = Odometry("/odom", run.odometry_stamps, run.odometry_poses, "odom", "base_link")
     return Inputs("sim", list(run.scans), odometry,
                   SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic), "laser", people,
-                  true_poses=run.laser_poses, true_end_poses=run.laser_end_poses)
+                  true_poses=run.laser_poses, true_end_poses=run.laser_end_poses,
+                  static_distance=run.static_distance)
 
 
 def _placed(inputs: Inputs, offset: float = 0.0):
@@ -224,7 +249,10 @@ def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
                                             "leg step",
                                             "occupied", "trail",
                                             "flags", "blob cells", "blob extent", "structure",
-                                            "touching")}
+                                            "structure off static", "touching")}
+    # on the true poses the grid is in the simulation's world frame: the structure memory's
+    # cells can be told apart by the truth
+    known = bool(true_poses and inputs.static_distance is not None)
     for k, scan in enumerate(scans):
         if not (np.isfinite(starts[k]).all() and np.isfinite(ends[k]).all()):
             continue
@@ -266,6 +294,10 @@ def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
             # and whether the person's blob lies within its margin of them (`drop` loses it)
             structure = pipe.tracker.long_occupied
             per["structure"].append(int((structure & disc).sum()))
+            if known:
+                held = structure & disc
+                off = inputs.static_distance(np.column_stack((x[held], y[held])))
+                per["structure off static"].append(int((off > 1.5 * g.resolution).sum()))
             margin = max(1, round(pipe.tracker.params.track_static_margin / g.resolution))
             grown = ndimage.binary_dilation(structure, iterations=margin, structure=_EIGHT)
             per["touching"].append(float(bool((grown & blob).any())))
@@ -351,10 +383,22 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds simulated (default: one lap)")
+    parser.add_argument("--person", action="append", metavar="FIELD=VALUE",
+                        help="change a field of every simulated Person (repeatable), e.g. "
+                        "leg_spread=0")
+    parser.add_argument("--true-poses", action="store_true",
+                        help="run the simulation's pipeline on the true poses, and count the "
+                        "structure memory's cells near walkers that lie off the true structure")
     args = parser.parse_args(argv)
+    changes = person_changes(args.person)
     real = statistics(recording())
-    sim = statistics(simulation(args.seed, args.duration))
+    sim = statistics(simulation(args.seed, args.duration, changes), true_poses=args.true_poses)
     print(table(real, sim))
+    off = sim["per person"]["structure off static"]
+    if off.size:
+        print(f"\nsimulation, true poses: the tracker's long-occupied cells within 0.5 m of a "
+              f"walker, mean {sim['per person']['structure'].mean():.2f} a sighting, "
+              f"{off.mean():.2f} of them off the static structure (farther than 1.5 cells)")
     return 0
 
 

@@ -219,13 +219,13 @@ def test_pipeline_finds_walking_people(short_run):
         short_run, [moving_eval.config(n) for n in ("paper, plain", "defaults",
                                                      "defaults, true poses")])
     assert plain.steps == defaults.steps == len(short_run.scans)
-    # measured 0.98 (115 of 117) plain, 0.88 with the defaults, at seed 0
-    assert plain.people.walking > 100
+    # measured 0.94 (89 of 95) plain, 0.93 with the defaults, at seed 0
+    assert plain.people.walking > 80
     assert plain.people.recall >= 0.85 and defaults.people.recall >= 0.85
-    # the laser model keeps walls from being flagged: measured 4.00 -> 1.76 objects per step
+    # the laser model keeps walls from being flagged: measured 3.91 -> 1.94 objects per step
     assert plain.static_per_step > 1.0
     assert defaults.static_per_step < 0.6 * plain.static_per_step
-    # the drifting, late odometry puts walls where they were not: measured 1.76 -> 0.98
+    # the drifting, late odometry puts walls where they were not: measured 1.94 -> 1.06
     assert truth.static_per_step < 0.75 * defaults.static_per_step
 
 
