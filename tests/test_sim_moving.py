@@ -317,8 +317,8 @@ def test_standing_people_are_flagged_through_beams_without_a_return(short_run, p
     # the laser model before silent_turn and dropout_gap, beams of the never-return sectors and
     # dropouts pass through her unseen, free her cells, and the next scan flags them; with a
     # laser whose beams always return (same world, same true poses) that cause is gone.
-    # Measured at seed 0: near standing 13 -> 0, on structure 1.04 -> 0.00 per step, and recall
-    # 0.91 -> 0.90: some walking people too were "found" through beams that passed through them.
+    # Measured at seed 0: near standing 13 -> 0, on structure 1.12 -> 0.07 per step, and recall
+    # 0.92 -> 0.91: some walking people too were "found" through beams that passed through them.
     old = dataclasses.replace(moving_eval.config("defaults, no silent turn"),
                               pipeline={"silent_turn": None, "dropout_gap": 0}, poses="truth")
     new = moving_eval.config("defaults, true poses")
@@ -329,7 +329,7 @@ def test_standing_people_are_flagged_through_beams_without_a_return(short_run, p
     assert old_perfect.static_per_step < 0.1 * old_real.static_per_step
     assert old_perfect.people.recall < old_real.people.recall
     # the defaults take some of it away before the robot has turned through 45 degrees
-    # (measured 0.98 per step on structure, 13 near standing, recall 0.91)
+    # (measured 1.06 per step on structure, 13 near standing, recall 0.92)
     assert new_real.static_per_step < old_real.static_per_step
     assert new_real.people.near_standing <= old_real.people.near_standing
     assert new_real.people.recall >= 0.8
