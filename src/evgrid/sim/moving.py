@@ -18,9 +18,12 @@ People (:class:`Person`)
     stands still on the floor for 60 % of a 1.2 m gait cycle and swings to its next place in the
     rest, the two half a cycle apart; the scan plane cuts each leg (a line from foot to hip) 39 %
     of the way up, where a leg in stance moves at 0.39 times the body's speed and a swinging one
-    at up to about 3 times it. Six walk, most of them towards the robot as on the recording
-    (three oncoming, one overtaking, one crossing the corridor, one pacing up and down); two
-    stand still where the robot only sees them after a corner, and must not be flagged.
+    at up to about 3 times it. A swinging leg returns nothing (its beams stop at it, with no
+    range), so the laser sees the leg a walker stands on, as on the recording, where one leg of
+    a walker is seen in 80 % of sightings (``docs/legs.py``). Six walk, most of them towards the
+    robot as on the recording (three oncoming, one overtaking, one crossing the corridor, one
+    pacing up and down); two stand still where the robot only sees them after a corner, and
+    must not be flagged.
 The robot
     Drives the loop counter-clockwise at 1 m/s along the corridors' middle, through rounded
     corners of radius 1.2 m (0.83 rad/s), starting in the middle of the south corridor.
