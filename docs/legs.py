@@ -25,7 +25,9 @@ returning, ``Person.swing_returns=1``), from the raw scan only:
   the line of sight);
 - where the annotation (or the truth) lies against the nearest run: across the line of sight and
   along it (behind the run: positive);
-- the gait: how far each run moved (fixed frame) since the scan before;
+- the gait: how far each run moved since the scan before, in the odometry frame (the scans
+  placed from the odometry, as ``evgrid run --odom`` places them), in the simulation also on the
+  true poses;
 - in the simulation also the truth: whether the two legs' silhouettes overlap as the laser sees
   them (the far leg hidden behind the near one), how far apart the legs are across the line of
   sight, and the share of runs on a swinging leg;
@@ -54,11 +56,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from score_moving import BAG, LASER_ON_BASE, read_annotations  # noqa: E402
-from sim_vs_real import person_changes  # noqa: E402
+from sim_vs_real import Inputs, _placed, person_changes  # noqa: E402
 
 from evgrid.io.bag import Recording  # noqa: E402
 from evgrid.sim import moving_scenario, simulate_moving  # noqa: E402
 from evgrid.sim.moving import MovingRun  # noqa: E402
+from evgrid.streams import Odometry, SensorSpec  # noqa: E402
 from evgrid.transforms import compose, interpolate_poses, inverse, transform_points  # noqa: E402
 
 NEAR = 0.4  # m: a scan's returns on a person (docs/sim_vs_real.py)
@@ -558,8 +561,15 @@ def main(argv=None) -> int:
         for s in truth:
             s.stats = leg_statistics(run.scans[s.k], s.xy, s.heading, s.legs, radius)
         columns[name] = summary(truth)
+        # the scans placed from the odometry as the bag's are (evgrid run --odom)
+        placed, _ = _placed(Inputs(
+            "sim", list(run.scans), Odometry("/odom", run.odometry_stamps, run.odometry_poses,
+                                             "odom", "base_link"),
+            SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic), "laser", {}))
         extra[name] = {
             "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
+                moves_row(leg_moves(list(run.scans), placed, truth)),
+            "... on the true poses (simulation)":
                 moves_row(leg_moves(list(run.scans), run.laser_poses, truth)),
             "NaN share of the beams without a return within 0.15 m across": (
                 f"{nan_near(list(run.scans), truth):.2f} (the same beams 60 scans later: "
