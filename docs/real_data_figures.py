@@ -14,7 +14,10 @@ Runs the pipeline of ``evgrid run`` over the recordings in ``../shared/data`` an
 - ``carmen``: the Intel Research Lab log, with its corrected poses and with its raw ODOM lines:
   recently occupied cells per scan on static structure (cells within one cell of the map built
   from every scan with the corrected poses, where at least two scans hit and more than 30 % of
-  the scans that saw the cell hit it), flags taken into the corrected frame at their scan.
+  the scans that saw the cell hit it), flags taken into the corrected frame at their scan;
+- ``scan_matching``: the same log and count, the laser model's defaults from the corrected poses
+  and from the ODOM lines, each as given and refined by scan matching (``--scan-matching``), with
+  the pipeline's confirmed tracks per scan and the matching's time per scan.
 
 Each part compares the plain inverse sensor model (every laser-model option of
 :class:`~evgrid.pipeline.PipelineParams` off: what evgrid did before issue 14) with the model's
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import re
 import sys
 import time
@@ -288,9 +292,69 @@ def carmen_part() -> list[str]:
     return lines
 
 
+def scan_matching_part() -> list[str]:
+    """The laser model's defaults on the Intel log from four pose sources: the corrected poses
+    and the ODOM lines, each as given and refined by scan matching as ``evgrid run
+    --scan-matching`` refines them (:func:`evgrid.streams.scan_match`, the poses as the prior);
+    flags on static structure as :func:`carmen_part` counts them, and the pipeline's confirmed
+    tracks per scan."""
+    from evgrid.grid import GridGeometry
+    from evgrid.streams import scan_match
+    from evgrid.transforms import compose, inverse, transform_points
+
+    log = read_carmen(INTEL)
+    corrected = log.laser_poses
+    n = len(log.scans)
+    given = {"corrected": corrected, "ODOM lines": log.odometry_laser_poses()}
+    sources = {}
+    for name, poses in given.items():
+        sources[name] = (poses, math.nan)
+        start = time.perf_counter()
+        matched = scan_match([log.scans], [poses], np.arange(n)[:, None],
+                             laser_odometry=False)[0][0]
+        sources[f"{name} + scan matching"] = (matched, (time.perf_counter() - start) / n)
+    low = corrected[:, :2].min(axis=0) - 20.0
+    high = corrected[:, :2].max(axis=0) + 20.0
+    shape = tuple(int(v) for v in np.ceil((high - low) / 0.05)[::-1])
+    canvas = GridGeometry(0.05, shape, (float(low[0]), float(low[1])), "map")
+    near = static_structure(log, corrected, canvas)
+    lines = [
+        f"`intel-corrected.log.gz` ({n} scans): the laser model's defaults (the pipeline's "
+        "tracker included) from each pose source; flags as in the section above (0.05 m cells, "
+        "a 30 m window); confirmed-track rows per scan (`StepOutput.tracks`, coasting ones "
+        "included, as `tracks.csv` counts them); the scan matching's wall time per scan.",
+        "",
+        "| poses | flags on static structure per scan | flags per scan "
+        "| recently occupied objects per scan | track rows per scan | scan matching, ms a scan |",
+        "|---|---|---|---|---|---|",
+    ]
+    for source, (poses, seconds) in sources.items():
+        pipe = Pipeline(PipelineParams((SensorSpec("FLASER"),), size=30.0))
+        on = flags = objects = tracks = 0
+        for k, scan in enumerate(log.scans):
+            out = pipe.step(scan.stamp, [scan], [poses[k]])
+            objects += sum(o.kind == "recently_occupied" for o in out.objects)
+            tracks += len(out.tracks)
+            rows_, cols = np.nonzero(out.recently_occupied)
+            flags += rows_.size
+            if rows_.size:
+                xy = np.column_stack(out.geometry.cell_to_world(rows_, cols))
+                world = transform_points(compose(corrected[k], inverse(poses[k])), xy)
+                r, c = canvas.world_to_cell(world[:, 0], world[:, 1])
+                inside = canvas.contains(r, c)
+                on += int(near[r[inside], c[inside]].sum())
+        ms = "–" if math.isnan(seconds) else f"{1e3 * seconds:.1f}"
+        lines.append(f"| {source} | {on / n:.2f} | {flags / n:.2f} | {objects / n:.2f} | "
+                     f"{tracks / n:.3f} | {ms} |")
+        print(f"scan matching: {lines[-1]}", file=sys.stderr)
+    return lines
+
+
 PARTS = {"static": ("Static robots", static_part),
          "moving": ("A moving robot: the annotated wheelchair bag", moving_part),
-         "carmen": ("A moving robot in a static world: the Intel Research Lab log", carmen_part)}
+         "carmen": ("A moving robot in a static world: the Intel Research Lab log", carmen_part),
+         "scan_matching": ("Scan-matched poses on the Intel Research Lab log",
+                           scan_matching_part)}
 
 
 def _old_sections() -> dict[str, str]:
