@@ -128,8 +128,10 @@ def moving_bag(tmp_path):
 def test_moving_robot_with_odometry_and_tf(tmp_path, moving_bag, pose_args):
     path, track = moving_bag
     out = tmp_path / "moving"
+    # the poses as odometry and tf give them: scan matching, on by default with either, would
+    # slide along this endless corridor with the crossing person (tests/test_registration.py)
     rc = main(["run", str(path), "--sensor", "/scan", *pose_args, "--resolution", "0.1",
-               "--size", "8", "--out", str(out)])
+               "--size", "8", "--no-scan-matching", "--out", str(out)])
     assert rc == 0
     summary = json.loads((out / "run.json").read_text())
     assert summary["fixed_frame"] == "odom"

@@ -61,6 +61,31 @@ def test_documented_cli_spellings_still_work():
         parser.parse_args(["run", "x.bag", "--decision", "fuzzy"])
 
 
+def test_scan_matching_is_not_set_by_default_and_each_front_end_can_set_it():
+    """Not set: the record decides from the pose source (StreamParams.matches_scans); evgrid run
+    and evgrid batch take --scan-matching and --no-scan-matching, the node true, false or ""."""
+    parser = build_parser()
+    for command in (["run", "x.bag"], ["batch", "x.bag"]):
+        got = [stream_params(option_values(parser.parse_args([*command, *extra]),
+                                           run_options())).scan_matching
+               for extra in ([], ["--scan-matching"], ["--no-scan-matching"])]
+        assert got == [None, True, False], command
+    table = parameter_table()
+    option = table["scan_matching"][2]
+    assert table["scan_matching"][0] == ""
+    assert [from_ros(option, v) for v in ("", True, False, "true", "false")] == [
+        None, True, False, True, False]
+    with pytest.raises(ParameterError, match="--scan-matching must be true or false"):
+        from_ros(option, "maybe")
+    with pytest.raises(ParameterError, match="scan_matching must be true, false or not set"):
+        stream_params({"scan_matching": "yes"})
+    default, on, off = (stream_params({"scan_matching": v}) for v in (None, True, False))
+    assert [default.matches_scans(static=s) for s in (False, True)] == [True, False]
+    assert not default.matches_scans(static=False, grid_inputs=True)
+    assert [on.matches_scans(static=s) for s in (False, True)] == [True, True]
+    assert [off.matches_scans(static=s) for s in (False, True)] == [False, False]
+
+
 def test_checks_live_in_the_records():
     values = {"sync_tolerance": -1.0}
     with pytest.raises(ParameterError, match="sync_tolerance must be >= 0"):

@@ -520,6 +520,9 @@ def test_scan_match_corrects_the_steps_of_every_sensor():
 
 
 def test_evgrid_run_scan_matching_on_a_synthetic_robot(tmp_path):
+    """With a pose source (odometry or tf) scan matching refines it by default, exactly as
+    --scan-matching does; --no-scan-matching turns it off; a laser-only recording (no odometry,
+    no tf) is not matched unless asked, and then the scans are the only motion source."""
     from rosbag_factory import moving_robot_messages, write_recording
 
     from evgrid.cli import main
@@ -528,16 +531,45 @@ def test_evgrid_run_scan_matching_on_a_synthetic_robot(tmp_path):
     path = tmp_path / "moving.bag"
     messages, _ = moving_robot_messages(path, steps=30)
     write_recording(path, messages)
+    laser_only = tmp_path / "laser.bag"
+    write_recording(laser_only, [m for m in messages if m[0] == "/scan"])
     runs = {}
-    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+    for name, bag, extra in (("default", path, ["--odom", "/odom"]),
+                             ("matched", path, ["--odom", "/odom", "--scan-matching"]),
+                             ("off", path, ["--odom", "/odom", "--no-scan-matching"]),
+                             ("tf", path, []),
+                             ("laser", laser_only, []),
+                             ("laser odometry", laser_only, ["--scan-matching"])):
         out = tmp_path / name
-        assert main(["run", str(path), "--sensor", "/scan", "--odom", "/odom", "--resolution",
-                     "0.1", "--size", "8", *extra, "--out", str(out)]) == 0
+        assert main(["run", str(bag), "--sensor", "/scan", "--resolution", "0.1", "--size", "8",
+                     *extra, "--out", str(out)]) == 0
         runs[name] = json.loads((out / "run.json").read_text())
     matched = runs["matched"]
-    assert "scan_matching" not in runs["plain"]
+    assert "scan_matching" not in runs["off"]
+    assert runs["off"]["pose_source"] == "odometry /odom"
+    assert runs["off"]["pose_correction"] == {"scan_matching": False, "option": "off"}
     assert matched["pose_source"] == ("odometry /odom, corrected by scan matching "
                                       "(refined odometry)")
+    assert matched["pose_correction"] == {"scan_matching": True, "option": "on"}
+    # the default with odometry is --scan-matching, output for output
+    assert runs["default"]["pose_correction"] == {"scan_matching": True, "option": "default"}
+    assert runs["default"]["pose_source"] == matched["pose_source"]
+    assert runs["default"]["scan_matching"] == matched["scan_matching"]
+    for name in ("objects.csv", "tracks.csv", "evgrid.bag"):
+        assert (tmp_path / "default" / name).read_bytes() == (
+            tmp_path / "matched" / name).read_bytes(), name
+    assert (tmp_path / "default" / "objects.csv").read_bytes() != (
+        tmp_path / "off" / "objects.csv").read_bytes()
+    # tf alone is a pose source too
+    assert runs["tf"]["pose_source"] == "tf, corrected by scan matching (refined odometry)"
+    assert runs["tf"]["pose_correction"] == {"scan_matching": True, "option": "default"}
+    assert runs["tf"]["scan_matching"]["mode"] == "refined odometry"
+    # no odometry, no tf: a static robot, not matched by default (laser-only runs unchanged)
+    assert runs["laser"]["pose_source"] == "static robot at the fixed frame's origin"
+    assert runs["laser"]["pose_correction"] == {"scan_matching": False, "option": "default"}
+    assert "scan_matching" not in runs["laser"]
+    assert runs["laser odometry"]["scan_matching"]["mode"] == "laser odometry"
+    assert runs["laser odometry"]["pose_correction"] == {"scan_matching": True, "option": "on"}
     drift = matched["scan_matching"]
     assert drift["mode"] == "refined odometry" and drift["scans"] == 30
     assert drift["matched"] == 29
@@ -574,14 +606,14 @@ def test_evgrid_run_laser_odometry_on_a_robot_standing_still(tmp_path):
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_evgrid_run_scan_matching_flags_less_on_the_moving_bag(tmp_path):
-    """The wheelchair: scan-matched odometry flags fewer objects than /odom alone (the README
-    quotes the whole file: 1123 against 1251 recently occupied objects)."""
+    """The wheelchair: scan-matched odometry (the default with --odom) flags fewer objects than
+    /odom alone (--no-scan-matching; the README quotes the whole file)."""
     from evgrid.cli import main
 
     if not MOVING_BAG.is_file():
         pytest.skip("../shared/data/leg_tracker_benchmarks is absent")
     objects = {}
-    for name, extra in (("plain", []), ("matched", ["--scan-matching"])):
+    for name, extra in (("plain", ["--no-scan-matching"]), ("matched", [])):
         out = tmp_path / name
         assert main(["run", str(MOVING_BAG), "--sensor", "/scan", "--odom", "/odom",
                      "--max-steps", "60", *extra, "--out", str(out)]) == 0
@@ -601,7 +633,7 @@ def test_evgrid_run_scan_matching_on_the_carmen_odometry(tmp_path):
     if not CARMEN.is_file():
         pytest.skip("../shared/data/carmen is absent")
     objects = {}
-    for name, extra in (("odom", []), ("matched", ["--scan-matching"])):
+    for name, extra in (("odom", ["--no-scan-matching"]), ("matched", [])):
         out = tmp_path / name
         assert main(["run", str(CARMEN), "--odom", "ODOM", "--max-steps", "150", *extra,
                      "--out", str(out)]) == 0

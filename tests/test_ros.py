@@ -914,6 +914,57 @@ def test_node_scan_matching_is_evgrid_runs(ros):
         node.destroy_node()
 
 
+def test_node_scan_matching_by_default_with_odometry_and_not_without(ros):
+    """scan_matching not set (the default): the node refines odometry poses by scan matching, as
+    evgrid run does by default with --odom, and leaves a static robot's alone; false turns it
+    off; true with no odometry and no tf is laser odometry."""
+    import dataclasses
+
+    from nav_msgs.msg import Odometry
+    from test_registration import _walk, cast_scan, corridor
+
+    from evgrid.ros.convert import seconds_to_time
+    from evgrid.ros.node import _Input
+    from evgrid.streams import scan_match
+
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=8)
+    scans = [dataclasses.replace(cast_scan(walls, t), stamp=0.1 * k, frame_id="laser")
+             for k, t in enumerate(truth)]
+    modes = {}
+    for name, overrides in (("default", {"odom_topic": "/t_odom"}),
+                            ("off", {"odom_topic": "/t_odom", "scan_matching": False}),
+                            ("static", {}), ("laser odometry", {"scan_matching": True})):
+        node = _node(ros, sensors=["/t_scan=0,0,0"], use_tf=False, **overrides)
+        try:
+            for k, pose in enumerate(odom):
+                msg = Odometry()
+                msg.header.stamp = seconds_to_time(0.1 * k)
+                msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+                msg.pose.pose.position.x, msg.pose.pose.position.y = pose[0], pose[1]
+                msg.pose.pose.orientation.z = math.sin(pose[2] / 2)
+                msg.pose.pose.orientation.w = math.cos(pose[2] / 2)
+                node._on_odom(msg)
+            placed = []
+            for scan in scans:
+                members = [_Input(record=scan, stamp=scan.stamp, arrival=time.monotonic())]
+                placed.append(node.process(members, node._poses(members)).sensor_poses[0])
+            summary = node.stats.as_dict()["scan_matching"]
+            modes[name] = None if summary is None else summary["mode"]
+            if name == "default":
+                given = [np.array(node._poses([_Input(record=s, stamp=s.stamp, arrival=0.0)])[0])
+                         for s in scans]
+                expected, _, _ = scan_match([scans], [np.array(given)],
+                                            np.arange(len(scans))[:, None], laser_odometry=False)
+                assert np.array_equal(np.array(placed), expected[0])
+                assert not np.array_equal(np.array(placed), np.array(given))
+        finally:
+            node.close()
+            node.destroy_node()
+    assert modes == {"default": "refined odometry", "off": None, "static": None,
+                     "laser odometry": "laser odometry"}
+
+
 def test_node_measures_the_odometry_lag(ros):
     """The laser turns back and forth; the odometry stamps each pose 0.15 s late (as on the
     shared moving recording). The node reports the lag evgrid run measures."""

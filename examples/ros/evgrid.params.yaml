@@ -27,7 +27,7 @@ evgrid:
     decision: "categorical"            # or "graded"
     coverage: "paper"                  # or "observed": judge a cell by the lasers that see it
     derived_thresholds: false          # true: derive_thresholds(alpha_pred) instead of the paper's
-    scan_matching: false               # true: evgrid run --scan-matching (scan-matched poses)
+    scan_matching: ""                  # "": scan-matched poses with odom_topic or tf, none here (a static robot); true: also laser odometry; false: off
     min_object_cells: 2
     sync_tolerance: 0.05               # s, pairing with the clock sensor (evgrid run's default)
     sync_timeout: 0.2                  # s, longest wait for the other sensors

@@ -194,10 +194,13 @@ class StreamParams:
         z band (m) kept from point clouds and depth images.
     derived_thresholds : bool
         Use :func:`~evgrid.derive_thresholds` instead of the paper's printed thresholds.
-    scan_matching : bool
+    scan_matching : bool, optional
         Correct the poses by matching the first sensor's scans against a local map
-        (:class:`evgrid.registration.PoseCorrector`): refined odometry or tf, or laser odometry
-        when the pose source is a static robot (:func:`scan_match`).
+        (:class:`evgrid.registration.PoseCorrector`, :func:`scan_match`). ``None`` (the
+        default): on when the poses come from a pose source (odometry, tf, a CARMEN log's
+        poses), which it refines, and off for a static robot (no odometry, no tf) and for
+        OccupancyGrid sensors; ``True``: on, and with a static robot the scans are the only
+        motion source (laser odometry); ``False``: off. :meth:`matches_scans` decides.
     """
 
     odom: str | None = option(None, metavar="TOPIC", ros_name="odom_topic",
@@ -229,10 +232,12 @@ class StreamParams:
     derived_thresholds: bool = option(
         False, help="use derive_thresholds(alpha_pred) instead of the paper's printed thresholds"
     )
-    scan_matching: bool = option(
-        False, help="correct the poses by matching the first sensor's scans against a local map "
-        "of recent scans (with no odometry and no tf: laser odometry); run.json reports the "
-        "drift against the odometry",
+    scan_matching: bool | None = option(
+        None, help="correct the poses by matching the first sensor's scans against a local map "
+        "of recent scans; run.json reports the drift against the odometry. Not set (default): "
+        "on when odometry or tf gives the poses (it refines them), off for a robot with "
+        "neither; true: on, with neither the scans are the only motion (laser odometry); "
+        "false: off",
     )
 
     def __post_init__(self) -> None:
@@ -243,6 +248,13 @@ class StreamParams:
             object.__setattr__(self, name, value or None)
         for name in ("sync_tolerance", "pose_tolerance"):
             object.__setattr__(self, name, _seconds(getattr(self, name), name))
+        if self.scan_matching is not None:
+            if self.scan_matching not in (True, False) or isinstance(self.scan_matching, str):
+                raise ParameterError(
+                    "scan_matching must be true, false or not set (None: on with odometry or "
+                    f"tf), got {self.scan_matching!r}"
+                )
+            object.__setattr__(self, "scan_matching", bool(self.scan_matching))
         try:
             low, high = (float(v) for v in self.height_band)
         except (TypeError, ValueError):
@@ -255,6 +267,29 @@ class StreamParams:
         texts = tuple(str(t) for t in self.time_offsets if str(t).strip())
         object.__setattr__(self, "time_offsets", texts)
         self.offsets  # noqa: B018 - parse once, so that a bad one fails here
+
+    def matches_scans(self, *, static: bool, grid_inputs: bool = False) -> bool:
+        """Whether the poses are corrected by scan matching (:attr:`scan_matching`).
+
+        Parameters
+        ----------
+        static : bool, keyword-only
+            The pose source is a static robot (:class:`StaticPoses`: no odometry, no tf).
+        grid_inputs : bool, keyword-only
+            The sensors are OccupancyGrid maps, which have no scans to match.
+
+        Examples
+        --------
+        >>> StreamParams().matches_scans(static=False), StreamParams().matches_scans(static=True)
+        (True, False)
+        >>> StreamParams(scan_matching=True).matches_scans(static=True)
+        True
+        >>> StreamParams(scan_matching=False).matches_scans(static=False)
+        False
+        """
+        if self.scan_matching is None:
+            return not (static or grid_inputs)
+        return self.scan_matching
 
     @property
     def offsets(self) -> dict[str, float]:

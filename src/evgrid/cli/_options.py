@@ -46,8 +46,10 @@ def add_options(parser: argparse.ArgumentParser, options: Sequence[FrontEndOptio
                                    else "")
         kwargs: dict[str, Any] = {"dest": option.name, "help": help_text}
         if option.kind == "bool":
+            # default False: --name; True or None (not set, the record decides): --name and
+            # --no-name
             kwargs["action"] = (
-                "store_true" if not option.default else argparse.BooleanOptionalAction
+                "store_true" if option.default is False else argparse.BooleanOptionalAction
             )
             kwargs["default"] = option.default
         elif option.kind == "strs":

@@ -5,13 +5,15 @@ Writes, under ``--out``:
 * ``metrics.json``: per configuration of :data:`DEMO_CONFIGS`, the people scores (walking people
   found, detections true / near standing / false) and the objects per step on static structure
   (:class:`evgrid.sim.moving_eval.MovingScore`);
-* ``summary.png``: the true floor plan, where the recently occupied cells of evgrid run's
-  defaults fell (taken to their true place), its detections and the laser's path;
+* ``summary.png``: the true floor plan, where the recently occupied cells of the laser
+  model's defaults on the raw odometry fell (taken to their true place), its detections and
+  the laser's path;
 * ``run.gif``: that run's grid window step by step.
 
 ``docs/evaluate_scenarios.py`` runs every configuration of :data:`evgrid.sim.moving_eval.CONFIGS`;
-the demo runs the plain paper method, evgrid run's defaults (the laser model), and those on the
-true poses (what pose error costs).
+the demo runs the plain paper method, the laser model's defaults on the raw odometry (``evgrid
+run --no-scan-matching``; ``evgrid run`` refines odometry by scan matching by default), and those
+on the true poses (what pose error costs).
 """
 
 from __future__ import annotations
@@ -105,7 +107,7 @@ def run_moving_demo(out: Path, *, steps: int | None, seed: int, stream=None,
             free_flags=np.array(free_counts),
             objects_xy=np.concatenate(objects_xy + [np.zeros((0, 2))]),
             trajectory=run.laser_poses[: len(occupied_counts)], frame_id="world, true",
-            title=(f"moving robot, evgrid run's defaults on odometry: {drawn.people.found} of "
+            title=(f"moving robot, the laser model on raw odometry: {drawn.people.found} of "
                    f"{drawn.people.walking} walking people found, "
                    f"{drawn.static_per_step:.1f} objects per step on walls and furniture"),
         )

@@ -589,8 +589,10 @@ class _Run:
     pairs: np.ndarray  # (steps, sensors) scan index per sensor (-1: none)
     offsets: tuple  # per sensor: seconds added to its stamps for the pose lookup
     unpaired: list = field(default_factory=list)  # per sensor: steps without its scan
-    scan_matching: dict | None = None  # PoseCorrector.summary() with --scan-matching
+    scan_matching: dict | None = None  # PoseCorrector.summary() when scan matching ran
     most_held: int = 0  # the most scans the steps' reading held at once (_ScanStream)
+    # run.json's pose_correction: whether scan matching ran, and the option that decided it
+    pose_correction: dict = field(default_factory=dict)
 
 
 def _prepare(args: argparse.Namespace) -> _Run:
@@ -613,11 +615,11 @@ def _prepare(args: argparse.Namespace) -> _Run:
         size=_window_size(values["size"], values["max_range"], loaded),
     )
     matched = None
-    if stream.scan_matching:
+    if stream.scan_matching and loaded.grid_inputs:
+        raise ParameterError("--scan-matching needs scans; OccupancyGrid sensors are maps")
+    if stream.matches_scans(static=loaded.static, grid_inputs=loaded.grid_inputs):
         from evgrid.streams import scan_match
 
-        if loaded.grid_inputs:
-            raise ParameterError("--scan-matching needs scans; OccupancyGrid sensors are maps")
         # a pass of its own: the canvas needs every corrected pose before the first step
         scans = _ScanStream(loaded, _uses(loaded, pairs))
         try:
@@ -629,7 +631,9 @@ def _prepare(args: argparse.Namespace) -> _Run:
             scans.close()
         loaded.pose_source += f", corrected by scan matching ({matched['mode']})"
     return _Run(path, loaded, params, pairs, stream.offset_of(loaded.specs),
-                [0] * len(loaded.specs), matched)
+                [0] * len(loaded.specs), matched, pose_correction={
+                    "scan_matching": matched is not None,
+                    "option": {None: "default", True: "on", False: "off"}[stream.scan_matching]})
 
 
 @dataclass
@@ -883,6 +887,7 @@ def write_outputs(out: Path, run: _Run, steps, *, fmt: str, gif_frames: int,
             "sensors": _sensor_summary(run),
             "fixed_frame": loaded.fixed_frame,
             "pose_source": loaded.pose_source,
+            "pose_correction": run.pose_correction,
             **({"odom_order": loaded.odom_order} if loaded.odom_order is not None else {}),
             "steps": len(pairs),
             "first_stamp": float(stamps[0]),

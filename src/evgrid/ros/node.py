@@ -54,10 +54,12 @@ a set whose clock scan has none: ``no_pose``), with one warning per sensor, as t
 filter does; static links re-published on /tf hold from their first stamp. The node keeps the
 last ``cache_duration`` seconds (default 10, as tf2's buffer) of odometry and of each /tf edge
 (:class:`evgrid.transforms.TfBuffer` with ``cache``), so its memory does not grow with the time
-it runs; a scan stamped before what is kept has no pose. With
-``scan_matching`` the poses are then corrected as ``evgrid run --scan-matching`` corrects them
-(:class:`evgrid.registration.PoseCorrector`, laser odometry when the robot is static by the
-above), and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry).
+it runs; a scan stamped before what is kept has no pose. The
+poses are then corrected by scan matching as ``evgrid run`` corrects them
+(:class:`evgrid.registration.PoseCorrector`): by default when they come from odometry or tf
+(``scan_matching`` not set), never with ``scan_matching: false``, and with ``scan_matching:
+true`` also for a robot static by the above (laser odometry); the choice is made at the first
+set, and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry).
 
 **Time.** A message stamped earlier than the previous one of its topic (a replay that loops or
 restarts) drops what was buffered from the old timeline, and the first set stamped earlier than
@@ -97,7 +99,7 @@ from std_msgs.msg import String
 
 from evgrid.errors import EvgridError, InputFormatError, ParameterError, PoseUnavailableError
 from evgrid.ros import convert
-from evgrid.ros.parameters import from_ros, parameter_table
+from evgrid.ros.parameters import dynamic_type, from_ros, parameter_table
 
 if TYPE_CHECKING:
     from evgrid.pipeline import Pipeline
@@ -192,9 +194,10 @@ class EvgridNode(Node):
 
     def __init__(self, *, node_name: str = "evgrid", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        for name, (default, description, _) in PARAMETERS.items():
+        for name, (default, description, option) in PARAMETERS.items():
             self.declare_parameter(
-                name, default, ParameterDescriptor(description=description, read_only=True)
+                name, default, ParameterDescriptor(description=description, read_only=True,
+                                                   dynamic_typing=dynamic_type(option))
             )
         self._read_parameters()
         self.stats = NodeStats(received={s.topic: 0 for s in self.specs},
@@ -758,10 +761,10 @@ class EvgridNode(Node):
         return self._pipeline.step(stamp, scans, poses, scan_end_poses=end_poses)
 
     def _pose_corrector(self, members: list, placing: _Placing | None = None):
-        """With ``scan_matching``: a :class:`evgrid.registration.PoseCorrector`, laser odometry
-        when the poses come from no odometry and no tf (a static robot), as in ``evgrid run``."""
-        if not self.stream.scan_matching:
-            return None
+        """A :class:`evgrid.registration.PoseCorrector` when ``scan_matching`` applies
+        (:meth:`evgrid.streams.StreamParams.matches_scans`, as in ``evgrid run``: by default
+        when the poses come from odometry or tf, which it refines; ``true`` with neither, a
+        static robot: laser odometry), else None. Decided at the first set."""
         from evgrid.registration import PoseCorrector
         from evgrid.streams import StaticPoses
 
@@ -774,6 +777,8 @@ class EvgridNode(Node):
                 static = isinstance(self._pose_source(frames), StaticPoses)
             except EvgridError:
                 static = False
+        if not self.stream.matches_scans(static=static):
+            return None
         return PoseCorrector(laser_odometry=static, max_range=self.pipeline_params.max_range)
 
     def _process_grids(self, members: list):

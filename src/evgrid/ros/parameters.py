@@ -5,7 +5,9 @@ Every front-end field of :class:`~evgrid.streams.StreamParams`,
 (:func:`evgrid.pipeline.run_options`) is one parameter, with the field's default and help line,
 next to the few parameters that only a live node has (:data:`NODE_PARAMETERS`). ROS parameters
 cannot be ``None`` or empty lists, so a field whose default is ``None`` is declared as ``0.0`` or
-``""`` ("not set") and a list as ``[""]`` or ``[value]``; :func:`from_ros` maps them back.
+``""`` ("not set") and a list as ``[""]`` or ``[value]``; :func:`from_ros` maps them back. A
+boolean field that may be unset (``scan_matching``) is declared ``""`` and takes ``true`` and
+``false`` too (:func:`dynamic_type`: the node declares it with dynamic typing).
 
 This module imports no ROS package, so that the table can be listed and tested without rclpy.
 """
@@ -16,7 +18,7 @@ from typing import Any
 
 from evgrid._params import FrontEndOption
 
-__all__ = ["NODE_PARAMETERS", "from_ros", "parameter_table", "to_ros"]
+__all__ = ["NODE_PARAMETERS", "dynamic_type", "from_ros", "parameter_table", "to_ros"]
 
 #: name: (default, description) of the parameters only the node has
 NODE_PARAMETERS: dict[str, tuple[object, str]] = {
@@ -34,7 +36,13 @@ NODE_PARAMETERS: dict[str, tuple[object, str]] = {
                    "the steps a lost message can still be re-sent in"),
 }
 
-_UNSET = {"float": 0.0, "int": 0, "str": ""}
+_UNSET = {"float": 0.0, "int": 0, "str": "", "bool": ""}
+
+
+def dynamic_type(option: FrontEndOption | None) -> bool:
+    """Whether the node declares the parameter with dynamic typing: a boolean field whose
+    default is ``None`` is declared ``""`` (not set) and may be given as ``true`` or ``false``."""
+    return option is not None and option.kind == "bool" and option.default is None
 
 
 def to_ros(option: FrontEndOption) -> Any:
@@ -58,6 +66,12 @@ def from_ros(option: FrontEndOption, value: Any) -> Any:
         return tuple(str(v) for v in value if str(v).strip())
     if option.kind in ("floats", "pair"):
         return tuple(float(v) for v in value)
+    if dynamic_type(option):
+        if isinstance(value, bool):
+            return value
+        if str(value).strip() == "":
+            return None
+        return option.parse_text(str(value).strip())
     if option.default is None and value == _UNSET.get(option.kind, ""):
         return None
     if option.kind == "float":

@@ -154,13 +154,15 @@ def _plain(**changes) -> dict:
     return {**PLAIN, **changes}
 
 
-#: The evaluated configurations: the plain paper method first, then evgrid run's defaults.
+#: The evaluated configurations: the plain paper method first, then the laser model's defaults
+#: on the odometry as given (``evgrid run --no-scan-matching``); ``evgrid run --odom`` refines
+#: the odometry by scan matching by default, which the ``defaults + scan matching`` rows are.
 CONFIGS: tuple[MovingConfig, ...] = (
     MovingConfig("paper, plain", "the paper's method, raw scans and odometry, no laser model",
                  pipeline=PLAIN),
-    MovingConfig("defaults", "evgrid run's defaults: the laser model (no-return 8 m, silent "
-                 "turn 45 deg, dropout gap 5 beams, hit margin 0.075 m, grazing 75 deg, "
-                 "deskew)"),
+    MovingConfig("defaults", "the laser model's defaults (no-return 8 m, silent turn 45 deg, "
+                 "dropout gap 5 beams, hit margin 0.075 m, grazing 75 deg, deskew) on the "
+                 "odometry as given (evgrid run --no-scan-matching)"),
     MovingConfig("empty_set_only", "defaults, Moras-style m(empty) alone",
                  method="empty_set_only"),
     MovingConfig("two_conditions", "defaults, Section IV-D's two conditions",
@@ -195,16 +197,17 @@ CONFIGS: tuple[MovingConfig, ...] = (
                  pipeline={"deskew": False}),
     MovingConfig("defaults + lag undone", "defaults, odometry read 0.15 s later (--time-offset)",
                  odometry_delay=0.15),
-    MovingConfig("defaults + scan matching", "defaults, --scan-matching (odometry prior)",
-                 poses="scan matching"),
+    MovingConfig("defaults + scan matching", "defaults, odometry refined by scan matching "
+                 "(evgrid run --odom's default)", poses="scan matching"),
     MovingConfig("defaults, laser odometry", "defaults, scan matching and no odometry",
                  poses="laser odometry"),
     MovingConfig("defaults, true poses", "defaults, the true laser poses instead of odometry",
                  poses="truth"),
     MovingConfig("defaults, tracks", "defaults, confirmed tracks of evgrid.tracks",
                  tracking=True),
-    MovingConfig("defaults + scan matching, tracks", "defaults, --scan-matching, tracks",
-                 poses="scan matching", tracking=True),
+    MovingConfig("defaults + scan matching, tracks", "defaults, odometry refined by scan "
+                 "matching (evgrid run --odom's default), tracks", poses="scan matching",
+                 tracking=True),
     MovingConfig("defaults, tracks, drop whole", "defaults, tracks as before 2026-12: blobs "
                  "near structure dropped whole, 0.3 m to confirm, reported through 3 misses",
                  tracking=True, tracker=TRACKS_BEFORE),
