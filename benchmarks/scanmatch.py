@@ -4,6 +4,7 @@ Run from the repository root::
 
     python benchmarks/scanmatch.py          # about a minute
     python benchmarks/scanmatch.py --flags  # also the flags per scan on the CARMEN log (minutes)
+    python benchmarks/scanmatch.py --streams  # also evgrid run's pass, on all four recordings
     python benchmarks/scanmatch.py --out FILE
 
 Writes ``benchmarks/SCANMATCH.md`` (atomically). Two recordings from ``../shared/data``:
@@ -14,6 +15,13 @@ Writes ``benchmarks/SCANMATCH.md`` (atomically). Two recordings from ``../shared
 - the moving wheelchair bag: 271 scans at 7.5 Hz; laser odometry (scans alone) and refined
   odometry, both against ``/odom`` through the laser's extrinsic. ``/odom`` is not ground truth:
   its own drift is unknown, so this says how far each estimate goes from the odometry.
+
+``--streams`` also times :func:`evgrid.streams.scan_match`, the pass ``evgrid run`` makes when
+it scan-matches (by default with odometry or tf; ``--scan-matching`` for laser odometry), on the
+four shared recordings with the scans already read: its wall time over the scans, per scan. The
+stationary and two-laser recordings have no odometry and no tf, so ``evgrid run`` matches them
+only with ``--scan-matching`` (laser odometry, from the first sensor's scans, the ones matched:
+the front laser of the two).
 
 Errors are those of the relative poses between consecutive scans (and 5 scans apart), medians
 and 90th percentiles; "drift" is the offset from the odometry at the last scan, both trajectories
@@ -46,6 +54,9 @@ REPO = HERE.parent
 DATA = REPO / ".." / "shared" / "data"
 CARMEN = DATA / "carmen" / "intel-corrected.log.gz"
 BAG = DATA / "leg_tracker_benchmarks" / "general_tracking_moving_1_first36s.bag"
+STATIONARY = DATA / "leg_tracker" / "demo_stationary_simple_environment.bag"
+TWO_LASERS = DATA / "obstacle_detector" / "scans_demo.bag"
+FRONT_LASER = (0.23565, -0.0005, 0.0)  # SOURCES.md: robot -> front_scanner (x, y, yaw)
 LASER_ON_CHAIR = (0.850326, 0.235214, 0.734547)  # tf base_link -> left_laser in the bag
 
 from evgrid.io.files import atomic_write  # noqa: E402
@@ -163,11 +174,49 @@ def carmen_flags():
     return rows
 
 
+def stream_rows():
+    """Wall time per scan of :func:`evgrid.streams.scan_match` on the four recordings, with the
+    poses evgrid run gives it (the module docstring)."""
+    from evgrid.io.bag import read_topic
+    from evgrid.io.carmen import read_carmen
+    from evgrid.streams import scan_match
+
+    log = read_carmen(CARMEN)
+    scans = read_topic(BAG, "/scan")
+    odom = read_topic(BAG, "/odom")
+    o_stamps = np.array([o.stamp for o in odom])
+    scans = [s for s in scans if s.stamp >= o_stamps[0]]
+    sensor = compose(interpolate_poses(o_stamps, [[o.x, o.y, o.yaw] for o in odom],
+                                       [s.stamp for s in scans]), LASER_ON_CHAIR)
+    stationary = read_topic(STATIONARY, "/scan")
+    front = read_topic(TWO_LASERS, "/front_scan")
+    cases = [
+        ("CARMEN Intel log, ODOM lines (refined)", log.scans, log.odometry_laser_poses(), False),
+        ("CARMEN Intel log, corrected poses (refined)", log.scans, log.laser_poses, False),
+        ("moving wheelchair bag, /odom (refined)", scans, sensor, False),
+        ("stationary bag, laser odometry (--scan-matching)", stationary,
+         np.zeros((len(stationary), 3)), True),
+        ("two-laser bag, front laser, laser odometry (--scan-matching)", front,
+         np.tile(FRONT_LASER, (len(front), 1)), True),
+    ]
+    rows = []
+    for name, recording, poses, laser_odometry in cases:
+        start = time.perf_counter()
+        scan_match([recording], [np.asarray(poses, dtype=np.float64)],
+                   np.arange(len(recording))[:, None], laser_odometry=laser_odometry)
+        per_scan = (time.perf_counter() - start) / len(recording)
+        rows.append(f"| {name} | {len(recording)} | {1e3 * per_scan:.2f} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "SCANMATCH.md")
     parser.add_argument("--flags", action="store_true",
                         help="also count the flags per scan on the CARMEN log (a few minutes)")
+    parser.add_argument("--streams", action="store_true",
+                        help="also time evgrid run's scan-matching pass on the four recordings")
     args = parser.parse_args(argv)
     if not (CARMEN.is_file() and BAG.is_file()):
         print(f"error: the shared recordings are not at {DATA}", file=sys.stderr)
@@ -203,6 +252,9 @@ def main(argv=None) -> int:
                   "| poses | objects per scan | flagged cells per scan |", "|---|---|---|",
                   *carmen_flags()]
         print("\n".join(lines[-3:]), flush=True)
+    if args.streams:
+        lines += ["", "## evgrid run's scan-matching pass (`evgrid.streams.scan_match`)", "",
+                  "| recording, poses | scans | ms a scan |", "|---|---|---|", *stream_rows()]
     atomic_write(args.out, ("\n".join(lines) + "\n").encode())
     print(f"wrote {args.out}")
     return 0

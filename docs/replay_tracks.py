@@ -17,15 +17,16 @@ records anew, a change to the tracker does not. The sources:
 
 - ``bag``, ``bag-sm``: the moving wheelchair recording
   (``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``) through
-  ``evgrid run``'s own reading and pipeline (``--sensor /scan --odom /odom``, and with
-  ``--scan-matching``), scored as ``docs/score_moving.py`` scores ``tracks.csv`` (its functions),
+  ``evgrid run``'s own reading and pipeline (``--sensor /scan --odom /odom --no-scan-matching``:
+  the odometry as given, and with ``--scan-matching``, which ``evgrid run`` does by default with
+  odometry), scored as ``docs/score_moving.py`` scores ``tracks.csv`` (its functions),
   over the full field and in the annotated sector (-50..25 degrees);
 - ``sim``, ``sim-sm``: the simulated moving lap (``simulate_moving(moving_scenario(seed=0),
   seed=0)``), :mod:`evgrid.sim.moving_eval`'s ``defaults, tracks`` and ``defaults + scan
   matching, tracks`` configurations, scored by its :func:`~evgrid.sim.moving_eval.score_tracks`;
 - ``carmen``, ``carmen-odom``: the CARMEN Intel log with its corrected poses and with
-  ``--odom ODOM``, where nearly every track is false: confirmed-track rows per scan (run.json's
-  ``tracks.rows`` over its ``steps``).
+  ``--odom ODOM``, each as given (``--no-scan-matching``), where nearly every track is false:
+  confirmed-track rows per scan (run.json's ``tracks.rows`` over its ``steps``).
 
 The rows of ``tracks.csv`` are made as ``evgrid run`` makes them
 (:func:`evgrid.cli.run.track_csv_row`, backfill included); ``--check RUN_DIR`` compares the
@@ -60,12 +61,12 @@ CARMEN = ROOT / ".." / "shared" / "data" / "carmen" / "intel-corrected.log.gz"
 SECTOR = (-50.0, 25.0)
 #: ``evgrid run`` arguments of the recorded sources (``sim`` is the simulation).
 SOURCES: dict[str, list[str]] = {
-    "bag": [str(BAG), "--sensor", "/scan", "--odom", "/odom"],
+    "bag": [str(BAG), "--sensor", "/scan", "--odom", "/odom", "--no-scan-matching"],
     "bag-sm": [str(BAG), "--sensor", "/scan", "--odom", "/odom", "--scan-matching"],
     "sim": [],
     "sim-sm": [],
-    "carmen": [str(CARMEN)],
-    "carmen-odom": [str(CARMEN), "--odom", "ODOM"],
+    "carmen": [str(CARMEN), "--no-scan-matching"],
+    "carmen-odom": [str(CARMEN), "--odom", "ODOM", "--no-scan-matching"],
 }
 
 

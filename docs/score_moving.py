@@ -21,7 +21,8 @@ stamp. The rule is the one of issue 14 (:mod:`evgrid.scoring`):
   a standing person only is counted apart, any other is false.
 
 Run ``evgrid run BAG --sensor /scan --odom /odom --out RUN_DIR`` first (with the laser's
-extrinsic ``--sensor "/scan=0.850326,0.235214,0.734547"`` where tf does not reach it).
+extrinsic ``--sensor "/scan=0.850326,0.235214,0.734547"`` where tf does not reach it; scan
+matching refines ``/odom`` by default, ``--no-scan-matching`` takes it as given).
 """
 
 from __future__ import annotations

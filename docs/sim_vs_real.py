@@ -9,8 +9,9 @@ The same statistics on the shared moving wheelchair bag
 (``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``, SOURCES.md §4)
 and on the simulated lap (``evgrid.sim.simulate_moving(moving_scenario(seed=N), seed=N)``), each
 run through :class:`evgrid.pipeline.Pipeline` with ``evgrid run``'s defaults from its odometry
-(``evgrid run --odom /odom``: the odometry interpolated at each scan's stamp and its end, times
-the laser's extrinsic):
+as given (``evgrid run --odom /odom --no-scan-matching``: the odometry interpolated at each
+scan's stamp and its end, times the laser's extrinsic; ``evgrid run --odom`` refines it by scan
+matching by default):
 
 - the laser: the share of beams without a return, the median finite range, the beams that never
   return in the whole run (the silent sectors), and the odometry's lag behind the scans
