@@ -545,7 +545,11 @@ def test_memory_does_not_grow_with_the_carmen_odom_lines(tmp_path, monkeypatch):
     run_command.register(parser.add_subparsers())
     peak = {}
     for name, log in (("warm-up", logs["short"]), *logs.items()):  # imports come first
-        args = parser.parse_args(["run", str(log), "--odom", "ODOM", "--size", "10"])
+        # reading and placing alone: scan matching, on by default with --odom, is a pass of
+        # its own over the 12 scans, whose ICP arrays follow the scans' poses (20 s or 80 s of
+        # driving), not the ODOM lines
+        args = parser.parse_args(["run", str(log), "--odom", "ODOM", "--size", "10",
+                                  "--no-scan-matching"])
         tracemalloc.start()
         try:
             prepared = run_command._prepare(args)
