@@ -246,34 +246,51 @@ def static_structure(log, poses, canvas):
     return ndimage.binary_dilation(static, iterations=1)
 
 
-def carmen_part() -> list[str]:
+def _static_canvas(log, corrected):
+    """The Intel lab's map canvas (0.05 m cells, 20 m around the corrected path) and its
+    static structure (:func:`static_structure`)."""
     from evgrid.grid import GridGeometry
-    from evgrid.transforms import compose, inverse, transform_points
 
-    log = read_carmen(INTEL)
-    corrected = log.laser_poses
-    sources = {"corrected": corrected, "ODOM lines": log.odometry_laser_poses()}
     low = corrected[:, :2].min(axis=0) - 20.0
     high = corrected[:, :2].max(axis=0) + 20.0
     shape = tuple(int(v) for v in np.ceil((high - low) / 0.05)[::-1])
     canvas = GridGeometry(0.05, shape, (float(low[0]), float(low[1])), "map")
-    near = static_structure(log, corrected, canvas)
+    return canvas, static_structure(log, corrected, canvas)
+
+
+def _count_flags(log, pipe, poses, corrected, canvas, near):
+    """Run ``pipe`` over the log's scans placed at ``poses``; return the recently occupied
+    cells that fall on static structure once moved to the corrected poses, every recently
+    occupied cell, the recently occupied objects and the confirmed-track rows, summed."""
+    from evgrid.transforms import compose, inverse, transform_points
+
+    on = flags = objects = tracks = 0
+    for k, scan in enumerate(log.scans):
+        out = pipe.step(scan.stamp, [scan], [poses[k]])
+        objects += sum(o.kind == "recently_occupied" for o in out.objects)
+        tracks += len(out.tracks)
+        rows_, cols = np.nonzero(out.recently_occupied)
+        flags += rows_.size
+        if rows_.size:
+            xy = np.column_stack(out.geometry.cell_to_world(rows_, cols))
+            world = transform_points(compose(corrected[k], inverse(poses[k])), xy)
+            r, c = canvas.world_to_cell(world[:, 0], world[:, 1])
+            inside = canvas.contains(r, c)
+            on += int(near[r[inside], c[inside]].sum())
+    return on, flags, objects, tracks
+
+
+def carmen_part() -> list[str]:
+
+    log = read_carmen(INTEL)
+    corrected = log.laser_poses
+    sources = {"corrected": corrected, "ODOM lines": log.odometry_laser_poses()}
+    canvas, near = _static_canvas(log, corrected)
     rows = []
     for name, laser in carmen_configs():
         for source, poses in sources.items():
             pipe = Pipeline(PipelineParams((SensorSpec("FLASER"),), size=30.0, **laser))
-            on = flags = objects = 0
-            for k, scan in enumerate(log.scans):
-                out = pipe.step(scan.stamp, [scan], [poses[k]])
-                objects += sum(o.kind == "recently_occupied" for o in out.objects)
-                rows_, cols = np.nonzero(out.recently_occupied)
-                flags += rows_.size
-                if rows_.size:
-                    xy = np.column_stack(out.geometry.cell_to_world(rows_, cols))
-                    world = transform_points(compose(corrected[k], inverse(poses[k])), xy)
-                    r, c = canvas.world_to_cell(world[:, 0], world[:, 1])
-                    inside = canvas.contains(r, c)
-                    on += int(near[r[inside], c[inside]].sum())
+            on, flags, objects, _ = _count_flags(log, pipe, poses, corrected, canvas, near)
             n = len(log.scans)
             rows.append((name, source, on / n, flags / n, objects / n))
             print(f"carmen: {name}, {source}: {on / n:.2f} static flags per scan",
@@ -298,9 +315,7 @@ def scan_matching_part() -> list[str]:
     --scan-matching`` refines them (:func:`evgrid.streams.scan_match`, the poses as the prior);
     flags on static structure as :func:`carmen_part` counts them, and the pipeline's confirmed
     tracks per scan."""
-    from evgrid.grid import GridGeometry
     from evgrid.streams import scan_match
-    from evgrid.transforms import compose, inverse, transform_points
 
     log = read_carmen(INTEL)
     corrected = log.laser_poses
@@ -313,11 +328,7 @@ def scan_matching_part() -> list[str]:
         matched = scan_match([log.scans], [poses], np.arange(n)[:, None],
                              laser_odometry=False)[0][0]
         sources[f"{name} + scan matching"] = (matched, (time.perf_counter() - start) / n)
-    low = corrected[:, :2].min(axis=0) - 20.0
-    high = corrected[:, :2].max(axis=0) + 20.0
-    shape = tuple(int(v) for v in np.ceil((high - low) / 0.05)[::-1])
-    canvas = GridGeometry(0.05, shape, (float(low[0]), float(low[1])), "map")
-    near = static_structure(log, corrected, canvas)
+    canvas, near = _static_canvas(log, corrected)
     lines = [
         f"`intel-corrected.log.gz` ({n} scans): the laser model's defaults (the pipeline's "
         "tracker included) from each pose source; flags as in the section above (0.05 m cells, "
@@ -330,19 +341,7 @@ def scan_matching_part() -> list[str]:
     ]
     for source, (poses, seconds) in sources.items():
         pipe = Pipeline(PipelineParams((SensorSpec("FLASER"),), size=30.0))
-        on = flags = objects = tracks = 0
-        for k, scan in enumerate(log.scans):
-            out = pipe.step(scan.stamp, [scan], [poses[k]])
-            objects += sum(o.kind == "recently_occupied" for o in out.objects)
-            tracks += len(out.tracks)
-            rows_, cols = np.nonzero(out.recently_occupied)
-            flags += rows_.size
-            if rows_.size:
-                xy = np.column_stack(out.geometry.cell_to_world(rows_, cols))
-                world = transform_points(compose(corrected[k], inverse(poses[k])), xy)
-                r, c = canvas.world_to_cell(world[:, 0], world[:, 1])
-                inside = canvas.contains(r, c)
-                on += int(near[r[inside], c[inside]].sum())
+        on, flags, objects, tracks = _count_flags(log, pipe, poses, corrected, canvas, near)
         ms = "–" if math.isnan(seconds) else f"{1e3 * seconds:.1f}"
         lines.append(f"| {source} | {on / n:.2f} | {flags / n:.2f} | {objects / n:.2f} | "
                      f"{tracks / n:.3f} | {ms} |")

@@ -477,6 +477,22 @@ def _fast_odometry_bag(path, *, seconds: float, scans: int = 12, rate: float = 1
     return write_recording(path, msgs)
 
 
+def _most_pose_samples(monkeypatch) -> list[int]:
+    """Patch ``PoseHistory.add`` to keep, in the returned one-item list, the most samples any
+    pose history has held since."""
+    from evgrid.transforms import PoseHistory
+
+    most = [0]
+    add = PoseHistory.add
+
+    def counting(self, *a):
+        add(self, *a)
+        most[0] = max(most[0], len(self))
+
+    monkeypatch.setattr(PoseHistory, "add", counting)
+    return most
+
+
 def test_memory_does_not_grow_with_the_odometry(tmp_path, monkeypatch):
     # issue 12: odometry and tf are read into a sliding window of samples, not held whole. Two
     # recordings with the same 12 scans, 1 kHz odometry and 100 Hz tf over 2 s and over 8 s
@@ -509,16 +525,7 @@ def test_memory_does_not_grow_with_the_odometry(tmp_path, monkeypatch):
     assert per_message < 2, f"{per_message:.1f} bytes kept per odometry message ({kept})"
     # and the whole run, the odometry lag included, holds a window of samples: about what
     # comes between two scans (0.625 s of odometry here), never the recording's 8000
-    from evgrid.transforms import PoseHistory
-
-    most = [0]
-    add = PoseHistory.add
-
-    def counting(self, *a):
-        add(self, *a)
-        most[0] = max(most[0], len(self))
-
-    monkeypatch.setattr(PoseHistory, "add", counting)
+    most = _most_pose_samples(monkeypatch)
     argv = ["run", str(bags["long"]), "--sensor", "/scan", "--odom", "/odom", "--gif-frames", "2"]
     assert main([*argv, "--out", str(tmp_path / "long")]) == 0
     assert 0 < most[0] <= 1500, most
@@ -562,16 +569,7 @@ def test_memory_does_not_grow_with_the_carmen_odom_lines(tmp_path, monkeypatch):
     assert per_line < 20, f"{per_line:.1f} bytes held per ODOM line ({peak})"
     # the placing holds a window of lines: tf2's 10 s that a late line may lie back, and the
     # lines between two scans (7 s), never the log's 8000
-    from evgrid.transforms import PoseHistory
-
-    most = [0]
-    add = PoseHistory.add
-
-    def counting(self, *a):
-        add(self, *a)
-        most[0] = max(most[0], len(self))
-
-    monkeypatch.setattr(PoseHistory, "add", counting)
+    most = _most_pose_samples(monkeypatch)
     out = tmp_path / "long"
     assert main(["run", str(logs["long"]), "--odom", "ODOM", "--size", "10", "--gif-frames",
                  "2", "--out", str(out)]) == 0
