@@ -4,7 +4,7 @@
 
     python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,carmen-odom]
                                  [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
-                                 [--check RUN_DIR] [--tracks-out CSV]
+                                 [--check RUN_DIR] [--tracks-out CSV] [--misses]
 
 :class:`evgrid.tracks.Tracker` is the last stage of a pipeline step and nothing before it reads
 what it did, so its inputs can be recorded once and the tracker alone replayed with other
@@ -33,7 +33,9 @@ The rows of ``tracks.csv`` are made as ``evgrid run`` makes them
 replayed rows of the first source, byte for byte, with ``RUN_DIR/tracks.csv`` of an
 ``evgrid run`` with the same options (``tests/test_replay_tracks.py`` does so on the bag's first
 steps). The first row of the table is always the tracker's defaults; ``--set`` makes one more
-configuration, each ``--try`` another. Writes only into the cache folder (and ``--tracks-out``).
+configuration, each ``--try`` another. ``--misses`` also prints, per configuration and source,
+what lay near each confirmed track's prediction on the steps it found no blob
+(:func:`miss_causes`). Writes only into the cache folder (and ``--tracks-out``).
 """
 
 from __future__ import annotations
@@ -204,6 +206,42 @@ def replay(rec: Recorded, params: TrackerParams) -> list[tuple[int, list, list]]
     return out
 
 
+#: What lay near a confirmed track's prediction on a step it found no blob (``--misses``).
+MISS_CAUSES = ("a blob within 1 m", "occupied cells, no blob, long-occupied cells near",
+               "occupied cells, no blob", "nothing occupied")
+
+
+def miss_causes(rec: Recorded, params: TrackerParams) -> dict[str, int]:
+    """Per step and confirmed track that found no blob (still live, ``missed`` >= 1): what lay
+    near its prediction. A blob within 1 m (the association did not pair it; re-acquisition may
+    take it); occupied cells within 0.4 m but no blob within 1 m, with long-occupied cells
+    (:attr:`Tracker.long_occupied`, after the step) within 0.6 m: the blob was dropped as
+    structure; ... without them (dropped as too large); no occupied cell within 0.4 m."""
+    tracker = Tracker(params)
+    counts = dict.fromkeys(MISS_CAUSES, 0)
+    for i in range(len(rec.stamps)):
+        geometry = rec.geometry(i)
+        tracker.update(float(rec.stamps[i]), geometry, rec.states[i], rec.dynamic[i],
+                       sensor_pose=rec.poses[i], hit=None if rec.hit is None else rec.hit[i])
+        lost = [t for t in tracker.tracks if t.confirmed and t.missed >= 1]
+        if not lost:
+            continue
+        xs, ys = geometry.cell_centers()
+        occupied = rec.states[i] == 1
+        long_occupied = tracker.long_occupied
+        for t in lost:
+            distance = np.hypot(xs - t.x, ys - t.y)
+            if any(np.hypot(m.x - t.x, m.y - t.y) <= 1.0 for m in tracker.measurements):
+                cause = MISS_CAUSES[0]
+            elif (occupied & (distance <= 0.4)).any():
+                near = long_occupied is not None and (long_occupied & (distance <= 0.6)).any()
+                cause = MISS_CAUSES[1] if near else MISS_CAUSES[2]
+            else:
+                cause = MISS_CAUSES[3]
+            counts[cause] += 1
+    return counts
+
+
 def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
     """The rows ``evgrid run`` writes into ``tracks.csv`` for these steps, in its order."""
     from evgrid.cli.run import track_csv_row
@@ -301,6 +339,9 @@ def main(argv=None) -> int:
     parser.add_argument("--check", metavar="RUN_DIR", default=None,
                         help="compare the first source's replayed rows (the --set configuration, "
                         "else the defaults) with RUN_DIR/tracks.csv")
+    parser.add_argument("--misses", action="store_true",
+                        help="also print, per configuration and source, what lay near each "
+                        "confirmed track's prediction on the steps it found no blob")
     parser.add_argument("--tracks-out", metavar="CSV", default=None,
                         help="write the first source's replayed tracks.csv there")
     args = parser.parse_args(argv)
@@ -341,6 +382,14 @@ def main(argv=None) -> int:
     print("| configuration | " + " | ".join(heads) + " |")
     for label, _ in params:
         print(f"| {label} | " + " | ".join(_cell(n, table[label][n]) for n in names) + " |")
+    if args.misses:
+        print("\nconfirmed tracks' missed steps, what lay near the prediction: "
+              + "; ".join(MISS_CAUSES))
+        for label, p in params:
+            for name in names:
+                counts = miss_causes(recorded(name, cache)[0], p)
+                print(f"{label} [{name}]: {sum(counts.values())} = "
+                      + " + ".join(str(counts[c]) for c in MISS_CAUSES))
     return 0
 
 

@@ -6,6 +6,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from evgrid.cli import main
@@ -58,3 +59,34 @@ def test_overrides_are_typed_by_the_field_and_bad_ones_are_named():
 def test_the_cache_may_not_lie_in_the_repository(capsys):
     assert replay_tracks.main(["--cache", str(SCRIPT.parent / "cache")]) == 2
     assert "outside the repository" in capsys.readouterr().err
+
+
+def test_miss_causes_tell_what_lay_near_a_lost_confirmed_track():
+    """A 0.2 m blob walks +x at 1 m/s over free space (0.05 m cells, 0.1 s steps) 0.4 m beside
+    a wall (farther than the 0.35 m link: its own blob) and is confirmed. At step 12 nothing is
+    there; at step 13 it is back 0.15 m nearer the wall, joins the wall's blob (long occupied
+    by then) and is dropped whole as structure; then nothing again, for good: the track coasts
+    to its fourth miss and ends. Steps 12 and 14 had nothing occupied within 0.4 m of the
+    prediction, step 13 occupied cells, no blob, and long-occupied cells within 0.6 m."""
+    shape, res = (80, 160), 0.05
+    n = 18
+    states = np.zeros((n, *shape), np.int8)  # 0: free
+    dynamic = np.zeros((n, *shape), bool)
+    xs = (np.arange(shape[1]) + 0.5) * res
+    ys = (np.arange(shape[0]) + 0.5) * res
+    X, Y = np.meshgrid(xs, ys)
+    states[:, int(2.45 / res), 30:60] = 1  # a wall at y = 2.475 m, x 1.5-3.0 m
+    for k in [*range(12), 13]:
+        disc = np.hypot(X - (1.0 + 0.1 * k), Y - (2.15 if k == 13 else 2.0)) <= 0.1
+        states[k][disc] = 1
+        dynamic[k][disc] = True
+    rec = replay_tracks.Recorded(
+        stamps=0.1 * np.arange(n), steps=np.arange(n), origins=np.zeros((n, 2)), resolution=res,
+        frame_id="odom", states=states, dynamic=dynamic, hit=None, poses=np.zeros((n, 3)),
+        scans=-np.ones(n, np.int64))
+    replayed = replay_tracks.replay(rec, TrackerParams())
+    assert [bool(tracks) for _, tracks, _ in replayed][5:16] == [False] + [True] * 8 + [False] * 2
+    counts = replay_tracks.miss_causes(rec, TrackerParams())
+    assert counts == {"a blob within 1 m": 0,
+                      "occupied cells, no blob, long-occupied cells near": 1,
+                      "occupied cells, no blob": 0, "nothing occupied": 2}
