@@ -318,7 +318,7 @@ def _frame_assembly() -> dict:
         counts = _count_asm(asm, ("vdivpd", "vdivsd", "vdivps", "vdivss", "vmulpd", "vmulsd",
                                   "vmulps", "vmulss", "vaddpd", "vaddsd", "vaddps", "vaddss",
                                   "vgatherqpd", "vgatherqps", "vgatherdps", "vscatterqpd",
-                                  "vscatterqps", "vscatterdps"))
+                                  "vscatterqps", "vscatterdps", "vinsertf128"))
         counts["packed mul/div on ymm"] = sum(
             1 for line in asm.splitlines()
             if line.strip().startswith(("vmulpd", "vmulps", "vdivpd", "vdivps")) and "ymm" in line)
@@ -746,8 +746,10 @@ def _report_bound_and_steps(results: dict, quick: bool) -> list[str]:
         "`evgrid._kernels.frames.frame_kernel(4, PRIOR_MASSES, True).inspect_asm(...)` "
         "(two sensors, graded, the posterior carried over; one cell loop), counted: "
         "packed ops on ymm registers work on 4 float64 or 8 float32 cells at once; "
-        "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout and the "
-        "posterior scattered (`vscatter*`); the scalar ops are the loop's remainder.")
+        "each cell's 16 masses are gathered (`vgather*`) from the (N, 16) layout, or "
+        "assembled from 128-bit halves (`vinsertf128`) where LLVM's cost model for the host "
+        "prices gathers high (AMD Zen), and the posterior scattered (`vscatter*`, AVX-512) "
+        "or stored in halves; the scalar ops are the loop's remainder.")
     agree = results.get("float32_agreement")
     if agree:
         lines += ["", "### float32 masses against float64", "",
