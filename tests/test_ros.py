@@ -965,6 +965,69 @@ def test_node_scan_matching_by_default_with_odometry_and_not_without(ros):
                      "laser odometry": "laser odometry"}
 
 
+def test_node_switches_to_tf_and_scan_matching_when_tf_starts_late(ros):
+    """tf starts after the first scans (a robot whose tf comes up late): the first sets are a
+    static robot's (fixed frame "map", no scan matching by default); once tf places the scans
+    the node starts over in tf's frame and matches them as evgrid run does (main decided at
+    the first set: the later sets stayed static, in "map", unmatched). Through the worker:
+    each set goes with its placing, decided on the executor thread."""
+    import dataclasses
+
+    from test_registration import _walk, cast_scan, corridor
+
+    from evgrid.ros.node import _Input
+    from evgrid.streams import scan_match
+    from evgrid.transforms import Transform2D
+
+    walls = corridor(length=20.0)
+    truth, odom = _walk(n=8)
+    before = 3  # scans before tf, the robot standing; then it drives, placed by tf
+    scans = [dataclasses.replace(cast_scan(walls, truth[0]), stamp=0.1 * k, frame_id="laser")
+             for k in range(before)]
+    scans += [dataclasses.replace(cast_scan(walls, t), stamp=0.1 * (before + k),
+                                  frame_id="laser") for k, t in enumerate(truth)]
+    node = _node(ros, sensors=["/t_scan"], robot_frame="base_link")
+    outs: list = []
+    node._publish = lambda out, header_stamp=None: outs.append(out)
+
+    def through_the_worker(scan):
+        node._enqueue([_Input(record=scan, stamp=scan.stamp, arrival=time.monotonic())])
+        deadline = time.monotonic() + 20.0
+        while (node.stats.processed + node.stats.failed < node.stats.sets
+               and time.monotonic() < deadline):
+            time.sleep(0.01)
+
+    try:
+        for scan in scans[:before]:
+            through_the_worker(scan)
+        assert node.stats.processed == before and node.stats.scan_matching is None
+        assert node._pipeline.params.fixed_frame == "map"
+        node.add_transforms(
+            [Transform2D(0.0, "base_link", "laser", 0.0, 0.0, 0.0, static=True)]
+            + [Transform2D(0.1 * (before + k), "odom", "base_link", *pose)
+               for k, pose in enumerate(odom)])
+        for scan in scans[before:]:
+            through_the_worker(scan)
+        status = json.loads(json.dumps(node.stats.as_dict()))
+        assert status["failed"] == 0 and status["processed"] == len(scans)
+        assert status["scan_matching"] is not None  # main: None, the later sets unmatched
+        assert status["scan_matching"]["mode"] == "refined odometry"
+        assert node._pipeline.params.fixed_frame == "odom"  # main: "map"
+        assert status["pose_source_changes"] == 1 and status["resets"] == 0
+        # the later sets are matched from a fresh start, as evgrid run matches tf's poses
+        later = scans[before:]
+        given = [node._poses([_Input(record=s, stamp=s.stamp, arrival=0.0)])[0] for s in later]
+        expected, _, summary = scan_match([later], [np.array(given)],
+                                          np.arange(len(later))[:, None], laser_odometry=False)
+        placed = np.array([out.sensor_poses[0] for out in outs[before:]])
+        assert np.array_equal(placed, expected[0])
+        assert status["scan_matching"] == summary and summary["matched"] == len(later) - 1
+        assert [out.geometry.frame_id for out in outs] == ["map"] * before + ["odom"] * len(later)
+    finally:
+        node.close()
+        node.destroy_node()
+
+
 def test_node_measures_the_odometry_lag(ros):
     """The laser turns back and forth; the odometry stamps each pose 0.15 s late (as on the
     shared moving recording). The node reports the lag evgrid run measures."""

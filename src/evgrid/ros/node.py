@@ -59,7 +59,10 @@ poses are then corrected by scan matching as ``evgrid run`` corrects them
 (:class:`evgrid.registration.PoseCorrector`): by default when they come from odometry or tf
 (``scan_matching`` not set), never with ``scan_matching: false``, and with ``scan_matching:
 true`` also for a robot static by the above (laser odometry); the choice is made at the first
-set, and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry).
+set, and ``evgrid/status`` reports ``scan_matching`` (its drift against the odometry). When a
+later set is placed otherwise (tf or odometry that came after the first sets, a static
+robot's; tf's root frame changed) the pipeline starts over in the new fixed frame with the
+choice made anew (``pose_source_changes``, one log line each).
 
 **Time.** A message stamped earlier than the previous one of its topic (a replay that loops or
 restarts) drops what was buffered from the old timeline, and the first set stamped earlier than
@@ -133,6 +136,7 @@ class NodeStats:
     no_pose_scans: dict[str, int] = field(default_factory=dict)  # per sensor: scans without pose
     unpaired: int = 0
     resets: int = 0
+    pose_source_changes: int = 0  # pipeline restarts: the sets' placing changed (tf came late)
     odometry_lag: dict | None = None  # evgrid.streams.estimate_pose_lag over recent scans
     scan_matching: dict | None = None  # PoseCorrector.summary() with scan_matching
     published: dict[str, int] = field(default_factory=dict)  # messages sent per output topic
@@ -208,6 +212,7 @@ class EvgridNode(Node):
         self._stopping = False
         self._pipeline: Pipeline | None = None
         self._corrector = None
+        self._placed: _Placing | None = None  # the placing the pipeline was started with
         self._last_stamp: float | None = None
         self._clock_pending: deque[_Input] = deque(maxlen=64)
         self._others: list[deque[_Input]] = [deque(maxlen=64) for _ in self.specs[1:]]
@@ -740,13 +745,18 @@ class EvgridNode(Node):
         self._last_stamp = stamp
         if self.grid_inputs:
             return self._process_grids(members)
+        if placing is None:
+            placing = self._placing_from_buffers(members)
+        if self._pipeline is not None and placing != self._placed:
+            self._pose_source_changed(self._placed, placing)
+            self._pipeline = None
         if self._pipeline is None:
             from evgrid.pipeline import Pipeline
 
-            frame = (placing.fixed_frame if placing is not None
-                     else self.fixed_frame(self.specs[0].frame or members[0].record.frame_id))
-            self._pipeline = Pipeline(replace(self.pipeline_params, fixed_frame=frame))
-            self._corrector = self._pose_corrector(members, placing)
+            self._pipeline = Pipeline(replace(self.pipeline_params,
+                                              fixed_frame=placing.fixed_frame))
+            self._corrector = self._pose_corrector(placing)
+            self._placed = placing
         scans = [m.record if m is not None and p is not None else None
                  for m, p in zip(members, poses)]
         if self._corrector is not None:  # evgrid run's --scan-matching, one set at a time
@@ -760,26 +770,49 @@ class EvgridNode(Node):
                 self.stats.scan_matching = self._corrector.summary()
         return self._pipeline.step(stamp, scans, poses, scan_end_poses=end_poses)
 
-    def _pose_corrector(self, members: list, placing: _Placing | None = None):
+    def _placing_from_buffers(self, members: list) -> _Placing:
+        """The set's :class:`_Placing` read from the pose buffers, for a caller of
+        :meth:`process` on the executor thread that gives none (the worker always does)."""
+        from evgrid.streams import StaticPoses
+
+        frames = [spec.frame or (m.record.frame_id if m is not None else "")
+                  for spec, m in zip(self.specs, members)]
+        try:
+            static = isinstance(self._pose_source(frames), StaticPoses)
+        except EvgridError:
+            static = False
+        return _Placing(self.fixed_frame(frames[0]), static)
+
+    def _pose_source_changed(self, before: _Placing | None, now: _Placing) -> None:
+        """The sets are now placed otherwise than the pipeline's first (odometry or tf came
+        after the first sets, a static robot's; or tf's root changed): the pipeline starts
+        over in the new fixed frame, with scan matching decided anew; counted and logged."""
+        def describe(placing: _Placing | None) -> str:
+            if placing is None:
+                return "none"
+            kind = "a static robot" if placing.static else "odometry or tf"
+            return f"{kind} in {placing.fixed_frame!r}"
+
+        with self._lock:
+            self.stats.pose_source_changes += 1
+        matching = "on" if self.stream.matches_scans(static=now.static) else "off"
+        self.get_logger().info(
+            f"poses now from {describe(now)}, were from {describe(before)}: starting over "
+            f"(scan matching {matching}; counted in evgrid/status pose_source_changes)"
+        )
+
+    def _pose_corrector(self, placing: _Placing):
         """A :class:`evgrid.registration.PoseCorrector` when ``scan_matching`` applies
         (:meth:`evgrid.streams.StreamParams.matches_scans`, as in ``evgrid run``: by default
         when the poses come from odometry or tf, which it refines; ``true`` with neither, a
-        static robot: laser odometry), else None. Decided at the first set."""
+        static robot: laser odometry), else None. Decided when the pipeline starts: at the
+        first set, after a reset and when the placing changes."""
         from evgrid.registration import PoseCorrector
-        from evgrid.streams import StaticPoses
 
-        if placing is not None:
-            static = placing.static
-        else:
-            frames = [spec.frame or (m.record.frame_id if m is not None else "")
-                      for spec, m in zip(self.specs, members)]
-            try:
-                static = isinstance(self._pose_source(frames), StaticPoses)
-            except EvgridError:
-                static = False
-        if not self.stream.matches_scans(static=static):
+        if not self.stream.matches_scans(static=placing.static):
             return None
-        return PoseCorrector(laser_odometry=static, max_range=self.pipeline_params.max_range)
+        return PoseCorrector(laser_odometry=placing.static,
+                             max_range=self.pipeline_params.max_range)
 
     def _process_grids(self, members: list):
         """OccupancyGrid sensors: :meth:`evgrid.pipeline.Pipeline.step_grids` (the first
