@@ -683,8 +683,6 @@ class Tracker:
         unpaired blobs with motion evidence that would start a track, paired greedily by the
         squared Mahalanobis distance under the manoeuvre covariance (:meth:`_manoeuvre`), gated
         as the association is; each pair's track is corrected with that covariance."""
-        p = self.params
-        r = p.track_measurement_sigma ** 2
         candidates = []
         for ti, track in enumerate(self._tracks):
             if not track.confirmed or ti in assigned:
@@ -693,12 +691,8 @@ class Tracker:
             for mi, m in enumerate(measurements):
                 if mi in used or m.flagged == 0 or m.entered_free == 0 or m.hit == 0:
                     continue
-                innovation = np.array([m.x - track.mean[0], m.y - track.mean[1]])
-                if math.hypot(*innovation) > p.track_max_distance:
-                    continue
-                d2 = float(innovation @ np.linalg.solve(cov[:2, :2] + r * np.eye(2),
-                                                        innovation))
-                if d2 <= p.track_gate:
+                d2 = self._gated_distance(track, m, cov)
+                if d2 is not None:
                     candidates.append((d2, ti, mi))
         pairs: list[tuple[int, int]] = []
         for _, ti, mi in sorted(candidates):
@@ -711,11 +705,23 @@ class Tracker:
             pairs.append((ti, mi))
         return pairs
 
-    def _innovation(self, track: _State, m: Measurement):
+    def _innovation(self, track: _State, m: Measurement, cov: np.ndarray | None = None):
+        """The blob's innovation and its covariance ``S`` (of ``cov``, the track's by default)."""
         r = self.params.track_measurement_sigma ** 2
         innovation = np.array([m.x - track.mean[0], m.y - track.mean[1]])
-        S = track.cov[:2, :2] + r * np.eye(2)
+        S = (track.cov if cov is None else cov)[:2, :2] + r * np.eye(2)
         return innovation, S
+
+    def _gated_distance(self, track: _State, m: Measurement,
+                        cov: np.ndarray | None = None) -> float | None:
+        """The squared Mahalanobis distance of ``m`` from the track's prediction (under
+        ``cov``, the track's by default), or None beyond ``track_max_distance`` or the gate."""
+        p = self.params
+        innovation, S = self._innovation(track, m, cov)
+        if math.hypot(*innovation) > p.track_max_distance:
+            return None
+        d2 = float(innovation @ np.linalg.solve(S, innovation))
+        return None if d2 > p.track_gate else d2
 
     def _associate(self, measurements: list[Measurement]) -> list[tuple[int, int]]:
         p = self.params
@@ -725,11 +731,8 @@ class Tracker:
         cost = np.full((len(self._tracks), len(measurements)), big)
         for ti, track in enumerate(self._tracks):
             for mi, m in enumerate(measurements):
-                innovation, S = self._innovation(track, m)
-                if math.hypot(*innovation) > p.track_max_distance:
-                    continue
-                d2 = float(innovation @ np.linalg.solve(S, innovation))
-                if d2 > p.track_gate:
+                d2 = self._gated_distance(track, m)
+                if d2 is None:
                     continue
                 cost[ti, mi] = d2 + p.track_evidence_weight * (1.0 - m.motion_evidence)
         rows, cols = linear_sum_assignment(cost)
