@@ -2,7 +2,7 @@
 
 ::
 
-    python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,carmen-odom]
+    python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,...]
                                  [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
                                  [--check RUN_DIR] [--tracks-out CSV] [--misses]
 
@@ -26,7 +26,9 @@ records anew, a change to the tracker does not. The sources:
   matching, tracks`` configurations, scored by its :func:`~evgrid.sim.moving_eval.score_tracks`;
 - ``carmen``, ``carmen-odom``: the CARMEN Intel log with its corrected poses and with
   ``--odom ODOM``, each as given (``--no-scan-matching``), where nearly every track is false:
-  confirmed-track rows per scan (run.json's ``tracks.rows`` over its ``steps``).
+  confirmed-track rows per scan (run.json's ``tracks.rows`` over its ``steps``);
+  ``carmen-sm``, ``carmen-odom-sm``: the same with ``evgrid run``'s defaults, which match the
+  scans (scan matching is on by default with a pose source).
 
 The rows of ``tracks.csv`` are made as ``evgrid run`` makes them
 (:func:`evgrid.cli.run.track_csv_row`, backfill included); ``--check RUN_DIR`` compares the
@@ -69,6 +71,8 @@ SOURCES: dict[str, list[str]] = {
     "sim-sm": [],
     "carmen": [str(CARMEN), "--no-scan-matching"],
     "carmen-odom": [str(CARMEN), "--odom", "ODOM", "--no-scan-matching"],
+    "carmen-sm": [str(CARMEN)],
+    "carmen-odom-sm": [str(CARMEN), "--odom", "ODOM"],
 }
 
 
