@@ -10,7 +10,7 @@ import pytest
 
 from conftest import SHARED_DATA
 from evgrid.errors import InputFormatError
-from evgrid.io import read_carmen
+from evgrid.io import index_carmen, read_carmen
 
 INTEL = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
 
@@ -273,8 +273,6 @@ def _odometry_log(path, *, seconds: float, rate: float = 50.0, scans: int = 12,
 def test_the_index_places_scans_as_the_whole_log(tmp_path, seconds):
     """index_carmen keeps no ODOM line (a second pass places the scans in a sliding window of
     them) and gives what read_carmen's whole log gives, bit for bit."""
-    from evgrid.io.carmen import index_carmen
-
     path = tmp_path / "odom.log"
     _odometry_log(path, seconds=seconds)
     whole = read_carmen(path, ranges=False)
@@ -290,8 +288,6 @@ def test_the_index_places_scans_as_the_whole_log(tmp_path, seconds):
 
 
 def test_the_index_refuses_what_the_whole_log_refuses(tmp_path):
-    from evgrid.io.carmen import index_carmen
-
     path = tmp_path / "a.log"
     text = LOG.format(ranges=_ranges())
     for body, match in (
@@ -316,10 +312,22 @@ def test_the_index_refuses_what_the_whole_log_refuses(tmp_path):
 def test_intel_index_is_the_whole_log():
     if not INTEL.exists():
         pytest.skip("../shared/data is absent")
-    from evgrid.io.carmen import index_carmen
-
     whole, index = read_carmen(INTEL, ranges=False), index_carmen(INTEL)
     np.testing.assert_array_equal(index.stamps, whole.stamps)
     np.testing.assert_array_equal(index.laser_poses, whole.laser_poses)
     assert index.odom_order() == whole.odom_order()
     assert index.odometry_laser_poses().tobytes() == whole.odometry_laser_poses().tobytes()
+
+
+def test_evgrid_io_exports_the_carmen_readers():
+    """evgrid.io exports each CARMEN reader and the records it returns, as it does the rosbags
+    and map_server readers; every name in evgrid.io's __all__ is there."""
+    import evgrid.io
+    from evgrid.io import carmen
+
+    for name in ("read_carmen", "iter_carmen", "index_carmen", "CarmenLog", "CarmenIndex",
+                 "CarmenLaser", "CarmenOdom"):
+        assert name in evgrid.io.__all__ and name in carmen.__all__, name
+        assert getattr(evgrid.io, name) is getattr(carmen, name), name
+    for name in evgrid.io.__all__:
+        assert hasattr(evgrid.io, name), name

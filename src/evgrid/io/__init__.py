@@ -2,6 +2,12 @@
 
 The only part of evgrid that touches files besides the CLI and the pictures. Readers return plain
 records (:class:`evgrid.sensors.Scan`, arrays, poses); the core never sees a rosbags type.
+
+Readers: :class:`Recording` and :func:`read_topic` (rosbags: a ROS1 ``.bag``, a ROS2 bag
+folder, an ``.mcap``); :func:`read_map` (map_server); :func:`read_carmen` (a CARMEN log whole, a
+:class:`CarmenLog`), :func:`iter_carmen` (line by line: :class:`CarmenLaser` and
+:class:`CarmenOdom` records) and :func:`index_carmen` (a :class:`CarmenIndex`: the stamps and
+poses ``evgrid run`` reads first). Writers: :class:`GridBagWriter`, :func:`write_map`.
 """
 
 from evgrid.io.bag import (
@@ -24,7 +30,15 @@ from evgrid.io.bag_writer import (
     output_format,
     state_to_occupancy,
 )
-from evgrid.io.carmen import CarmenLog, iter_carmen, read_carmen
+from evgrid.io.carmen import (
+    CarmenIndex,
+    CarmenLaser,
+    CarmenLog,
+    CarmenOdom,
+    index_carmen,
+    iter_carmen,
+    read_carmen,
+)
 from evgrid.io.mapserver import read_map, write_map
 
 __all__ = [
@@ -32,7 +46,10 @@ __all__ = [
     "RECENTLY_OCCUPIED_TOPIC",
     "STATE_TOPIC",
     "CameraIntrinsics",
+    "CarmenIndex",
+    "CarmenLaser",
     "CarmenLog",
+    "CarmenOdom",
     "DepthImage",
     "GridBagWriter",
     "OccupancyGridRecord",
@@ -42,6 +59,7 @@ __all__ = [
     "TopicInfo",
     "convert_message",
     "flags_to_occupancy",
+    "index_carmen",
     "iter_carmen",
     "output_format",
     "read_carmen",
