@@ -344,6 +344,114 @@ def test_node_drops_old_sets_when_behind_and_resets_on_time_jumps(ros):
         node.destroy_node()
 
 
+def test_node_counts_lose_no_update_across_threads(ros):
+    """The executor's callbacks and the worker thread both count (``malformed``, ``received``
+    on one, ``resets``, ``published`` on the other) while ``evgrid/status`` reads every counter
+    under the node's lock: each count goes through ``EvgridNode._count``, a read-modify-write
+    under that lock. Here each read hands the interpreter to another thread before the write,
+    so that an unlocked count loses most of the concurrent updates."""
+    from evgrid.ros.node import NodeStats
+
+    class YieldingDict(dict):
+        def get(self, *args):
+            value = super().get(*args)
+            time.sleep(1e-4)  # between the read and the write of a keyed count
+            return value
+
+    class Yielding(NodeStats):
+        def __getattribute__(self, name):
+            value = super().__getattribute__(name)
+            if name in ("malformed", "resets"):
+                time.sleep(1e-4)  # between the read and the write of a count
+            return value
+
+    node = _node(ros)
+    node.stats = Yielding(received=YieldingDict(node.stats.received),
+                          no_pose_scans=dict(node.stats.no_pose_scans),
+                          published=YieldingDict())
+    threads, rounds = 6, 40
+    start = threading.Barrier(threads + 1)
+    statuses = []
+
+    def count():
+        start.wait()
+        for _ in range(rounds):
+            node._count("malformed")
+            node._count("resets", 2)
+            node._count("received", key="/t_front")
+            node._count("published", key="/evgrid/state")
+
+    try:
+        workers = [threading.Thread(target=count) for _ in range(threads)]
+        for thread in workers:
+            thread.start()
+        start.wait()
+        while any(thread.is_alive() for thread in workers):
+            with node._lock:  # what _publish_status takes, meanwhile
+                statuses.append(json.dumps(node.stats.as_dict(), sort_keys=True))
+            time.sleep(1e-3)
+        for thread in workers:
+            thread.join()
+        n = threads * rounds
+        assert (node.stats.malformed, node.stats.resets) == (n, 2 * n)
+        assert node.stats.received == {"/t_front": n, "/t_rear": 0}
+        assert node.stats.published == {"/evgrid/state": n}
+        for text in statuses:  # every snapshot is one whole count at a time
+            status = json.loads(text)
+            assert status["resets"] % 2 == 0
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_node_writes_its_counters_under_its_lock():
+    """Every write to ``self.stats.<counter>`` in the node (an assignment, an augmented one, a
+    subscript's, a mutating call) lies inside ``with self._lock`` or ``with self._ready`` (the
+    condition on the same lock); ``_count`` is the helper for the others."""
+    import ast
+
+    tree = ast.parse((REPO / "src" / "evgrid" / "ros" / "node.py").read_text())
+
+    def on_stats(node) -> bool:  # self.stats.X, self.stats.X[...], self.stats.X.Y
+        while isinstance(node, ast.Attribute | ast.Subscript):
+            inner = node.value
+            if (isinstance(inner, ast.Attribute) and inner.attr == "stats"
+                    and isinstance(inner.value, ast.Name) and inner.value.id == "self"):
+                return True
+            node = inner
+        return False
+
+    def locks(item: ast.withitem) -> bool:
+        e = item.context_expr
+        return (isinstance(e, ast.Attribute) and e.attr in ("_lock", "_ready")
+                and isinstance(e.value, ast.Name) and e.value.id == "self")
+
+    unlocked, writes = [], 0
+
+    def visit(node, locked: bool) -> None:
+        nonlocal writes
+        if isinstance(node, ast.With) and any(locks(i) for i in node.items):
+            locked = True
+        targets = []
+        if isinstance(node, ast.Assign):
+            targets = node.targets
+        elif isinstance(node, ast.AugAssign | ast.Delete):
+            targets = [node.target] if isinstance(node, ast.AugAssign) else node.targets
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            targets = [node.func.value] if node.func.attr in (
+                "append", "extend", "pop", "clear", "update", "setdefault") else []
+        for target in targets:
+            if on_stats(target):
+                writes += 1
+                if not locked:
+                    unlocked.append(node.lineno)
+        for child in ast.iter_child_nodes(node):
+            visit(child, locked)
+
+    visit(tree, False)
+    assert writes >= 8 and unlocked == [], f"unlocked counter writes at lines {unlocked}"
+
+
 def _capture_sets(node):
     sets = []
     node._enqueue = lambda members: sets.append((members, node._poses(members)))

@@ -41,7 +41,8 @@ processing a set is logged, counted (``failed``) and skipped. Neither stops the 
 The odometry and tf buffers are read and changed on the executor thread only (callbacks and
 timers); the worker gets each set with its poses and what it needs of their source (the fixed
 frame; whether the robot is static, for ``scan_matching``), so it reads no buffer that a
-callback changes.
+callback changes. The counters (:class:`NodeStats`), which both threads write, are written
+under one lock, the one ``evgrid/status`` takes to read them all at once.
 
 **Poses** are ``evgrid run``'s (:func:`evgrid.streams.pose_source` over what has been received):
 with ``odom_topic``, the robot's odometry pose (interpolated at each scan's stamp plus its
@@ -124,7 +125,11 @@ PARAMETERS = parameter_table()
 
 @dataclass
 class NodeStats:
-    """The node's counters (published as JSON on ``evgrid/status``)."""
+    """The node's counters (published as JSON on ``evgrid/status``).
+
+    The executor thread (callbacks, timers) and the worker thread both write them, always
+    under the node's lock (``EvgridNode._count``); :meth:`as_dict` is read under it too.
+    """
 
     received: dict[str, int] = field(default_factory=dict)
     malformed: int = 0
@@ -144,7 +149,9 @@ class NodeStats:
 
     def as_dict(self) -> dict:
         lat = np.asarray(self.latencies[-1000:], dtype=np.float64) * 1e3
-        out = {k: v for k, v in self.__dict__.items() if k != "latencies"}
+        # a snapshot: the counter dicts are copied, not shared with the node that counts on
+        out = {k: dict(v) if isinstance(v, dict) else v for k, v in self.__dict__.items()
+               if k != "latencies"}
         out["latency_ms"] = (
             {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95)),
              "max": float(lat.max()), "last": float(lat[-1])} if lat.size else None
@@ -389,9 +396,11 @@ class EvgridNode(Node):
     # -- callbacks (executor thread) -------------------------------------------------------
     def _warn(self, key: str, text: str) -> None:
         now = time.monotonic()
-        if now - self._warned.get(key, -1e9) >= 2.0:  # at most one warning per key and 2 s
+        with self._lock:  # the worker warns too (a set it skips)
+            if now - self._warned.get(key, -1e9) < 2.0:  # one warning per key and 2 s
+                return
             self._warned[key] = now
-            self.get_logger().warning(text)
+        self.get_logger().warning(text)
 
     def _convert_sensor(self, index: int, msg):
         record = convert.to_record(msg, topic=self.specs[index].topic)
@@ -410,11 +419,11 @@ class EvgridNode(Node):
         try:
             record = self._convert_sensor(index, msg)
         except Exception as err:  # a bad message never stops the node
-            self.stats.malformed += 1
+            self._count("malformed")
             self._warn(f"bad:{topic}", f"skipping a malformed message on {topic}: "
                        f"{' '.join(str(err).split()) or type(err).__name__}")
             return
-        self.stats.received[topic] += 1
+        self._count("received", key=topic)
         item = _Input(record, float(record.stamp), arrival, msg.header.stamp)
         last = self._newest.get(index)
         if last is not None and item.stamp < last:
@@ -457,7 +466,7 @@ class EvgridNode(Node):
             if not all(math.isfinite(v) for v in values):
                 raise InputFormatError("the pose or stamp is not finite")
         except Exception as err:
-            self.stats.malformed += 1
+            self._count("malformed")
             self._warn("bad:odom", f"skipping a malformed odometry message: {err}")
             return
         if self._odom_frames is None:
@@ -471,7 +480,7 @@ class EvgridNode(Node):
         try:
             records = convert.to_record(msg, topic="/tf_static" if static else "/tf")
         except Exception as err:
-            self.stats.malformed += 1
+            self._count("malformed")
             self._warn("bad:tf", f"skipping a malformed tf message: {err}")
             return
         self.add_transforms(records)
@@ -488,7 +497,7 @@ class EvgridNode(Node):
             try:
                 self._tf_buffer.add(t)
             except InputFormatError as err:  # not a tree: that transform is skipped
-                self.stats.malformed += 1
+                self._count("malformed")
                 self._warn("bad:tf", f"skipping a transform: {err}")
                 continue
             if t.static:
@@ -556,14 +565,14 @@ class EvgridNode(Node):
             for buffer in self._others:  # keep what a later clock message may still pair with
                 while buffer and buffer[0].stamp < clock.stamp - self.sync_tolerance - 1.0:
                     buffer.popleft()
-            self.stats.unpaired += sum(m is None for m in members[1:])
+            self._count("unpaired", sum(m is None for m in members[1:]))
             self._enqueue(members)
 
     def _enqueue(self, members: list) -> None:
         try:
             poses = self._poses(members)
         except EvgridError:
-            self.stats.no_pose += 1  # counted and logged per sensor by _poses
+            self._count("no_pose")  # counted and logged per sensor by _poses
             return
         end_poses = self._end_poses(members, poses)
         placing = self._placing(members)
@@ -676,9 +685,7 @@ class EvgridNode(Node):
     def _no_pose(self, topic: str, err: Exception) -> None:
         """Count a scan without a pose; the first of each sensor is logged, as ROS's tf message
         filter warns once about a transform it waits for."""
-        count = self.stats.no_pose_scans.get(topic, 0)
-        self.stats.no_pose_scans[topic] = count + 1
-        if count == 0:
+        if self._count("no_pose_scans", key=topic) == 0:
             self.get_logger().warning(
                 f"sensor {topic}: skipping scans without a pose (counted in evgrid/status "
                 f"no_pose_scans): {' '.join(str(err).split())}"
@@ -741,7 +748,7 @@ class EvgridNode(Node):
                 f"time went back from {self._last_stamp:.3f} to {stamp:.3f} s: starting over"
             )
             self._pipeline = None
-            self.stats.resets += 1
+            self._count("resets")
         self._last_stamp = stamp
         if self.grid_inputs:
             return self._process_grids(members)
@@ -793,8 +800,7 @@ class EvgridNode(Node):
             kind = "a static robot" if placing.static else "odometry or tf"
             return f"{kind} in {placing.fixed_frame!r}"
 
-        with self._lock:
-            self.stats.pose_source_changes += 1
+        self._count("pose_source_changes")
         matching = "on" if self.stream.matches_scans(static=now.static) else "off"
         self.get_logger().info(
             f"poses now from {describe(now)}, were from {describe(before)}: starting over "
@@ -825,7 +831,8 @@ class EvgridNode(Node):
         out = self._pipeline.step_grids(
             members[0].stamp, [m.record if m is not None else None for m in members]
         )
-        self.stats.resets += self._pipeline.n_resets - resets
+        if self._pipeline.n_resets > resets:
+            self._count("resets", self._pipeline.n_resets - resets)
         return out
 
     def _publish(self, out, header_stamp=None) -> None:
@@ -834,19 +841,35 @@ class EvgridNode(Node):
                                       out.recently_free)
         for topic, msg in grids.items():
             self._grid_pubs[topic].publish(msg)
-            self._count_published(topic)
+            self._count("published", key=topic)
         self._marker_pub.publish(convert.object_markers(
             stamp, out.geometry.frame_id, out.objects, lifetime=self.marker_lifetime,
         ))
-        self._count_published(OBJECTS_TOPIC)
+        self._count("published", key=OBJECTS_TOPIC)
         self._track_pub.publish(convert.track_markers(
             stamp, out.geometry.frame_id, out.tracks, lifetime=self.marker_lifetime,
         ))
-        self._count_published(TRACKS_TOPIC)
+        self._count("published", key=TRACKS_TOPIC)
 
-    def _count_published(self, topic: str) -> None:
+    def _count(self, name: str, n: int = 1, *, key: str | None = None) -> int:
+        """Add ``n`` to the counter ``name`` of :attr:`stats` (with ``key``, to that entry
+        of the counter dict ``name``) under ``_lock``, and return the count before.
+
+        The executor's callbacks and the worker thread both count, and ``evgrid/status`` takes
+        every counter at once under the same lock (from either thread); a read-modify-write
+        outside it could lose an update or be seen half done. Never called holding the lock
+        (it is not re-entrant): the few counts made inside a locked block (``sets``,
+        ``dropped``, ``processed``, ``failed``) are written there directly.
+        """
         with self._lock:
-            self.stats.published[topic] = self.stats.published.get(topic, 0) + 1
+            if key is None:
+                before = getattr(self.stats, name)
+                setattr(self.stats, name, before + n)
+            else:
+                counts = getattr(self.stats, name)
+                before = counts.get(key, 0)
+                counts[key] = before + n
+        return before
 
     def _publish_status(self) -> None:
         with self._lock:
