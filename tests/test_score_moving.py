@@ -87,3 +87,33 @@ def test_the_annotations_of_the_moving_bag(shared_data, tmp_path, capsys):
     assert score_moving.main([str(run), "--bag", str(bag)]) == 0
     assert "recall 1.000 (55/55)" in capsys.readouterr().out
     assert score_moving.main([str(tmp_path), "--bag", str(bag)]) == 2  # no objects.csv there
+
+
+def test_lost_sightings_finds_what_score_moving_finds(monkeypatch):
+    """docs/lost_sightings.py matches detections to walking sightings as score_moving does
+    (the same radius, frame and scans), so its counts are score_moving's recall counts."""
+    import sys
+
+    path = SCRIPT.parent / "lost_sightings.py"
+    spec = importlib.util.spec_from_file_location("lost_sightings", path)
+    lost = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "lost_sightings", lost)  # for its dataclass
+    spec.loader.exec_module(lost)
+    annotations = hand_annotations()
+    nothing = np.zeros((0, 2))
+    pose = np.array([2.0, 1.0, 0.5])  # the laser's pose: detections are in its frame
+    cases = [  # per scan, detections (sensor_x, sensor_y); the walker at (1, 0), then (1.5, 0)
+        {10.0: [(1.7, 0.0)], 10.5: [(1.5, 0.8)]},  # 0.70 m: found; 0.80 m: not
+        {10.0: [(4.0, 0.0)], 10.5: [(2.0, 0.5)]},  # near the standing person only; 0.71 m
+        {10.0: [], 10.5: [(9.0, 9.0)]},
+    ]
+    for case in cases:
+        steps = [lost.Step(stamp, pose, [("recently_occupied", 3, x, y) for x, y in dets],
+                           nothing, nothing) for stamp, dets in case.items()]
+        found = lost.found_per_sighting(steps, annotations)
+        expected = score_moving.score_found(
+            {stamp: np.asarray(dets, dtype=np.float64).reshape(-1, 2)
+             for stamp, dets in case.items()}, annotations)
+        assert set(found) == {0, 2}  # the two walking sightings, each on its scan
+        assert sum(bool(v) for v in found.values()) == expected.found
+    assert [d for _, _, d in found[2]] == []
