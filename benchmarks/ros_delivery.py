@@ -3,7 +3,8 @@
 ::
 
     python benchmarks/ros_delivery.py [--rates 1 4] [--duration 16] [--load 0]
-                                      [--grid-depth N] [--listener-profile localhost|none]
+                                      [--grid-depth N] [--queue-size N]
+                                      [--listener-profile localhost|none]
 
 The node (``python -m evgrid.ros`` with ``examples/ros/evgrid.params.yaml``, plus
 ``grid_depth:=N`` when given) runs in one process, a listener in another, and this process
@@ -19,6 +20,10 @@ XML profile at all (Fast DDS's builtin transports: shared memory and UDPv4). For
 prints, per topic, the distinct stamps received against the messages the node says it published
 (``evgrid/status``).
 ``--load N`` keeps N busy-looping processes running during the passes (a loaded machine).
+``--queue-size N`` sets the node's ``queue_size`` (default: the example's). Each pass also
+reports the node's own counters over it (``evgrid/status``: ``sets``, ``processed``,
+``dropped``) and its latency from a complete set to its published outputs (``latency_ms``,
+over the node's last 1000 sets: give one rate per run for a pass's own).
 All DDS traffic stays on 127.0.0.1 (``evgrid.ros.localhost_environment``).
 """
 
@@ -122,6 +127,8 @@ def measure(args) -> dict:
                 str(PARAMS_FILE)]
     if args.grid_depth is not None:
         node_cmd += ["-p", f"grid_depth:={args.grid_depth}"]
+    if args.queue_size is not None:
+        node_cmd += ["-p", f"queue_size:={args.queue_size}"]
     node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     listener = subprocess.Popen(
@@ -133,7 +140,8 @@ def measure(args) -> dict:
     player_node = rclpy.create_node("evgrid_delivery_player")
     load: list = []
     results = {"command": "python benchmarks/ros_delivery.py " + " ".join(sys.argv[1:]),
-               "grid_depth": args.grid_depth, "listener_profile": args.listener_profile,
+               "grid_depth": args.grid_depth, "queue_size": args.queue_size,
+               "listener_profile": args.listener_profile,
                "listener_depth": args.listener_depth, "load": args.load, "passes": []}
     try:
         players = [BagPlayer(player_node, BAG, rate=rate, duration=args.duration)
@@ -150,13 +158,18 @@ def measure(args) -> dict:
                 for _ in range(args.load)]
         _ask(listener, "report")  # clears what came before the first pass
         before: dict = {}
+        counted: dict = {}
         for rate, player in zip(args.rates, players):
             stats = player.play()
             time.sleep(3.0)  # the last steps, their repairs, a status message
             report = _ask(listener, "report")
-            published = (report["status"] or {}).get("published", {})
+            status = report["status"] or {}
+            published = status.get("published", {})
             row = {"rate": rate, "front_scans": stats.published.get("/front_scan", 0),
-                   "topics": {}}
+                   "node": {k: status.get(k, 0) - counted.get(k, 0)
+                            for k in ("sets", "processed", "dropped")},
+                   "latency_ms": status.get("latency_ms"), "topics": {}}
+            counted = status
             for topic in TOPICS:
                 sent = published.get(topic, 0) - before.get(topic, 0)
                 got = len(report["received"][topic])
@@ -192,6 +205,8 @@ def main(argv=None) -> int:
     parser.add_argument("--load", type=int, default=0, help="busy processes during the passes")
     parser.add_argument("--grid-depth", type=int, default=None,
                         help="the node's grid_depth parameter (default: the node's default)")
+    parser.add_argument("--queue-size", type=int, default=None,
+                        help="the node's queue_size parameter (default: the example's)")
     parser.add_argument("--listener-profile", choices=("localhost", "none"), default="localhost")
     parser.add_argument("--listener-depth", type=int, default=500)
     parser.add_argument("--listen", action="store_true", help=argparse.SUPPRESS)

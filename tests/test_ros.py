@@ -975,6 +975,8 @@ def test_example_files_match_the_node():
     table = parameter_table()
     assert names <= set(table), names - set(table)
     assert all(type(params[n]) is type(table[n][0]) for n in names), names
+    # the example keeps the node's queue_size, the one README "On a robot" measures (1)
+    assert params["queue_size"] == table["queue_size"][0] == 1
     specs = [parse_sensor(s) for s in params["sensors"]]
     assert [s.extrinsic for s in specs] == [parse_sensor(FRONT).extrinsic,
                                             parse_sensor(REAR).extrinsic]

@@ -35,7 +35,8 @@ recordings' steps vary by less than 4 %), the pairs are exactly those of ``evgri
 
 **Falling behind.** Complete sets go to a queue of ``queue_size`` (default 1) that a worker thread
 empties; when a new set arrives while the queue is full, the oldest waiting set is dropped and
-counted (``dropped``), so the node always works on the newest data instead of queueing.
+counted (``dropped``), so the node always works on the newest data instead of queueing (a
+deeper queue makes every later output as late as it is long: README "On a robot (ROS 2)").
 A message that cannot be converted (malformed) is logged, counted and skipped; an error while
 processing a set is logged, counted (``failed``) and skipped. Neither stops the node.
 The odometry and tf buffers are read and changed on the executor thread only (callbacks and
