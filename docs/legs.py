@@ -31,7 +31,9 @@ returning, ``Person.swing_returns=1``), from the raw scan only:
 - in the simulation also the truth: whether the two legs' silhouettes overlap as the laser sees
   them (the far leg hidden behind the near one), how far apart the legs are across the line of
   sight, and the share of runs on a swinging leg;
-- the laser: invalid values and range noise over the whole recording.
+- the laser: invalid values and range noise over the whole recording, and where its NaN lies:
+  the NaN share of the beams without a return by the beams to the scan's nearest return and
+  that return's range (:func:`nan_by_gap`).
 
 Then the unannotated scans: the moving returns (:func:`found_people`) in the annotators' sector,
 checked against the annotations on the annotated scans, and on the other scans told from the
@@ -391,6 +393,42 @@ def nan_near(scans, sightings: list[Sighting], half: float = 0.15, *, later: int
 # --------------------------------------------------------------------------------------------
 
 
+def nan_by_gap(scans) -> dict[str, float]:
+    """Of the beams without a return outside the never-returning sectors, the share that are
+    NaN, by how many beams away the scan's nearest return is (1-3, 4-10, more) and, 1-3 beams
+    from one, by that return's range (below 3 m, 3-8 m, 8 m or more): the laser's NaN lies
+    beside near returns (:meth:`evgrid.sim.moving.MovingLaser.nan_probability` models it)."""
+    never = ~np.array([s.returns() for s in scans]).any(axis=0)
+    gaps, near, nan = [], [], []
+    for scan in scans:
+        valid = scan.returns()
+        returned = np.flatnonzero(valid)
+        none = ~valid & ~never
+        if not none.any():
+            continue
+        index = np.flatnonzero(none)
+        if len(returned):
+            j = np.searchsorted(returned, index)
+            before = returned[np.clip(j - 1, 0, len(returned) - 1)]
+            after = returned[np.clip(j, 0, len(returned) - 1)]
+            nearest = np.where(np.abs(index - before) <= np.abs(after - index), before, after)
+            gaps.append(np.abs(index - nearest))
+            near.append(scan.ranges[nearest])
+        else:
+            gaps.append(np.full(len(index), len(valid)))
+            near.append(np.full(len(index), np.inf))
+        nan.append(np.isnan(scan.ranges[index]))
+    g, r, y = np.concatenate(gaps), np.concatenate(near), np.concatenate(nan)
+
+    def share(mask) -> float:
+        return float(y[mask].mean()) if mask.any() else float("nan")
+
+    beside = g <= 3
+    return {"1-3": share(beside), "4-10": share((g > 3) & (g <= 10)), ">10": share(g > 10),
+            "< 3 m": share(beside & (r < 3)), "3-8 m": share(beside & (r >= 3) & (r < 8)),
+            ">= 8 m": share(beside & (r >= 8))}
+
+
 def laser_rows(scans) -> dict[str, str]:
     """The whole recording's invalid values outside the never-returning sectors, and its range
     noise (the spread of second differences of consecutive returns, on smooth surfaces)."""
@@ -405,7 +443,12 @@ def laser_rows(scans) -> dict[str, str]:
         second.append(d2[np.isfinite(d2) & (np.abs(d2) < 0.05)])
     d2 = np.concatenate(second)
     noise = 1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6)
-    return {"beams outside the never-return sectors: NaN / 0 / below range_min / inf": (
+    nan = nan_by_gap(scans)
+    return {"NaN share of the beams without a return, 1-3 / 4-10 / > 10 beams from the scan's "
+            "nearest return": f"{nan['1-3']:.3f} / {nan['4-10']:.3f} / {nan['>10']:.3f}",
+            "... 1-3 beams from a return at < 3 / 3-8 / >= 8 m": (
+                f"{nan['< 3 m']:.3f} / {nan['3-8 m']:.3f} / {nan['>= 8 m']:.3f}"),
+            "beams outside the never-return sectors: NaN / 0 / below range_min / inf": (
                 f"{np.isnan(out).mean():.3f} / {(out == 0).mean():.3f} / {below.mean():.3f} / "
                 f"{np.isinf(out).mean():.3f}"),
             "range noise (robust, from second differences), mm": f"{noise * 1000:.1f}"}

@@ -37,7 +37,15 @@ matching by default):
     cells and its extent (the longer side of its bounding box, metres);
   - the tracker's structure memory (:attr:`evgrid.tracks.Tracker.long_occupied`): its cells
     within 0.5 m, and the share of sightings whose blob lies within ``track_static_margin`` of
-    it, the blobs that ``--track-touching drop`` loses.
+    it, the blobs that ``--track-touching drop`` loses;
+  - where the person walks and whose those long-occupied cells are: the person's distance to
+    the structure the laser sees (:func:`returns_map`: cells that return in scans at least 2 s
+    apart, which a walker's standing leg, 0.5-0.7 s in its cells, is not; the same map on both
+    recordings, and in the simulation also the distance to the true structure), and the
+    long-occupied cells within 0.5 m, and those beside a blob ``drop`` loses, split into the
+    person's own trail (within 0.25 m of where the same person was in the last 2 s: the
+    annotations, interpolated between annotated scans, or the truth), the seen structure and
+    the rest (:func:`whose`).
 """
 
 from __future__ import annotations
@@ -78,6 +86,15 @@ CELLS_NEAR = 0.5  # m: a person's cells in the grid
 BLOB_SEED = 0.25  # m: the blob joined to the person
 LEG_GAP = 0.05  # m: consecutive returns farther apart start another leg
 SPAN = (1.0, 7.5)  # m: the annotated people's distances on the bag (1.14..7.27)
+# The structure as the laser sees it, from the raw scans: a cell (0.05 m) that returns in scans
+# at least STATIC_SPAN seconds apart (3 returns or more). A walker's leg stands in its cells for
+# 0.5-0.7 s, so a walker leaves none (a person who walks the same line again, as the simulated
+# pacer does, can); the never-returning glass of the simulation is no structure to it.
+STATIC_SPAN = 2.0  # s
+STATIC_RES = 0.05  # m
+# A walker's own trail: within OWN_NEAR of where the same person was in the last OWN_TRAIL s.
+OWN_TRAIL = 2.0  # s
+OWN_NEAR = 0.25  # m
 _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
@@ -91,9 +108,12 @@ class Inputs:
     spec: SensorSpec
     frame: str
     people: dict  # scan index -> (P, 2) laser-frame positions of walking people
+    ids: dict  # scan index -> (P,) the people's ids (annotation id, or index into the truth)
+    paths: dict  # person id -> {scan index: (2,) laser-frame position}, walking or not
     true_poses: np.ndarray | None = None  # (K, 3) the true laser poses (simulation only)
     true_end_poses: np.ndarray | None = None  # (K, 3) at each scan's last beam
     static_distance: Callable | None = None  # world points -> distance to the structure (sim)
+    world: dict | None = None  # scan index -> (P, 2) true world positions of ``people`` (sim)
 
 
 def recording() -> Inputs:
@@ -103,12 +123,19 @@ def recording() -> Inputs:
     annotations = read_annotations(BAG)
     index = {s.stamp: k for k, s in enumerate(scans)}
     people: dict[int, list] = {}
-    for stamp, xy, walking in zip(annotations.stamps, annotations.laser_xy, annotations.walking):
+    ids: dict[int, list] = {}
+    paths: dict[int, dict] = {}
+    for stamp, pid, xy, walking in zip(annotations.stamps, annotations.ids, annotations.laser_xy,
+                                       annotations.walking):
+        k = index[float(stamp)]
+        paths.setdefault(int(pid), {})[k] = np.asarray(xy, dtype=float)
         if walking:
-            people.setdefault(index[float(stamp)], []).append(xy)
+            people.setdefault(k, []).append(xy)
+            ids.setdefault(k, []).append(int(pid))
     return Inputs("bag", scans, odometry,
                   SensorSpec("/scan", frame=scans[0].frame_id, extrinsic=LASER_ON_BASE),
-                  scans[0].frame_id, {k: np.array(v) for k, v in people.items()})
+                  scans[0].frame_id, {k: np.array(v) for k, v in people.items()},
+                  {k: np.array(v) for k, v in ids.items()}, paths)
 
 
 def person_changes(items) -> dict:
@@ -132,17 +159,22 @@ def simulation(seed: int, duration: float | None, person: dict | None = None) ->
         scenario = dataclasses.replace(scenario, people=tuple(
             dataclasses.replace(p, **person) for p in scenario.people))
     run = simulate_moving(scenario, seed=seed)
-    people = {}
+    people, ids, world = {}, {}, {}
+    paths: dict[int, dict] = {}
     for k, truth in enumerate(run.people):
         distance = np.hypot(*truth.sensor.T)
         keep = truth.visible(3) & truth.walking & (distance >= SPAN[0]) & (distance <= SPAN[1])
+        for i in truth.ids:
+            paths.setdefault(int(i), {})[k] = truth.sensor[i]
         if keep.any():
             people[k] = truth.sensor[keep]
+            ids[k] = truth.ids[keep]
+            world[k] = truth.world[keep]
     odometry = Odometry("/odom", run.odometry_stamps, run.odometry_poses, "odom", "base_link")
     return Inputs("sim", list(run.scans), odometry,
                   SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic), "laser", people,
-                  true_poses=run.laser_poses, true_end_poses=run.laser_end_poses,
-                  static_distance=run.static_distance)
+                  ids, paths, true_poses=run.laser_poses, true_end_poses=run.laser_end_poses,
+                  static_distance=run.static_distance, world=world)
 
 
 def _placed(inputs: Inputs, offset: float = 0.0):
@@ -208,6 +240,69 @@ def _leg_steps(scans, poses, k: int, person: np.ndarray) -> list[float]:
     return out
 
 
+def returns_map(scans, poses, *, span: float = STATIC_SPAN, count: int = 3,
+                resolution: float = STATIC_RES) -> Callable:
+    """The structure the laser sees, from the raw scans placed by ``poses`` (fixed frame): the
+    cells that returned in scans at least ``span`` seconds apart, ``count`` returns or more.
+
+    Returns a function of ``(K, 2)`` fixed-frame points: the distance (m) from each to the
+    nearest such cell's centre (0 in one).
+    """
+    points, stamps = [], []
+    for scan, pose in zip(scans, poses):
+        if np.isfinite(pose).all():
+            hits = transform_points(pose, _scan_points(scan))
+            points.append(hits)
+            stamps.append(np.full(len(hits), scan.stamp))
+    p, t = np.concatenate(points), np.concatenate(stamps)
+    origin = p.min(axis=0) - 1.0
+    ij = np.floor((p - origin) / resolution).astype(int)
+    shape = tuple(ij.max(axis=0) + 3)
+    key = ij[:, 0] * shape[1] + ij[:, 1]
+    first = np.full(shape[0] * shape[1], np.inf)
+    last = np.full(shape[0] * shape[1], -np.inf)
+    n = np.zeros(shape[0] * shape[1])
+    np.minimum.at(first, key, t)
+    np.maximum.at(last, key, t)
+    np.add.at(n, key, 1)
+    static = ((last - first >= span) & (n >= count)).reshape(shape)
+    distance = ndimage.distance_transform_edt(~static) * resolution
+
+    def nearest(world) -> np.ndarray:
+        q = np.floor((np.asarray(world, dtype=float).reshape(-1, 2) - origin) / resolution)
+        q = np.clip(q.astype(int), 0, np.array(shape) - 1)
+        return distance[q[:, 0], q[:, 1]]
+
+    return nearest
+
+
+def own_path(paths: dict, person: int, k: int, poses: np.ndarray, scan_period: float) -> np.ndarray:
+    """(M, 2) fixed-frame places of ``person`` over the scans of the last :data:`OWN_TRAIL`
+    seconds up to scan ``k``: where it was seen (annotated, or the truth), and between two such
+    scans on a line, as ``docs/legs.py --sequences`` interpolates the bag's walkers."""
+    mine = paths.get(person, {})
+    ks = np.array(sorted(j for j in mine if np.isfinite(poses[j]).all()), dtype=int)
+    if len(ks) == 0:
+        return np.zeros((0, 2))
+    world = np.array([transform_points(poses[j], mine[j][None])[0] for j in ks])
+    lo = k - int(round(OWN_TRAIL / scan_period))
+    steps = np.arange(max(lo, ks[0]), min(k, ks[-1]) + 1)
+    return np.column_stack((np.interp(steps, ks, world[:, 0]), np.interp(steps, ks, world[:, 1])))
+
+
+def whose(cells: np.ndarray, trail: np.ndarray, structure_distance: Callable
+          ) -> tuple[int, int, int]:
+    """Whose the fixed-frame cell centres ``cells`` (M, 2) are: how many lie within
+    :data:`OWN_NEAR` of the person's own ``trail`` (:func:`own_path`), how many of the rest on
+    the structure the laser sees (:func:`returns_map`), and how many are neither."""
+    own = np.zeros(len(cells), dtype=bool)
+    if len(trail) and len(cells):
+        own = (np.hypot(cells[:, None, 0] - trail[None, :, 0],
+                        cells[:, None, 1] - trail[None, :, 1]) <= OWN_NEAR).any(axis=1)
+    seen = structure_distance(cells) <= STATIC_RES if len(cells) else own
+    return int(own.sum()), int((~own & seen).sum()), int((~own & ~seen).sum())
+
+
 def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
     """The statistics of one recording (``true_poses``: the simulation's pipeline on the true
     laser poses, to tell the pose error's share)."""
@@ -250,7 +345,14 @@ def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
                                             "leg step",
                                             "occupied", "trail",
                                             "flags", "blob cells", "blob extent", "structure",
-                                            "structure off static", "touching")}
+                                            "structure off static", "touching",
+                                            "to structure", "to true structure",
+                                            "structure own", "structure static",
+                                            "structure other", "touch own", "touch static",
+                                            "touch other")}
+    # the structure the laser sees, on the poses the pipeline takes
+    structure_distance = returns_map(scans, starts)
+    period = float(np.median(np.diff([s.stamp for s in scans])))
     # on the true poses the grid is in the simulation's world frame: the structure memory's
     # cells can be told apart by the truth
     known = bool(true_poses and inputs.static_distance is not None)
@@ -271,7 +373,7 @@ def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
         occupied = step.state == 1
         labels, _ = ndimage.label(occupied, structure=_EIGHT)
         x, y = g.cell_centers()
-        for person in inputs.people[k]:
+        for person, pid, i in zip(inputs.people[k], inputs.ids[k], range(len(inputs.ids[k]))):
             near = np.hypot(*(points - person).T) <= RETURNS_NEAR
             on = points[near]
             per["returns"].append(len(on))
@@ -301,7 +403,31 @@ def statistics(inputs: Inputs, *, true_poses: bool = False) -> dict:
                 per["structure off static"].append(int((off > 1.5 * g.resolution).sum()))
             margin = max(1, round(pipe.tracker.params.track_static_margin / g.resolution))
             grown = ndimage.binary_dilation(structure, iterations=margin, structure=_EIGHT)
-            per["touching"].append(float(bool((grown & blob).any())))
+            touches = bool((grown & blob).any())
+            per["touching"].append(float(touches))
+            # where the person walks: the distance to the structure the laser sees (and in the
+            # simulation to the true structure), and whose the long-occupied cells are: the
+            # person's own trail of the last 2 s, the seen structure, or other (another
+            # person's, a wall end's, a cell the memory holds from a pose error)
+            per["to structure"].append(float(structure_distance(np.array([[wx, wy]]))[0]))
+            if inputs.static_distance is not None and inputs.world is not None:
+                per["to true structure"].append(
+                    float(inputs.static_distance(inputs.world[k][i][None])[0]))
+            trail = own_path(inputs.paths, int(pid), k, starts, period)
+            own, seen, other = whose(np.column_stack((x[structure & disc],
+                                                      y[structure & disc])),
+                                     trail, structure_distance)
+            per["structure own"].append(own)
+            per["structure static"].append(seen)
+            per["structure other"].append(other)
+            if touches:
+                beside = structure & ndimage.binary_dilation(blob, iterations=margin,
+                                                             structure=_EIGHT)
+                own, seen, other = whose(np.column_stack((x[beside], y[beside])), trail,
+                                         structure_distance)
+                per["touch own"].append(own)
+                per["touch static"].append(seen)
+                per["touch other"].append(other)
             if blob.any():
                 rows, cols = np.nonzero(blob)
                 per["blob extent"].append(
@@ -374,6 +500,31 @@ def table(real: dict, sim: dict) -> str:
                  "(`--track-touching drop` drops it)",
                  f"{real['per person']['touching'].mean():.2f}",
                  f"{sim['per person']['touching'].mean():.2f}"))
+
+    def mean3(s, prefix):
+        v = [s["per person"][f"{prefix} {kind}"] for kind in ("own", "static", "other")]
+        if not v[0].size:
+            return "–"
+        return " / ".join(f"{x.mean():.2f}" for x in v) + f" ({v[0].size})"
+
+    def near(s, key, limit):
+        v = s["per person"][key]
+        return "–" if not v.size else f"{(v < limit).mean():.2f}"
+
+    rows += [
+        ("a walking person's distance to the structure the laser sees (cells returning in "
+         f"scans {STATIC_SPAN:.0f} s apart), m", _dist(real["per person"]["to structure"]),
+         _dist(sim["per person"]["to structure"])),
+        ("... to the true structure (sim), m", "–",
+         _dist(sim["per person"]["to true structure"])),
+        ("... share within 0.5 m / 1 m of the seen structure",
+         f"{near(real, 'to structure', 0.5)} / {near(real, 'to structure', 1.0)}",
+         f"{near(sim, 'to structure', 0.5)} / {near(sim, 'to structure', 1.0)}"),
+        ("the long-occupied cells within 0.5 m, mean: the person's own trail (last 2 s) / "
+         "seen structure / other", mean3(real, "structure"), mean3(sim, "structure")),
+        ("... beside a dropped blob (within the margin; sightings)", mean3(real, "touch"),
+         mean3(sim, "touch")),
+    ]
     lines = ["| statistic | bag | simulation |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)

@@ -34,7 +34,8 @@ def perfect_run():
     """The same run with a laser that always returns, exactly (same seeds, same geometry)."""
     sc = moving_scenario(duration=SHORT)
     perfect = dataclasses.replace(sc.laser, never_return=(), dropout_at_max=0.0,
-                                  grazing_dropout=0.0, range_noise=0.0, nan_rate=0.0)
+                                  grazing_dropout=0.0, range_noise=0.0, nan_rate=0.0,
+                                  nan_near=0.0)
     return simulate_moving(dataclasses.replace(sc, laser=perfect), seed=0)
 
 
@@ -169,14 +170,44 @@ def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_r
     # as the recording's surfaces (docs/sim_vs_real.py): under 2 % lost within 5 m, a fifth at
     # 8-11 m
     assert near_lost < 0.05 and 0.08 < far_lost < 0.3, (near_lost, far_lost)
-    # NaN only where no return came, for nan_rate of those beams outside the sectors
+    # NaN only where no return came, with MovingLaser.nan_probability of those beams outside
+    # the sectors: more of them beside a near return
     lost = ~sectors[None, :] & ~np.isfinite(ranges)
     assert not np.isnan(ranges[np.isfinite(exact) & (exact < laser.dropout_from)
                                & np.isfinite(ranges)]).any()
-    assert np.isnan(ranges[lost]).mean() == pytest.approx(laser.nan_rate, abs=0.03)
+    expected = np.array([laser.nan_probability(np.where(np.isnan(r), np.inf, r))
+                         for r in ranges])
+    assert np.isnan(ranges[lost]).mean() == pytest.approx(expected[lost].mean(), abs=0.02)
+    beside = lost & (expected > laser.nan_rate + 0.2)
+    far = lost & (expected < laser.nan_rate + 0.01)
+    assert beside.sum() > 500 and far.sum() > 500
+    assert np.isnan(ranges[beside]).mean() > 0.3 > 0.15 > np.isnan(ranges[far]).mean()
     # returns carry the range noise (1 cm)
     both = np.isfinite(ranges) & np.isfinite(exact)
     assert np.std(ranges[both] - exact[both]) == pytest.approx(laser.range_noise, rel=0.2)
+
+
+def test_nan_probability_by_the_nearest_return():
+    laser = MovingLaser(nan_rate=0.1, nan_near=0.5, nan_gap=2.0, nan_range=4.0)
+    inf = math.inf
+    r = np.array([inf, 2.0, inf, inf, inf, 8.0, inf])
+    p = laser.nan_probability(r)
+    near2, near8 = 0.5 * math.exp(-0.5), 0.5 * math.exp(-2.0)
+    assert p[1] == 0.0 and p[5] == 0.0  # returns report their range
+    assert p[0] == pytest.approx(0.1 + near2)  # 1 beam from the return at 2 m
+    assert p[2] == pytest.approx(0.1 + near2)
+    assert p[3] == pytest.approx(0.1 + near2 * math.exp(-0.5))  # 2 beams from it (a tie: the
+    # nearer beam first, the earlier one)
+    assert p[4] == pytest.approx(0.1 + near8)  # 1 beam from the return at 8 m
+    assert p[6] == pytest.approx(0.1 + near8)
+    # a scan without returns, or without the rise, gives the flat rate
+    np.testing.assert_allclose(laser.nan_probability(np.full(4, inf)), 0.1)
+    flat = MovingLaser(nan_rate=0.1, nan_near=0.0)
+    np.testing.assert_allclose(flat.nan_probability(r), [0.1, 0, 0.1, 0.1, 0.1, 0, 0.1])
+    with pytest.raises(ParameterError, match="nan_near"):
+        MovingLaser(nan_rate=0.6, nan_near=0.5)
+    with pytest.raises(ParameterError, match="nan_gap"):
+        MovingLaser(nan_gap=0.0)
 
 
 def test_beams_are_taken_over_the_scan_period():

@@ -36,7 +36,8 @@ The laser (:class:`MovingLaser`)
     beams from 133.9 deg); a surface returns nearly always up to ``dropout_from`` (5 m), beyond
     it a growing share of beams gives no return (+inf), to a quarter at ``range_max``, beyond
     which none returns; beams at grazing incidence drop more often; returns have Gaussian noise;
-    a share of the beams without a return give NaN instead. With the glazed outer walls
+    a share of the beams without a return give NaN instead, more of them beside a near return
+    (:meth:`MovingLaser.nan_probability`, fitted on the recording). With the glazed outer walls
     (below), 58 % of the beams return nothing and the median return is at 2.1 m, as on the
     recording (``docs/sim_vs_real.py``).
 The odometry (:class:`OdometryModel`)
@@ -125,10 +126,21 @@ class MovingLaser:
     range_noise : float
         Standard deviation of the range noise, metres.
     nan_rate : float
-        Probability that a beam without a return (outside the never-returning sectors) reports
-        NaN (no measurement) instead of +inf: the wheelchair's laser reports NaN on 7 % of its
-        beams outside its silent sectors, next to beams without a return, of 51 % without one
-        (``docs/sim_vs_real.py``).
+        Probability that a beam without a return (outside the never-returning sectors), far from
+        any return of its scan, reports NaN (no measurement) instead of +inf. The wheelchair's
+        laser reports NaN on 7 % of its beams outside its silent sectors (14 % of those without
+        a return), but not evenly: 10.7 % of the beams without a return more than 10 beams from
+        the scan's nearest return, 26-30 % of those 1-3 beams from one, the more the nearer that
+        return (``python docs/legs.py``: NaN by the beams to the nearest return and its range).
+    nan_near, nan_gap, nan_range : float
+        Beside returns the NaN probability rises: a beam without a return ``g`` beams from the
+        scan's nearest return, of range ``r``, reports NaN with probability
+        ``nan_rate + nan_near * exp(-(g - 1) / nan_gap) * exp(-r / nan_range)``
+        (:meth:`nan_probability`). The defaults are the maximum-likelihood fit on the
+        wheelchair's 86 827 beams without a return outside its silent sectors (0.10, 0.50, 5.8
+        beams, 3.8 m): there, a walker's leg at 2-3 m has NaN on 20-27 % of the beams without a
+        return within 0.15 m of it, as any other return at that range has beside it (31 %);
+        ``nan_near = 0`` gives NaN at the flat ``nan_rate``.
     """
 
     extrinsic: tuple[float, float, float] = (0.35, 0.0, 0.0)
@@ -149,7 +161,10 @@ class MovingLaser:
     grazing_from: float = math.radians(75.0)
     grazing_dropout: float = 0.5
     range_noise: float = 0.01
-    nan_rate: float = 0.14
+    nan_rate: float = 0.10
+    nan_near: float = 0.5
+    nan_gap: float = 5.8
+    nan_range: float = 3.8
 
     def __post_init__(self) -> None:
         checks = (
@@ -165,6 +180,10 @@ class MovingLaser:
             ("grazing_dropout", 0.0 <= self.grazing_dropout <= 1.0, "in [0, 1]"),
             ("range_noise", self.range_noise >= 0.0, ">= 0"),
             ("nan_rate", 0.0 <= self.nan_rate < 1.0, "in [0, 1)"),
+            ("nan_near", 0.0 <= self.nan_near and self.nan_rate + self.nan_near <= 1.0,
+             ">= 0 with nan_rate + nan_near <= 1"),
+            ("nan_gap", self.nan_gap > 0.0, "> 0 beams"),
+            ("nan_range", self.nan_range > 0.0, "> 0 metres"),
         )
         for name, ok, allowed in checks:
             if not ok:
@@ -191,6 +210,37 @@ class MovingLaser:
     def beam_offsets(self) -> np.ndarray:
         """(N,) time of each beam after the scan's stamp, seconds."""
         return np.arange(self.n_beams) * self.time_increment
+
+    def nan_probability(self, ranges) -> np.ndarray:
+        """(N,) the probability that each beam of a scan without a return reports NaN.
+
+        Parameters
+        ----------
+        ranges : (N,) array_like
+            The scan's ranges in beam order, finite where a beam returned.
+
+        Returns
+        -------
+        (N,) ndarray
+            ``nan_rate + nan_near * exp(-(g - 1) / nan_gap) * exp(-r / nan_range)`` for a beam
+            without a return, ``g`` beams from the nearest returning beam, of range ``r``
+            (``nan_rate`` in a scan without returns); 0 for a returning beam. The sectors that
+            never return are the caller's to exclude.
+        """
+        r = np.asarray(ranges, dtype=np.float64)
+        returned = np.flatnonzero(np.isfinite(r))
+        out = np.where(np.isfinite(r), 0.0, self.nan_rate)
+        if len(returned) == 0 or self.nan_near == 0.0:
+            return out
+        index = np.arange(len(r))
+        j = np.searchsorted(returned, index)
+        before = returned[np.clip(j - 1, 0, len(returned) - 1)]
+        after = returned[np.clip(j, 0, len(returned) - 1)]
+        nearest = np.where(np.abs(index - before) <= np.abs(after - index), before, after)
+        gap = np.abs(index - nearest)
+        excess = (self.nan_near * np.exp(-(gap - 1) / self.nan_gap)
+                  * np.exp(-r[nearest] / self.nan_range))
+        return np.where(np.isfinite(r), 0.0, self.nan_rate + excess)
 
     def never_returns(self, angles) -> np.ndarray:
         """Whether laser-frame ``angles`` lie in a sector that never returns."""
@@ -1006,7 +1056,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         drop = rng.random(ranges.shape) < p_drop
         out = np.where(drop | never | unseen, np.inf, np.maximum(noisy, laser.range_min))
         out = np.where(np.isfinite(out) & (out >= laser.range_max), np.inf, out)
-        out = np.where(~np.isfinite(out) & ~never & (rng.random(ranges.shape) < laser.nan_rate),
+        out = np.where(~never & (rng.random(ranges.shape) < laser.nan_probability(out)),
                        np.nan, out)
         scans.append(Scan(out, angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                           range_min=laser.range_min, range_max=laser.range_max, stamp=stamp,
