@@ -25,6 +25,10 @@ returning, ``Person.swing_returns=1``), from the raw scan only:
   the line of sight);
 - where the annotation (or the truth) lies against the nearest run: across the line of sight and
   along it (behind the run: positive);
+- how often the laser loses a walker: over each walker's span (first to last sighting, the
+  bag's walkers interpolated between annotations), the share of scans showing a leg-sized
+  run, the transitions between scans that show and lose it, within 3 m and beyond, and what
+  the beams at a lost walker returned (:func:`visibility`);
 - the gait: how far each run moved since the scan before, in the odometry frame (the scans
   placed from the odometry, as ``evgrid run --odom`` places them), in the simulation also on the
   true poses;
@@ -359,6 +363,89 @@ def leg_moves(scans, poses, sightings: list[Sighting]) -> np.ndarray:
     return np.array(out)
 
 
+def spans_bag(poses, sightings: list[Sighting]) -> list[list[tuple[int, np.ndarray]]]:
+    """Each annotated walker from its first annotation to its last, scan by scan: ``(k, xy)``
+    with ``xy`` in the laser frame, interpolated in the odometry frame between annotations (as
+    :func:`sequences` does)."""
+    out = []
+    for pid in sorted({s.person for s in sightings}):
+        mine = sorted((s for s in sightings if s.person == pid), key=lambda s: s.k)
+        ks = np.array([s.k for s in mine])
+        world = np.array([transform_points(poses[s.k], s.xy[None])[0] for s in mine])
+        span = []
+        for k in range(ks[0], ks[-1] + 1):
+            w = np.array([np.interp(k, ks, world[:, 0]), np.interp(k, ks, world[:, 1])])
+            span.append((k, transform_points(inverse(poses[k]), w[None])[0]))
+        out.append(span)
+    return out
+
+
+def spans_sim(run: MovingRun, sightings: list[Sighting]) -> list[list[tuple[int, np.ndarray]]]:
+    """The same for the simulation's walkers: from a walking sighting (:func:`sim_sightings`) to
+    the last one before a gap of more than 10 scans, the truth's place at every scan."""
+    out = []
+    for pid in sorted({s.person for s in sightings}):
+        ks = sorted(s.k for s in sightings if s.person == pid)
+        for group in np.split(np.array(ks), np.flatnonzero(np.diff(ks) > 10) + 1):
+            out.append([(k, run.people[k].sensor[pid].copy())
+                        for k in range(group[0], group[-1] + 1)])
+    return out
+
+
+def visibility(scans, spans: list[list[tuple[int, np.ndarray]]], near: float = 3.0) -> dict:
+    """Over the walkers' spans (:func:`spans_bag`, :func:`spans_sim`): the share of scans that
+    show a leg-sized run within 0.4 m of the walker (within ``near`` metres of the laser and
+    beyond), the transitions between seen and lost scans (the scan transitioned into within or
+    beyond ``near``), and what the beams within 0.15 m across a lost walker returned (nearer
+    than the walker by more than 0.3 m: hidden; within 0.3 m; farther; NaN; +inf)."""
+    seen = {"within": [], "beyond": []}
+    moves = {"within": np.zeros((2, 2), int), "beyond": np.zeros((2, 2), int)}
+    beams = dict.fromkeys(("nearer", "at the walker", "farther", "NaN", "inf"), 0)
+    for span in spans:
+        before = None
+        for k, xy in span:
+            d = float(np.hypot(*xy))
+            side = "within" if d < near else "beyond"
+            shown = len(_runs_near(scans[k], xy)) > 0
+            seen[side].append(shown)
+            if before is not None:
+                moves[side][int(before), int(shown)] += 1
+            before = shown
+            if not shown:
+                scan = scans[k]
+                b = math.atan2(xy[1], xy[0])
+                r = scan.ranges[np.abs(scan.angles - b) <= math.atan2(0.15, d)]
+                f = r[np.isfinite(r)]
+                beams["NaN"] += int(np.isnan(r).sum())
+                beams["inf"] += int(np.isinf(r).sum())
+                beams["nearer"] += int((f < d - 0.3).sum())
+                beams["farther"] += int((f > d + 0.3).sum())
+                beams["at the walker"] += int((np.abs(f - d) <= 0.3).sum())
+    every = seen["within"] + seen["beyond"]
+    return {"seen": float(np.mean(every)) if every else float("nan"), "scans": len(every),
+            "seen within": float(np.mean(seen["within"])) if seen["within"] else float("nan"),
+            "seen beyond": float(np.mean(seen["beyond"])) if seen["beyond"] else float("nan"),
+            "moves": moves, "beams": beams}
+
+
+def visibility_rows(v: dict) -> dict[str, str]:
+    def lost(m: np.ndarray, after: int) -> str:
+        n = int(m[after].sum())
+        return f"{m[after, 0] / n:.2f} ({n})" if n else "–"
+
+    return {
+        "walker's scans showing a leg (first to last sighting): all / within 3 m / beyond (scans)":
+            f"{v['seen']:.2f} / {v['seen within']:.2f} / {v['seen beyond']:.2f} ({v['scans']})",
+        "a scan loses the walker after a scan that showed it: within 3 m / beyond":
+            f"{lost(v['moves']['within'], 1)} / {lost(v['moves']['beyond'], 1)}",
+        "... after one that lost it: within 3 m / beyond":
+            f"{lost(v['moves']['within'], 0)} / {lost(v['moves']['beyond'], 0)}",
+        "beams within 0.15 m across a lost walker: nearer / at it / farther / NaN / inf":
+            " / ".join(str(v["beams"][k]) for k in ("nearer", "at the walker", "farther", "NaN",
+                                                     "inf")),
+    }
+
+
 def swinging_runs(run: MovingRun, sightings: list[Sighting]) -> float:
     """The share of the runs seen on the simulated walkers that lie on a swinging leg."""
     laser = run.scenario.laser
@@ -588,6 +675,8 @@ def main(argv=None) -> int:
             f"{nan_near(scans, annotated):.2f} (the same beams 60 scans later: "
             f"{nan_near(scans, annotated, later=60):.2f})")}}
     extra["bag, annotated"].update(laser_rows(scans))
+    extra["bag, annotated"].update(visibility_rows(visibility(scans,
+                                                              spans_bag(poses, annotated))))
     found_lines = other_scans(scans, poses, annotated)
 
     scenario = moving_scenario(seed=args.seed, duration=args.duration)
@@ -608,7 +697,7 @@ def main(argv=None) -> int:
         placed, _ = _placed(Inputs(
             "sim", list(run.scans), Odometry("/odom", run.odometry_stamps, run.odometry_poses,
                                              "odom", "base_link"),
-            SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic), "laser", {}))
+            SensorSpec("/scan", frame="laser", extrinsic=run.extrinsic), "laser", {}, {}, {}))
         extra[name] = {
             "a run's move since the scan before: < 5 / 5-10 / 10-35 / >= 35 cm (runs)":
                 moves_row(leg_moves(list(run.scans), placed, truth)),
@@ -619,6 +708,8 @@ def main(argv=None) -> int:
                 f"{nan_near(list(run.scans), truth, later=60):.2f})"),
             "truth: runs seen on a swinging leg": f"{swinging_runs(run, truth):.2f}"}
         extra[name].update(laser_rows(list(run.scans)))
+        extra[name].update(visibility_rows(visibility(list(run.scans),
+                                                      spans_sim(run, truth))))
     for name, rows in extra.items():
         columns[name].update(rows)
     print(table(columns))

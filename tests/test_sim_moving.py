@@ -90,7 +90,7 @@ def test_a_beam_towards_a_person_returns_at_the_persons_range(short_run):
         # the annotation: the body position in the true laser frame at the scan's stamp
         local = transform_points(inverse(short_run.laser_poses[k]), truth.world)
         np.testing.assert_allclose(truth.sensor, local, atol=1e-9)
-    assert checked > 200
+    assert checked > 150  # 200 on this short run (more before the laser lost walkers)
     # the others are nearer: beams the other leg (a step width beside it, or a step ahead) or
     # another person intercepts first
     assert farther == 0
@@ -177,6 +177,12 @@ def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_r
                                & np.isfinite(ranges)]).any()
     expected = np.array([laser.nan_probability(np.where(np.isnan(r), np.inf, r))
                          for r in ranges])
+    # a beam stopped by a leg that returns nothing reports NaN with Person.unseen_nan
+    checked = np.zeros(ranges.shape, dtype=bool)
+    for k, on, _, unseen in _leg_beams(short_run):  # every other scan
+        checked[k] = True
+        expected[k, on[unseen]] = short_run.scenario.people[0].unseen_nan
+    lost &= checked
     assert np.isnan(ranges[lost]).mean() == pytest.approx(expected[lost].mean(), abs=0.02)
     beside = lost & (expected > laser.nan_rate + 0.2)
     far = lost & (expected < laser.nan_rate + 0.01)
@@ -250,13 +256,14 @@ def test_pipeline_finds_walking_people(short_run):
         short_run, [moving_eval.config(n) for n in ("paper, plain", "defaults",
                                                      "defaults, true poses")])
     assert plain.steps == defaults.steps == len(short_run.scans)
-    # measured 0.94 (89 of 95) plain, 0.93 with the defaults, at seed 0
-    assert plain.people.walking > 80
+    # measured 0.94 (63 of 67) plain, 0.93 with the defaults, at seed 0 (95 sightings before
+    # the laser lost walkers for whole scans, Person.lost_after_seen)
+    assert plain.people.walking > 55
     assert plain.people.recall >= 0.85 and defaults.people.recall >= 0.85
-    # the laser model keeps walls from being flagged: measured 3.91 -> 1.94 objects per step
+    # the laser model keeps walls from being flagged: measured 3.87 -> 1.93 objects per step
     assert plain.static_per_step > 1.0
     assert defaults.static_per_step < 0.6 * plain.static_per_step
-    # the drifting, late odometry puts walls where they were not: measured 1.94 -> 1.06
+    # the drifting, late odometry puts walls where they were not: measured 1.93 -> 1.03
     assert truth.static_per_step < 0.75 * defaults.static_per_step
 
 
@@ -419,7 +426,8 @@ def test_legs_swing_in_the_rest_of_the_cycle():
 
 
 def _leg_beams(run):
-    """Per scan: the beams whose first hit is a leg, and whether that leg was swinging."""
+    """Per scan: the beams whose first hit is a leg, and whether that leg returns nothing (it
+    swings, or the laser lost its walker in this scan)."""
     from evgrid.sim.moving import _segments
 
     sc = run.scenario
@@ -436,7 +444,7 @@ def _leg_beams(run):
         on = np.flatnonzero((hit < 0) & (hit >= -legs.shape[1]) & ~laser.never_returns(
             run.scans[k].angles))
         leg = -1 - hit[on]
-        out.append((k, on, ranges[on], swinging[on, leg]))
+        out.append((k, on, ranges[on], swinging[on, leg] | run.people[k].lost[leg // 2]))
     return out
 
 
@@ -463,7 +471,8 @@ def test_a_swinging_leg_returns_nothing_and_hides_what_is_behind(short_run):
     swung = stood = stood_returned = 0
     for k, beams, ranges, swinging in _leg_beams(short_run):
         got = short_run.scans[k].ranges[beams]
-        # on a swinging leg: no return (inf or NaN), never a range from behind it
+        # on a swinging leg (or a lost walker's): no return (inf or NaN), never a range from
+        # behind it
         assert not np.isfinite(got[swinging]).any()
         swung += int(swinging.sum())
         # on a leg in stance: its range, up to the noise (the rest: dropouts)
@@ -474,14 +483,14 @@ def test_a_swinging_leg_returns_nothing_and_hides_what_is_behind(short_run):
     assert swung > 100 and stood > 100
     assert stood_returned / stood > 0.9
     share, sightings = _one_leg_share(short_run)
-    assert sightings > 50
+    assert sightings > 30  # 50 on this short run (more before the laser lost walkers)
     assert share > 0.6, share  # the recording: 0.80 (docs/legs.py)
 
 
 def test_swing_returns_one_gives_both_legs():
     sc = moving_scenario(duration=SHORT)
-    both = dataclasses.replace(sc, people=tuple(dataclasses.replace(p, swing_returns=1.0)
-                                                for p in sc.people))
+    both = dataclasses.replace(sc, people=tuple(dataclasses.replace(
+        p, swing_returns=1.0, lost_after_seen=(0.0, 0.0)) for p in sc.people))
     run = simulate_moving(both, seed=0)
     returned = total = 0
     for k, beams, ranges, swinging in _leg_beams(run):
@@ -492,3 +501,57 @@ def test_swing_returns_one_gives_both_legs():
     assert total > 100 and returned / total > 0.9
     share, _ = _one_leg_share(run)
     assert share < 0.4, share  # both legs seen in most sightings (the simulation before)
+
+
+def _with_people(duration, **changes):
+    sc = moving_scenario(duration=duration)
+    return simulate_moving(dataclasses.replace(sc, people=tuple(
+        dataclasses.replace(p, **changes) for p in sc.people)), seed=0)
+
+
+def test_a_lost_walker_returns_nothing_and_hides_what_is_behind():
+    # always lost: no walking person returns a beam, a standing one does; a lost walker's legs
+    # still stop their beams, which report NaN (unseen_nan 1) instead of what lies behind
+    run = _with_people(SHORT, lost_after_seen=(1.0, 1.0), lost_after_lost=(1.0, 1.0),
+                       unseen_nan=1.0)
+    walking = np.array([t.speed > 0 for t in run.people])
+    lost = np.array([t.lost for t in run.people])
+    beams = np.array([t.beams for t in run.people])
+    np.testing.assert_array_equal(lost, walking)
+    assert walking.sum() > 100 and (beams[walking] == 0).all()
+    assert beams[~walking].sum() > 20  # the standing person behind the corner is seen
+    stopped = 0
+    for k, on, _, unseen in _leg_beams(run):
+        got = run.scans[k].ranges[on]
+        assert np.isnan(got[unseen]).all()
+        stopped += int(unseen.sum())
+    assert stopped > 100
+
+
+def test_a_scan_loses_a_walker_by_a_chain_over_the_scans():
+    # never lost twice in a row, else lost with 0.5: a third of the walking scans (the chain's
+    # stationary share a / (1 + a) for a = 0.5), and a person standing still never
+    run = _with_people(30.0, lost_after_seen=(0.5, 0.5), lost_after_lost=(0.0, 0.0))
+    lost = np.array([t.lost for t in run.people])  # (K, P)
+    walking = np.array([t.speed > 0 for t in run.people])
+    assert not (lost[1:] & lost[:-1]).any()
+    assert not lost[~walking].any()
+    assert lost[walking].mean() == pytest.approx(1 / 3, abs=0.04)
+    # lost only beyond lost_from: exactly the walking scans of a person farther from the laser
+    far = _with_people(8.0, lost_after_seen=(0.0, 1.0), lost_after_lost=(0.0, 1.0),
+                       lost_from=4.0)
+    distance = np.array([np.hypot(*t.sensor.T) for t in far.people])
+    moving = np.array([t.speed > 0 for t in far.people])
+    got = np.array([t.lost for t in far.people])
+    np.testing.assert_array_equal(got, moving & (distance > 4.0))
+    assert got.any() and (moving & ~got).any()
+    # never lost: the laser's beams are those of a run whose chain never fires, draw for draw
+    base = _with_people(4.0, lost_after_seen=(0.0, 0.0))
+    again = _with_people(4.0, lost_after_seen=(0.0, 0.0), lost_after_lost=(1.0, 1.0))
+    for a, b in zip(base.scans, again.scans):
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+    assert not np.array([t.lost for t in base.people]).any()
+    with pytest.raises(ParameterError, match="lost_after_seen"):
+        dataclasses.replace(base.scenario.people[0], lost_after_seen=(0.5,))
+    with pytest.raises(ParameterError, match="unseen_nan"):
+        dataclasses.replace(base.scenario.people[0], unseen_nan=2.0)

@@ -583,7 +583,7 @@ def test_simulated_crossing_people_velocity_and_no_false_tracks():
 
 
 def test_moving_robot_simulation_tracks_against_ground_truth():
-    """``evgrid.sim.moving``'s first 12 s (90 scans, 95 sightings of walking people, seed 0),
+    """``evgrid.sim.moving``'s first 12 s (90 scans, 67 sightings of walking people, seed 0),
     through the pipeline as ``evgrid run --odom`` (``evgrid.sim.moving_eval``), scored per
     sighting with the truth (walking people within 0.75 m in the laser frame)."""
     from evgrid.sim import moving_eval
@@ -594,20 +594,21 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
              "defaults, tracks, backfill 2")
     scores = moving_eval.run_configs(run, [moving_eval.config(n) for n in names])
     now, before, cut, backfill = (s.people for s in scores)
-    assert now.walking == 95
+    assert now.walking == 67
     # measured on the simulation whose swinging legs return nothing (one leg seen in most
-    # sightings, as on the recording: docs/legs.py): recall 0.58 (55 found), precision 0.86,
-    # 0.10 false per scan
-    assert now.recall >= 0.5 and now.precision >= 0.75 and now.false_per_scan <= 0.15
-    # the settings before (0.3 m to confirm, reported through 3 misses): 0.21 false per scan
+    # sightings, as on the recording: docs/legs.py) and whose laser loses a walker for whole
+    # scans as the recording's does (Person.lost_after_seen): recall 0.51 (34 found),
+    # precision 0.64, 0.21 false per scan (before the lost scans: 0.58, 0.86, 0.10)
+    assert now.recall >= 0.45 and now.precision >= 0.55 and now.false_per_scan <= 0.3
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.33 false per scan
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # a walker's blob still touches cells the short memory holds for structure at times (a
     # stance leg's own cells): cutting it at the margin keeps more of them, at more false
-    # tracks, as on the recording (there for no recall). Measured: recall 0.83, precision 0.70,
-    # 0.38 false per scan
-    assert cut.recall >= 0.75 and cut.recall > now.recall + 0.15 and cut.precision >= 0.6
+    # tracks, as on the recording. Measured: recall 0.66 (44 found), precision 0.49, 0.48
+    # false per scan (before the lost scans: 0.83, 0.70, 0.38)
+    assert cut.found > now.found and cut.precision < now.precision
     assert cut.false_per_scan > now.false_per_scan
-    # offline backfill of 2 steps: 59 found against 55
+    # offline backfill of 2 steps: 42 found against 34
     assert backfill.found > now.found
     assert now.near_standing == cut.near_standing == 0
 

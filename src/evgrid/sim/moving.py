@@ -20,10 +20,12 @@ People (:class:`Person`)
     of the way up, where a leg in stance moves at 0.39 times the body's speed and a swinging one
     at up to about 3 times it. A swinging leg returns nothing (its beams stop at it, with no
     range), so the laser sees the leg a walker stands on, as on the recording, where one leg of
-    a walker is seen in 80 % of sightings (``docs/legs.py``). Six walk, most of them towards the
-    robot as on the recording (three oncoming, one overtaking, one crossing the corridor, one
-    pacing up and down); two stand still where the robot only sees them after a corner, and
-    must not be flagged.
+    a walker is seen in 80 % of sightings (``docs/legs.py``). And the laser loses a walker for
+    whole scans (no leg returns), in runs, more often beyond 3 m, as the recording's laser loses
+    its walkers on 38 % of their scans (``Person.lost_after_seen``). Six walk, most of them
+    towards the robot as on the recording (three oncoming, one overtaking, one crossing the
+    corridor, one pacing up and down); two stand still where the robot only sees them after a
+    corner, and must not be flagged.
 The robot
     Drives the loop counter-clockwise at 1 m/s along the corridors' middle, through rounded
     corners of radius 1.2 m (0.83 rad/s), starting in the middle of the south corridor.
@@ -372,6 +374,28 @@ class Person:
         wheelchair recording a walker's visible leg stands still for several scans and then
         jumps a step ahead, and a swinging leg is hardly ever seen (``docs/legs.py``). 1 gives
         every leg's returns whatever its phase.
+    lost_after_seen, lost_after_lost : (float, float)
+        A walking person's legs return nothing at all in some scans (the laser loses the
+        person; their beams still stop at the legs, with no range, as a swinging leg's). Whether
+        a scan loses a walker is a two-state chain over the scans: the probability that a scan
+        loses them after a scan that did not, and after one that did, each as ``(within,
+        beyond)`` ``lost_from`` metres of the laser. On the wheelchair recording a walker
+        within its annotated span shows a leg-sized run on 62 % of its scans (86 % within 3 m,
+        47 % beyond; ``python docs/legs.py``, 93 scans of 6 walkers: 0.93 in the simulation
+        before), and the beams at it on the other scans return nothing (386 of 414), none is
+        hidden by a nearer return: the transitions there give the defaults, (0.16, 0.38) after
+        a scan that saw the walker, (0.0, 0.76) after one that did not (6 and 29 such scans).
+        ``(0, 0)`` for both: the laser never loses a person. A person standing still is never
+        lost.
+    lost_from : float
+        Metres from the laser (at the scan's stamp) beyond which the second values apply.
+    unseen_nan : float
+        Probability that a beam stopped by a leg that returns nothing (swinging, or its walker
+        lost) reports NaN instead of +inf: on the recording, of the beams within 0.15 m across a
+        lost walker 145 of 386 are NaN (0.38), where 0.11 of the beams far from any return are;
+        the beams there that pass beside the legs dilute it, and 0.6 gives the simulation's
+        walkers the recording's share (``python docs/legs.py``). NaN clears no free space, +inf
+        does.
     """
 
     track: Track
@@ -382,15 +406,28 @@ class Person:
     stance: float = 0.6
     lean: float = 0.39
     swing_returns: float = 0.0
+    lost_after_seen: tuple[float, float] = (0.16, 0.38)
+    lost_after_lost: tuple[float, float] = (0.0, 0.76)
+    lost_from: float = 3.0
+    unseen_nan: float = 0.6
 
     def __post_init__(self) -> None:
+        for name in ("lost_after_seen", "lost_after_lost"):
+            values = tuple(float(v) for v in getattr(self, name))
+            if len(values) != 2 or not all(0.0 <= v <= 1.0 for v in values):
+                raise ParameterError(
+                    f"Person.{name} must be two probabilities in [0, 1] (within, beyond "
+                    f"lost_from), got {getattr(self, name)!r}")
+            object.__setattr__(self, name, values)
         checks = (
+            ("lost_from", self.lost_from >= 0.0, ">= 0 metres"),
             ("leg_radius", self.leg_radius > 0.0, "> 0 metres"),
             ("leg_spread", self.leg_spread >= 0.0, ">= 0 metres"),
             ("stride", self.stride > 0.0, "> 0 metres"),
             ("stance", 0.5 < self.stance < 1.0, "in (0.5, 1)"),
             ("lean", 0.0 <= self.lean <= 1.0, "in [0, 1]"),
             ("swing_returns", 0.0 <= self.swing_returns <= 1.0, "in [0, 1]"),
+            ("unseen_nan", 0.0 <= self.unseen_nan <= 1.0, "in [0, 1]"),
         )
         for name, ok, allowed in checks:
             if not (ok and math.isfinite(getattr(self, name))):
@@ -851,7 +888,10 @@ class PeopleTruth:
     walking : (P,) ndarray of bool
         ``speed >= 0.3`` m/s.
     beams : (P,) ndarray of int
-        Beams of the scan that hit the person's legs.
+        Beams of the scan that hit the person's legs and returned.
+    lost : (P,) ndarray of bool
+        The laser lost the person in this scan: their legs returned nothing
+        (:attr:`Person.lost_after_seen`).
     """
 
     ids: np.ndarray
@@ -860,6 +900,7 @@ class PeopleTruth:
     speed: np.ndarray
     walking: np.ndarray
     beams: np.ndarray
+    lost: np.ndarray
 
     def visible(self, min_beams: int = 3) -> np.ndarray:
         """(P,) bool: hit by at least ``min_beams`` beams."""
@@ -1014,6 +1055,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
     """
     rng = np.random.default_rng([int(seed), 15])
     odom_rng = np.random.default_rng([int(seed), 16])
+    lost_rng = np.random.default_rng([int(seed), 17])  # which scans lose a walker
     laser = scenario.laser
     segments = _segments(scenario.in_plane())
     angles = laser.angles()
@@ -1021,6 +1063,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
     never = laser.never_returns(angles)
     n_people = len(scenario.people)
     scans, robot_poses, laser_poses, truths = [], [], [], []
+    lost = np.zeros(n_people, dtype=bool)
     for k in range(scenario.n_scans):
         stamp = k * laser.scan_period
         times = stamp + offsets
@@ -1031,6 +1074,12 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
             if n_people else np.zeros((len(times), 0, 2))
         )
         radius = scenario.people[0].leg_radius if n_people else 0.0
+        # which walkers the laser loses in this scan (Person.lost_after_seen): a chain per person
+        draw = lost_rng.random(n_people)
+        for j, person in enumerate(scenario.people):
+            far = int(math.hypot(*(person.positions(stamp) - sensor[0, :2])) > person.lost_from)
+            chance = (person.lost_after_lost if lost[j] else person.lost_after_seen)[far]
+            lost[j] = bool(person.speeds(stamp) > 0.0) and draw[j] < chance
         ranges, hit, cos_inc = cast_scene(
             sensor[:, :2], sensor[:, 2] + angles, segments, legs, radius, laser.range_max
         )
@@ -1045,6 +1094,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
             keep = np.array([scenario.people[c // 2].swing_returns
                              for c in leg_of_beam[leg_beams]])
             unseen[leg_beams] = swings & (rng.random(len(leg_beams)) >= keep)
+            unseen[leg_beams] |= lost[leg_of_beam[leg_beams] // 2]
         # the laser's failings, in the order a real one has them
         noisy = ranges + rng.normal(0.0, laser.range_noise, ranges.shape)
         p_drop = laser.dropout_at_max * np.clip(
@@ -1056,8 +1106,11 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         drop = rng.random(ranges.shape) < p_drop
         out = np.where(drop | never | unseen, np.inf, np.maximum(noisy, laser.range_min))
         out = np.where(np.isfinite(out) & (out >= laser.range_max), np.inf, out)
-        out = np.where(~never & (rng.random(ranges.shape) < laser.nan_probability(out)),
-                       np.nan, out)
+        p_nan = laser.nan_probability(out)
+        if len(leg_beams):  # a leg that returns nothing: Person.unseen_nan
+            stopped = leg_beams[unseen[leg_beams]]
+            p_nan[stopped] = [scenario.people[c // 2].unseen_nan for c in leg_of_beam[stopped]]
+        out = np.where(~never & (rng.random(ranges.shape) < p_nan), np.nan, out)
         scans.append(Scan(out, angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                           range_min=laser.range_min, range_max=laser.range_max, stamp=stamp,
                           frame_id="laser", time_increment=laser.time_increment))
@@ -1078,7 +1131,7 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         local = np.column_stack((to_sensor[0] + c * world[:, 0] - s * world[:, 1],
                                  to_sensor[1] + s * world[:, 0] + c * world[:, 1]))
         truths.append(PeopleTruth(np.arange(n_people), world, local, speed,
-                                  speed >= WALKING_SPEED, beams))
+                                  speed >= WALKING_SPEED, beams, lost.copy()))
     odom_stamps, odom_poses = _odometry(scenario, odom_rng)
     return MovingRun(scenario, tuple(scans), odom_stamps, odom_poses, np.array(robot_poses),
                      np.array(laser_poses), tuple(truths))
