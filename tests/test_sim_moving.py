@@ -177,11 +177,13 @@ def test_laser_never_return_sectors_and_long_range_dropouts(short_run, perfect_r
                                & np.isfinite(ranges)]).any()
     expected = np.array([laser.nan_probability(np.where(np.isnan(r), np.inf, r))
                          for r in ranges])
-    # a beam stopped by a leg that returns nothing reports NaN with Person.unseen_nan
+    # a beam stopped by the legs of a walker lost in this scan reports NaN with
+    # Person.lost_nan
     checked = np.zeros(ranges.shape, dtype=bool)
-    for k, on, _, unseen in _leg_beams(short_run):  # every other scan
+    for k, on, _, _ in _leg_beams(short_run):  # every other scan
         checked[k] = True
-        expected[k, on[unseen]] = short_run.scenario.people[0].unseen_nan
+        hit = _leg_beams_lost(short_run, k, on)
+        expected[k, on[hit]] = short_run.scenario.people[0].lost_nan
     lost &= checked
     assert np.isnan(ranges[lost]).mean() == pytest.approx(expected[lost].mean(), abs=0.02)
     beside = lost & (expected > laser.nan_rate + 0.2)
@@ -260,10 +262,10 @@ def test_pipeline_finds_walking_people(short_run):
     # the laser lost walkers for whole scans, Person.lost_after_seen)
     assert plain.people.walking > 55
     assert plain.people.recall >= 0.85 and defaults.people.recall >= 0.85
-    # the laser model keeps walls from being flagged: measured 3.87 -> 1.93 objects per step
+    # the laser model keeps walls from being flagged: measured 3.87 -> 1.97 objects per step
     assert plain.static_per_step > 1.0
     assert defaults.static_per_step < 0.6 * plain.static_per_step
-    # the drifting, late odometry puts walls where they were not: measured 1.93 -> 1.03
+    # the drifting, late odometry puts walls where they were not: measured 1.97 -> 1.04
     assert truth.static_per_step < 0.75 * defaults.static_per_step
 
 
@@ -448,6 +450,20 @@ def _leg_beams(run):
     return out
 
 
+def _leg_beams_lost(run, k, on):
+    """Of the leg beams ``on`` of scan ``k`` (:func:`_leg_beams`), those on a lost walker."""
+    from evgrid.sim.moving import _segments
+
+    sc = run.scenario
+    times = run.scans[k].stamp + sc.laser.beam_offsets()
+    sensor = compose(run.true_robot(times), sc.laser.extrinsic)
+    legs = np.concatenate([p.legs(times) for p in sc.people], axis=1)
+    _, hit, _ = cast_scene(sensor[:, :2], sensor[:, 2] + run.scans[k].angles,
+                           _segments(sc.in_plane()), legs, sc.people[0].leg_radius,
+                           sc.laser.range_max)
+    return run.people[k].lost[(-1 - hit[on]) // 2]
+
+
 def _one_leg_share(run):
     """Share of the walking people's sightings (3 beams or more, 1-7.5 m) whose returns within
     0.4 m form one run (consecutive returns at most 5 cm apart), as docs/sim_vs_real.py counts."""
@@ -511,9 +527,9 @@ def _with_people(duration, **changes):
 
 def test_a_lost_walker_returns_nothing_and_hides_what_is_behind():
     # always lost: no walking person returns a beam, a standing one does; a lost walker's legs
-    # still stop their beams, which report NaN (unseen_nan 1) instead of what lies behind
+    # still stop their beams, which report NaN (lost_nan 1) instead of what lies behind
     run = _with_people(SHORT, lost_after_seen=(1.0, 1.0), lost_after_lost=(1.0, 1.0),
-                       unseen_nan=1.0)
+                       lost_nan=1.0)
     walking = np.array([t.speed > 0 for t in run.people])
     lost = np.array([t.lost for t in run.people])
     beams = np.array([t.beams for t in run.people])
@@ -553,5 +569,5 @@ def test_a_scan_loses_a_walker_by_a_chain_over_the_scans():
     assert not np.array([t.lost for t in base.people]).any()
     with pytest.raises(ParameterError, match="lost_after_seen"):
         dataclasses.replace(base.scenario.people[0], lost_after_seen=(0.5,))
-    with pytest.raises(ParameterError, match="unseen_nan"):
-        dataclasses.replace(base.scenario.people[0], unseen_nan=2.0)
+    with pytest.raises(ParameterError, match="lost_nan"):
+        dataclasses.replace(base.scenario.people[0], lost_nan=2.0)

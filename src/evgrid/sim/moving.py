@@ -389,13 +389,15 @@ class Person:
         lost.
     lost_from : float
         Metres from the laser (at the scan's stamp) beyond which the second values apply.
-    unseen_nan : float
-        Probability that a beam stopped by a leg that returns nothing (swinging, or its walker
-        lost) reports NaN instead of +inf: on the recording, of the beams within 0.15 m across a
-        lost walker 145 of 386 are NaN (0.38), where 0.11 of the beams far from any return are;
-        the beams there that pass beside the legs dilute it, and 0.6 gives the simulation's
-        walkers the recording's share (``python docs/legs.py``). NaN clears no free space, +inf
-        does.
+    lost_nan : float
+        Probability that a beam stopped by the legs of a walker the laser lost in this scan
+        reports NaN instead of +inf: on the recording, of the beams within 0.15 m across a lost
+        walker 145 of 386 are NaN (0.38), where 0.11 of the beams far from any return are; the
+        beams there that pass beside the legs dilute it, and 0.6 gives the simulation's lost
+        walkers the recording's share (``python docs/legs.py``). A seen walker's swinging leg
+        does not do so (the recording: 0.09 NaN and 0.73 inf a sighting among the beams
+        between its first and last return, the laser's rate far from returns), and takes the
+        laser's :meth:`MovingLaser.nan_probability`. NaN clears no free space, +inf does.
     """
 
     track: Track
@@ -409,7 +411,7 @@ class Person:
     lost_after_seen: tuple[float, float] = (0.16, 0.38)
     lost_after_lost: tuple[float, float] = (0.0, 0.76)
     lost_from: float = 3.0
-    unseen_nan: float = 0.6
+    lost_nan: float = 0.6
 
     def __post_init__(self) -> None:
         for name in ("lost_after_seen", "lost_after_lost"):
@@ -427,7 +429,7 @@ class Person:
             ("stance", 0.5 < self.stance < 1.0, "in (0.5, 1)"),
             ("lean", 0.0 <= self.lean <= 1.0, "in [0, 1]"),
             ("swing_returns", 0.0 <= self.swing_returns <= 1.0, "in [0, 1]"),
-            ("unseen_nan", 0.0 <= self.unseen_nan <= 1.0, "in [0, 1]"),
+            ("lost_nan", 0.0 <= self.lost_nan <= 1.0, "in [0, 1]"),
         )
         for name, ok, allowed in checks:
             if not (ok and math.isfinite(getattr(self, name))):
@@ -1107,9 +1109,9 @@ def simulate_moving(scenario: MovingScenario, *, seed: int = 0) -> MovingRun:
         out = np.where(drop | never | unseen, np.inf, np.maximum(noisy, laser.range_min))
         out = np.where(np.isfinite(out) & (out >= laser.range_max), np.inf, out)
         p_nan = laser.nan_probability(out)
-        if len(leg_beams):  # a leg that returns nothing: Person.unseen_nan
-            stopped = leg_beams[unseen[leg_beams]]
-            p_nan[stopped] = [scenario.people[c // 2].unseen_nan for c in leg_of_beam[stopped]]
+        if len(leg_beams):  # the legs of a walker lost in this scan: Person.lost_nan
+            stopped = leg_beams[lost[leg_of_beam[leg_beams] // 2]]
+            p_nan[stopped] = [scenario.people[c // 2].lost_nan for c in leg_of_beam[stopped]]
         out = np.where(~never & (rng.random(ranges.shape) < p_nan), np.nan, out)
         scans.append(Scan(out, angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                           range_min=laser.range_min, range_max=laser.range_max, stamp=stamp,
