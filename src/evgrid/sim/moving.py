@@ -132,7 +132,7 @@ class MovingLaser:
         any return of its scan, reports NaN (no measurement) instead of +inf. The wheelchair's
         laser reports NaN on 7 % of its beams outside its silent sectors (14 % of those without
         a return), but not evenly: 10.7 % of the beams without a return more than 10 beams from
-        the scan's nearest return, 26-30 % of those 1-3 beams from one, the more the nearer that
+        the scan's nearest return, 27 % of those 1-3 beams from one, the more the nearer that
         return (``python docs/legs.py``: NaN by the beams to the nearest return and its range).
     nan_near, nan_gap, nan_range : float
         Beside returns the NaN probability rises: a beam without a return ``g`` beams from the
@@ -381,7 +381,7 @@ class Person:
         loses them after a scan that did not, and after one that did, each as ``(within,
         beyond)`` ``lost_from`` metres of the laser. On the wheelchair recording a walker
         within its annotated span shows a leg-sized run on 62 % of its scans (86 % within 3 m,
-        47 % beyond; ``python docs/legs.py``, 93 scans of 6 walkers: 0.93 in the simulation
+        46 % beyond; ``python docs/legs.py``, 93 scans of 6 walkers: 0.93 in the simulation
         before), and the beams at it on the other scans return nothing (386 of 414), none is
         hidden by a nearer return: the transitions there give the defaults, (0.16, 0.38) after
         a scan that saw the walker, (0.0, 0.76) after one that did not (6 and 29 such scans).
