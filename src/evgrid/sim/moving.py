@@ -140,8 +140,9 @@ class MovingLaser:
         ``nan_rate + nan_near * exp(-(g - 1) / nan_gap) * exp(-r / nan_range)``
         (:meth:`nan_probability`). The defaults are the maximum-likelihood fit on the
         wheelchair's 86 827 beams without a return outside its silent sectors (0.10, 0.50, 5.8
-        beams, 3.8 m): there, a walker's leg at 2-3 m has NaN on 20-27 % of the beams without a
-        return within 0.15 m of it, as any other return at that range has beside it (31 %);
+        beams, 3.8 m). A walker's returns are near returns like any other: on the recording 0.25
+        of the beams without a return within 0.15 m across a walker are NaN (0.06 of the same
+        beams 60 scans later), in the simulation with this fit 0.24 (``python docs/legs.py``);
         ``nan_near = 0`` gives NaN at the flat ``nan_rate``.
     """
 
@@ -382,9 +383,10 @@ class Person:
         beyond)`` ``lost_from`` metres of the laser. On the wheelchair recording a walker
         within its annotated span shows a leg-sized run on 62 % of its scans (86 % within 3 m,
         46 % beyond; ``python docs/legs.py``, 93 scans of 6 walkers: 0.93 in the simulation
-        before), and the beams at it on the other scans return nothing (386 of 414), none is
-        hidden by a nearer return: the transitions there give the defaults, (0.16, 0.38) after
-        a scan that saw the walker, (0.0, 0.76) after one that did not (6 and 29 such scans).
+        before), and the beams at it on the other scans return nothing (386 of 414; 13 a nearer
+        return: it is not hidden): the transitions there give the defaults, (0.16, 0.38) after
+        a scan that saw the walker (of 31 and 21), (0.0, 0.76) after one that did not (of 6 and
+        29).
         ``(0, 0)`` for both: the laser never loses a person. A person standing still is never
         lost.
     lost_from : float
