@@ -6,6 +6,19 @@ with the path while the window stays small, and a still robot with a growing win
 measured peak beside the estimate, and the bytes per cell the differences between cases give::
 
     python benchmarks/memory.py
+
+``--reading`` measures instead what an open recording holds, per message it contains: each pass
+of ``evgrid run`` reads through one :class:`evgrid.io.Recording` (rosbags' ``AnyReader``) at a
+time, open for that pass. In a fresh process per recording, the memory allocated by opening it
+(``tracemalloc``, after minus before, split into rosbags' files and the rest) for the same
+synthetic robot (``tests/rosbag_factory.py``'s ``moving_robot_messages``: a scan, two odometry
+and two /tf messages per step) of ``--steps`` and of 10 times as many steps, as a ROS1 bag, a
+ROS2 bag (SQLite3) and an MCAP file; the growth per message is the difference over the extra
+messages::
+
+    python benchmarks/memory.py --reading [--steps 300] [RECORDING ...]
+
+and, for each RECORDING given, what opening it holds and its messages.
 """
 
 from __future__ import annotations
@@ -35,7 +48,70 @@ def _peak(argv: list[str]) -> int:
     return int(result["peak"])
 
 
+_OPEN_CHILD = r"""
+import json, sys, tracemalloc
+from pathlib import Path
+tracemalloc.start(8)  # 8 frames: what rosbags' code allocated, called from it too
+from evgrid.io import Recording
+import rosbags.highlevel, rosbags.rosbag1, rosbags.rosbag2  # imported before the baseline
+before = tracemalloc.take_snapshot()
+with Recording(sys.argv[1]) as rec:
+    after = tracemalloc.take_snapshot()
+    messages = sum(info.count for info in rec.topics.values())
+held = {"rosbags": 0, "other": 0}
+for stat in after.compare_to(before, "traceback"):
+    inside = any("rosbags" in Path(f.filename).parts for f in stat.traceback)
+    held["rosbags" if inside else "other"] += stat.size_diff
+print(json.dumps({"messages": messages, **held}))
+"""
+
+
+def _held_open(path: Path) -> dict:
+    done = subprocess.run([sys.executable, "-c", _OPEN_CHILD, str(path)], capture_output=True,
+                          text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def reading(steps: int, recordings=()) -> None:
+    """``--reading``: what an open recording holds per message, per storage format; then what
+    each of ``recordings`` holds open."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from rosbag_factory import moving_robot_messages, write_recording
+
+    print(f"{'format':>16}  {'messages':>15}  {'held open (rosbags + other)':>31}  "
+          f"{'per extra message':>17}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, suffix in (("ROS1 bag", ".bag"), ("ROS2 bag, SQLite3", ""),
+                             ("MCAP", ".mcap")):
+            held = []
+            for n in (steps, 10 * steps):
+                path = Path(tmp) / f"{name.split()[0].lower()}_{n}{suffix}"
+                write_recording(path, moving_robot_messages(path, steps=n)[0])
+                held.append(_held_open(path))
+            short, long = held
+            extra = long["messages"] - short["messages"]
+            per = {k: (long[k] - short[k]) / extra for k in ("rosbags", "other")}
+            print(f"{name:>16}  {short['messages']:>6} / {long['messages']:<6}  "
+                  f"{short['rosbags'] + short['other']:>12} / "
+                  f"{long['rosbags'] + long['other']:<12} B    "
+                  f"{per['rosbags']:>6.1f} + {per['other']:.1f} B")
+    for path in recordings:
+        held = _held_open(Path(path))
+        total = held["rosbags"] + held["other"]
+        print(f"{path}: {held['messages']} messages, {total} B held open "
+              f"({held['rosbags']} by rosbags), {total / held['messages']:.1f} B a message")
+
+
 def main() -> None:
+    if "--reading" in sys.argv[1:]:
+        args = [a for a in sys.argv[1:] if a != "--reading"]
+        steps = 300
+        if "--steps" in args:
+            at = args.index("--steps")
+            steps = int(args[at + 1])
+            del args[at:at + 2]
+        reading(steps, args)
+        return
     sys.path.insert(0, str(REPO / "tests"))
     from rosbag_factory import moving_robot_messages, write_recording
 

@@ -264,3 +264,42 @@ def test_existing_output_is_kept_unless_overwrite(tmp_path):
 def test_transform_records_are_plain():
     record = Transform2D(1.0, "odom", "base_link", 1.0, 2.0, 0.5)
     assert (record.parent, record.child, record.static) == ("odom", "base_link", False)
+
+
+@pytest.mark.parametrize("suffix", [".bag", ".mcap", ""])
+def test_an_open_recording_holds_an_index_entry_per_ros1_message_only(tmp_path, suffix):
+    """rosbags' ROS1 reader reads one index entry per message of every topic when it opens a
+    bag and holds them while it is open; its ROS2 (SQLite3) and MCAP readers keep none per
+    message. Recording.indexed_messages says which, and evgrid.memory's estimate counts
+    INDEX_BYTES_PER_MESSAGE for each: here what opening holds grows by no more than that from
+    1005 to 10005 messages (about 144 bytes with rosbags 0.11.9), and by under 5 bytes a
+    message for the other two."""
+    import tracemalloc
+
+    from rosbag_factory import moving_robot_messages
+
+    from evgrid.io import Recording
+    from evgrid.memory import INDEX_BYTES_PER_MESSAGE
+
+    held, counts = [], []
+    for steps in (200, 2000):
+        path = tmp_path / f"robot_{steps}{suffix or '_ros2'}"
+        write_recording(path, moving_robot_messages(path, steps=steps)[0])
+        with Recording(path):  # what the first open of a kind allocates once (types, caches)
+            pass
+        tracemalloc.start()
+        try:
+            before = tracemalloc.get_traced_memory()[0]
+            with Recording(path) as rec:
+                held.append(tracemalloc.get_traced_memory()[0] - before)
+                counts.append(sum(i.count for i in rec.topics.values()))
+                indexed = rec.indexed_messages
+        finally:
+            tracemalloc.stop()
+        assert indexed == (counts[-1] if suffix == ".bag" else 0)
+    per_message = (held[1] - held[0]) / (counts[1] - counts[0])
+    assert counts == [1005, 10005]
+    if suffix == ".bag":
+        assert 100 <= per_message <= INDEX_BYTES_PER_MESSAGE, per_message
+    else:
+        assert per_message < 5, per_message

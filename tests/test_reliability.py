@@ -367,6 +367,35 @@ def test_memory_estimate_is_pure_and_grows_with_each_part():
     assert huge.total > 10**20  # Python integers: no overflow
 
 
+def test_a_ros1_bag_costs_its_index_of_every_message():
+    # rosbags' ROS1 reader holds an index entry per message while the bag is open
+    from evgrid.errors import ParameterError
+    from evgrid.memory import INDEX_BYTES_PER_MESSAGE, check_memory, estimate_run_memory
+
+    plain = estimate_run_memory((100, 100), n_sensors=1, steps=1000)
+    ros1 = estimate_run_memory((100, 100), n_sensors=1, steps=1000, indexed_messages=10**7)
+    assert ros1.total - plain.total == ros1.index == 10**7 * INDEX_BYTES_PER_MESSAGE
+    assert plain.index == 0 and ros1.largest() == "index"
+    with pytest.raises(ParameterError, match="rosbags' index of every message.*MCAP"):
+        check_memory(ros1, 10**9, lowered_by={"index": "convert it to MCAP"})
+
+
+def test_a_run_counts_the_ros1_index_and_names_the_conversion(tmp_path, small_bag, monkeypatch,
+                                                              capsys):
+    # evgrid run passes the bag's messages to the estimate: with an index entry made very
+    # large, the index is the largest part and the refusal says how to do without it
+    from evgrid import memory
+    from evgrid.io import system
+
+    monkeypatch.setattr(memory, "INDEX_BYTES_PER_MESSAGE", 10**12)
+    monkeypatch.setattr(system, "available_memory", lambda: 10**12)
+    assert _run(small_bag, tmp_path / "indexed") == 2
+    line = _error_line(capsys)
+    assert "rosbags' index of every message of the ROS1 bag" in line
+    assert f"convert {small_bag.name} to MCAP" in line and "rosbags-convert" in line
+    assert _names(tmp_path) == []
+
+
 def test_a_long_recording_costs_its_steps_not_its_messages():
     # issue 12: the messages are read lazily; a few numbers per step remain (STEP_BYTES)
     from evgrid.errors import ParameterError

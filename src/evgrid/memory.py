@@ -14,6 +14,9 @@ canvas); the categorical detector and its sensor grids about 15 bytes a window c
 The recording itself is not held: ``evgrid run`` reads it lazily, twice (a first pass keeps each
 message's stamps, a second feeds the steps), so what grows with its length is a few numbers per
 step (stamps, poses, counts, the output bag's index, the summary's plots): :data:`STEP_BYTES`.
+And, for a ROS1 bag, rosbags' index of its messages, which its reader reads whole when it opens
+the bag and holds while it is open: :data:`INDEX_BYTES_PER_MESSAGE` for every message of every
+topic (ROS2 bags and MCAP files keep none per message).
 """
 
 from __future__ import annotations
@@ -46,6 +49,12 @@ GIF_BYTES_PER_PIXEL = 3
 #: tracemalloc peaks grew by 1.0-2.8 kB a scan from 100 to 1000 scans of the stationary bag,
 #: the resident set by 0.7 kB a scan from 1265 to 12650 (the messages are not held).
 STEP_BYTES = 3000
+#: Per message of a ROS1 bag, read or not: rosbags' index entry (its reader's ``IndexData``,
+#: stamp, chunk and offset, in a list per topic), read when the bag is opened and held until
+#: it is closed. Measured 143-144 bytes with rosbags 0.11.9 (``python benchmarks/memory.py
+#: --reading``: what opening a recording holds, per extra message); ROS2 bags (SQLite3) and
+#: MCAP files hold under a byte a message.
+INDEX_BYTES_PER_MESSAGE = 150
 
 
 def format_bytes(n: float) -> str:
@@ -71,6 +80,9 @@ class MemoryEstimate:
         What grows with the recording's length: a few numbers per step (:data:`STEP_BYTES`).
     window_shape, canvas_shape : (int, int)
         The shapes the parts were estimated for.
+    index : int
+        rosbags' index of a ROS1 bag's messages, held while the bag is open
+        (:data:`INDEX_BYTES_PER_MESSAGE`); 0 for other recordings.
     """
 
     base: int
@@ -80,16 +92,17 @@ class MemoryEstimate:
     window_shape: tuple[int, int]
     canvas_shape: tuple[int, int]
     steps: int = 0
+    index: int = 0
 
     @property
     def total(self) -> int:
-        return self.base + self.window + self.canvas + self.pictures + self.steps
+        return self.base + self.window + self.canvas + self.pictures + self.steps + self.index
 
     def largest(self) -> str:
         """The name of the largest part besides the base: ``"window"``, ``"canvas"``,
-        ``"pictures"`` or ``"steps"``."""
+        ``"pictures"``, ``"steps"`` or ``"index"``."""
         parts = {"window": self.window, "canvas": self.canvas, "pictures": self.pictures,
-                 "steps": self.steps}
+                 "steps": self.steps, "index": self.index}
         return max(parts, key=parts.__getitem__)
 
 
@@ -110,6 +123,7 @@ def estimate_run_memory(
     gif_frames: int = 0,
     gif_frame_shape: tuple[int, int] = (0, 0),
     steps: int = 0,
+    indexed_messages: int = 0,
 ) -> MemoryEstimate:
     """Estimate the memory of one run from its geometry, its frame and its outputs.
 
@@ -131,6 +145,9 @@ def estimate_run_memory(
         Pixels of one GIF frame.
     steps : int, keyword-only
         Steps of the run (the recording's length; its messages are read lazily, not held).
+    indexed_messages : int, keyword-only
+        Messages the recording's reader holds an index entry for while it is open: every
+        message of a ROS1 bag (:attr:`evgrid.io.Recording.indexed_messages`), 0 otherwise.
 
     Returns
     -------
@@ -155,6 +172,7 @@ def estimate_run_memory(
         window_shape=cast("tuple[int, int]", tuple(int(v) for v in window_shape)),
         canvas_shape=cast("tuple[int, int]", tuple(int(v) for v in canvas_shape)),
         steps=max(0, int(steps)) * STEP_BYTES,
+        index=max(0, int(indexed_messages)) * INDEX_BYTES_PER_MESSAGE,
     )
 
 
@@ -171,8 +189,8 @@ def check_memory(estimate: MemoryEstimate, limit: int | None, *, lowered_by: dic
     limit : int or None
         The memory available to the process, bytes.
     lowered_by : dict of str to str, keyword-only
-        For each part (``"window"``, ``"canvas"``, ``"pictures"``, ``"steps"``), the options that
-        lower it, named in the message for the largest part.
+        For each part (``"window"``, ``"canvas"``, ``"pictures"``, ``"steps"``, ``"index"``), the
+        options that lower it, named in the message for the largest part.
     what : str, keyword-only
         How the message names the run.
 
@@ -191,6 +209,7 @@ def check_memory(estimate: MemoryEstimate, limit: int | None, *, lowered_by: dic
         "canvas": "the world canvas of the summary picture and the map",
         "pictures": "the GIF frames",
         "steps": "the per-step records of a long recording",
+        "index": "rosbags' index of every message of the ROS1 bag",
     }[part]
     cells = f", {shape[0]} x {shape[1]} cells" if shape else ""
     amount = getattr(estimate, part)

@@ -202,6 +202,7 @@ class _Loaded:
     lag_odometry: Any = None  # the OdometryIndex to measure each sensor's lag against, or None
     odom_topic: str | None = None  # read again with the scans for the lag (lag_odometry)
     odom_order: dict | None = None  # CARMEN --odom ODOM: CarmenIndex.odom_order()
+    indexed_messages: int = 0  # the reader's index entries while open (ROS1: every message)
 
     @property
     def grid_inputs(self) -> bool:
@@ -249,13 +250,15 @@ def _same(record):
 def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0):
     """One lazy pass over a recording: each sensor's :class:`_Sensor`, its converters, the
     odometry's :class:`~evgrid.streams.OdometryIndex` (or None), the tf tree with no samples
-    kept (:class:`~evgrid.transforms.TfBuffer`, or None), and two readers of the recording
-    again: its sensor messages, and its odometry and tf messages."""
+    kept (:class:`~evgrid.transforms.TfBuffer`, or None), two readers of the recording again
+    (its sensor messages, and its odometry and tf messages), and how many messages a reader of
+    it holds an index entry for (:attr:`evgrid.io.Recording.indexed_messages`)."""
     from evgrid.io.bag import ODOMETRY, Recording
     from evgrid.streams import OdometryIndex
     from evgrid.transforms import TfBuffer
 
     with Recording(path) as rec:
+        indexed = rec.indexed_messages
         if not specs:
             lasers = sorted(t for t, i in rec.topics.items() if i.msgtype.endswith("LaserScan"))
             raise ParameterError(
@@ -308,7 +311,7 @@ def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0):
         return messages
 
     return (sensors, [convert for _, convert in kinds], odometry, tf if tf.frames else None,
-            reader(sensor_topics), reader(pose_topics))
+            reader(sensor_topics), reader(pose_topics), indexed)
 
 
 def _place(source, specs, frames, sensors, stream, pose_messages, *, grid_inputs: bool):
@@ -344,9 +347,10 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     from evgrid.streams import OdometryReordered, StaticPoses, pose_source
 
     try:
-        sensors, convert, odometry, tf, messages, pose_messages = _index_bag(path, specs, stream)
+        sensors, convert, odometry, tf, messages, pose_messages, indexed = _index_bag(
+            path, specs, stream)
     except OdometryReordered:  # stamps far out of order: the index waits for every sample
-        sensors, convert, odometry, tf, messages, pose_messages = _index_bag(
+        sensors, convert, odometry, tf, messages, pose_messages, indexed = _index_bag(
             path, specs, stream, reorder=math.inf)
     frames = [spec.frame or sensor.frame_id for spec, sensor in zip(specs, sensors)]
     grid_inputs = sensors[0].kind == "grid"
@@ -360,7 +364,7 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
                    messages, convert, placement.without_pose, [None] * len(specs),
                    placement.end_poses, static=isinstance(source, StaticPoses),
                    lag_odometry=odometry if odometry is not None and not grid_inputs else None,
-                   odom_topic=stream.odom)
+                   odom_topic=stream.odom, indexed_messages=indexed)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
@@ -725,7 +729,7 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
         params.shape, n_sensors=len(params.sensors), canvas_shape=canvas_shape,
         decision=params.detector.decision, gif_frames=gif_frames,
         gif_frame_shape=(min(params.shape[0], RUN_MAX_CELLS), min(params.shape[1], RUN_MAX_CELLS)),
-        steps=len(run.pairs),
+        steps=len(run.pairs), indexed_messages=run.loaded.indexed_messages,
     )
     size, resolution = f"{params.size:g} m", f"{params.resolution:g} m"
     check_memory(estimate, available_memory(), what="evgrid run", lowered_by={
@@ -735,6 +739,9 @@ def _check_memory(run: _Run, canvas_shape, *, gif_frames: int) -> None:
                   "--duration or --max-steps lowers it too",
         "pictures": "use fewer --gif-frames, a smaller --size or a coarser --resolution",
         "steps": "process fewer steps (--max-steps, --duration)",
+        "index": f"convert {run.path.name} to MCAP with only the topics the run reads "
+                 "(rosbags-convert --src BAG --dst DIR --dst-storage mcap --include-topic "
+                 "TOPIC ...), whose reader keeps no entry per message",
     })
 
 

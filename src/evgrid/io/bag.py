@@ -367,6 +367,16 @@ class Recording:
         return out
 
     @property
+    def indexed_messages(self) -> int:
+        """Messages the open reader holds an index entry for: every message of every topic of
+        a ROS1 bag (rosbags reads its index whole when it opens one, about 144 bytes a
+        message, :data:`evgrid.memory.INDEX_BYTES_PER_MESSAGE`); 0 for a ROS2 bag folder or an
+        MCAP file, which rosbags reads by query or by chunk."""
+        if self._reader.is2:
+            return 0
+        return sum(int(conn.msgcount) for conn in self._reader.connections)
+
+    @property
     def start_time(self) -> float:
         """Earliest receive time, seconds."""
         return 1e-9 * self._reader.start_time
