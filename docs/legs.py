@@ -4,6 +4,7 @@
 ::
 
     python docs/legs.py [--seed N] [--duration S] [--sequences] [--person FIELD=VALUE ...]
+    python docs/legs.py --steps [--person FIELD=VALUE ...]
 
 Per walking-person sighting (on the bag the annotated walking people, by issue 14's rule
 (``docs/score_moving.py``), with the walking direction fitted as
@@ -42,6 +43,14 @@ returning, ``Person.swing_returns=1``), from the raw scan only:
 Then the unannotated scans: the moving returns (:func:`found_people`) in the annotators' sector,
 checked against the annotations on the annotated scans, and on the other scans told from the
 walls' ends that slide along a wall as the robot drives by.
+
+``--steps`` prints only the length of a walker's step as the tracker sees it (the measurement
+model of ``evgrid.tracks``' ``track_step_length``): on the bag, the moves of 35 cm or more of the
+annotated persons' runs scan by scan from their first annotation to their last (the scans of
+``--sequences``: the visible leg stands, then the next foot is seen a step ahead); in the
+simulation, from the :class:`evgrid.sim.moving.Person` model alone (no laser), the span and the
+standard deviation of the stance leg's offset from the body along the walking direction (a
+uniform offset over a step of L has standard deviation ``L / sqrt(12)``).
 
 ``--sequences`` prints each annotated person's runs scan by scan, between annotations too (the
 gait phase). ``--person FIELD=VALUE`` changes a field of every simulated
@@ -648,11 +657,62 @@ def sequences(scans, poses, sightings: list[Sighting]) -> str:
     return "\n".join(lines)
 
 
+STEP = 0.35  # m: a run's move since the scan before of this much or more is a step (a new foot)
+
+
+def sequence_moves(scans, poses, sightings: list[Sighting]) -> np.ndarray:
+    """The moves (:func:`leg_moves`) of each annotated person's runs on every scan from the
+    person's first annotation to the last (the body interpolated in the odometry frame between
+    annotations, as :func:`sequences` does)."""
+    out: list[float] = []
+    for pid in sorted({s.person for s in sightings}):
+        mine = sorted((s for s in sightings if s.person == pid), key=lambda s: s.k)
+        ks = np.array([s.k for s in mine])
+        world = np.array([transform_points(poses[s.k], s.xy[None])[0] for s in mine])
+        for k in range(ks[0], ks[-1] + 1):
+            w = np.array([np.interp(k, ks, world[:, 0]), np.interp(k, ks, world[:, 1])])
+            xy = transform_points(inverse(poses[k]), w[None])[0]
+            out += list(leg_moves(scans, poses, [Sighting(k, pid, xy, None)]))
+    return np.array(out)
+
+
+def person_offsets(person, speed: float = 1.3, seconds: float = 60.0) -> np.ndarray:
+    """Along the walking direction, where the simulated ``person``'s leg in stance lies from
+    the body (metres, sampled every millisecond while walking straight at ``speed``): in double
+    support the leg placed last (the one seen next)."""
+    from evgrid.sim.scene import Track
+
+    walker = dataclasses.replace(person, track=Track(
+        np.array([0.0, seconds]), np.array([[0.0, 0.0, 0.0], [speed * seconds, 0.0, 0.0]])))
+    t = np.arange(5.0, seconds - 5.0, 1e-3)
+    legs, swing = walker.legs(t), walker.swinging(t)
+    along = legs[..., 0] - walker.positions(t)[:, :1]
+    return np.where(~swing, along, -np.inf).max(axis=1)
+
+
+def steps_report(scans, poses, annotated: list[Sighting], people) -> str:
+    moves = sequence_moves(scans, poses, annotated)
+    steps, others = moves[moves >= STEP], moves[moves < STEP]
+    lines = [f"bag: runs' moves scan by scan between a person's annotations: {len(moves)}; "
+             f"steps (>= {STEP * 100:.0f} cm): {len(steps)}, median {np.median(steps):.2f} m "
+             f"(10-90 %: {np.percentile(steps, 10):.2f}-{np.percentile(steps, 90):.2f}), mean "
+             f"{steps.mean():.2f} m; the other moves' median {np.median(others):.2f} m"]
+    for speed in (1.1, 1.5):
+        offsets = person_offsets(people[0], speed)
+        spread = offsets.std()
+        lines.append(f"simulation (Person model, {speed} m/s): the stance leg's offset from the "
+                     f"body along the walk spans {np.ptp(offsets):.3f} m, standard deviation "
+                     f"{spread:.4f} m (sqrt(12) of it: {math.sqrt(12) * spread:.3f} m)")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds simulated (default: one lap)")
+    parser.add_argument("--steps", action="store_true",
+                        help="print only the length of a walker's step (bag; Person model)")
     parser.add_argument("--sequences", action="store_true",
                         help="print each annotated person's runs scan by scan")
     parser.add_argument("--person", action="append", metavar="FIELD=VALUE",
@@ -665,6 +725,12 @@ def main(argv=None) -> int:
         scans = sorted(rec.read("/scan"), key=lambda s: s.stamp)
     poses = _bag_poses(scans)
     annotated = bag_sightings(scans, poses)
+    if args.steps:
+        people = moving_scenario(seed=args.seed).people
+        if changes:
+            people = tuple(dataclasses.replace(p, **changes) for p in people)
+        print(steps_report(scans, poses, annotated, people))
+        return 0
     for s in annotated:
         s.stats = leg_statistics(scans[s.k], s.xy, s.heading)
     columns = {"bag, annotated": summary(annotated)}

@@ -4,7 +4,7 @@
 
     python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,...]
                                  [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
-                                 [--check RUN_DIR] [--tracks-out CSV] [--misses]
+                                 [--check RUN_DIR] [--tracks-out CSV] [--misses] [--ends]
 
 :class:`evgrid.tracks.Tracker` is the last stage of a pipeline step and nothing before it reads
 what it did, so its inputs can be recorded once and the tracker alone replayed with other
@@ -37,7 +37,9 @@ replayed rows of the first source, byte for byte, with ``RUN_DIR/tracks.csv`` of
 steps). The first row of the table is always the tracker's defaults; ``--set`` makes one more
 configuration, each ``--try`` another. ``--misses`` also prints, per configuration and source,
 what lay near each confirmed track's prediction on the steps it found no blob
-(:func:`miss_causes`). Writes only into the cache folder (and ``--tracks-out``).
+(:func:`miss_causes`); ``--ends`` how the tracks ended, confirmed and tentative apart
+(:func:`end_causes`: missed too long, stopped, not confirmed in time). Writes only into the cache
+folder (and ``--tracks-out``).
 """
 
 from __future__ import annotations
@@ -246,6 +248,31 @@ def miss_causes(rec: Recorded, params: TrackerParams) -> dict[str, int]:
     return counts
 
 
+#: How a track ended (``--ends``), in :meth:`Tracker._confirm_and_end`'s order.
+END_CAUSES = ("missed", "stopped", "not confirmed in time")
+
+
+def end_causes(rec: Recorded, params: TrackerParams) -> dict[str, dict[str, int]]:
+    """How the tracks that ended during the replay ended, ``{"confirmed": counts,
+    "tentative": counts}``: more than ``track_max_missed`` steps without a blob; a confirmed
+    track ``track_stop_steps`` updates below ``track_min_speed`` (stopped); a tentative one
+    older than ``track_max_tentative_steps``. Tracks still live at the end are not counted."""
+    tracker = Tracker(params)
+    counts = {kind: dict.fromkeys(END_CAUSES, 0) for kind in ("confirmed", "tentative")}
+    for i in range(len(rec.stamps)):
+        tracker.update(float(rec.stamps[i]), rec.geometry(i), rec.states[i], rec.dynamic[i],
+                       sensor_pose=rec.poses[i], hit=None if rec.hit is None else rec.hit[i])
+        for t in tracker.ended:
+            if t.missed > params.track_max_missed:
+                cause = END_CAUSES[0]
+            elif t.confirmed:
+                cause = END_CAUSES[1]
+            else:
+                cause = END_CAUSES[2]
+            counts["confirmed" if t.confirmed else "tentative"][cause] += 1
+    return counts
+
+
 def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
     """The rows ``evgrid run`` writes into ``tracks.csv`` for these steps, in its order."""
     from evgrid.cli.run import track_csv_row
@@ -346,6 +373,9 @@ def main(argv=None) -> int:
     parser.add_argument("--misses", action="store_true",
                         help="also print, per configuration and source, what lay near each "
                         "confirmed track's prediction on the steps it found no blob")
+    parser.add_argument("--ends", action="store_true",
+                        help="also print, per configuration and source, how the tracks ended "
+                        "(missed, stopped, not confirmed in time), confirmed and tentative")
     parser.add_argument("--tracks-out", metavar="CSV", default=None,
                         help="write the first source's replayed tracks.csv there")
     args = parser.parse_args(argv)
@@ -394,6 +424,13 @@ def main(argv=None) -> int:
                 counts = miss_causes(recorded(name, cache)[0], p)
                 print(f"{label} [{name}]: {sum(counts.values())} = "
                       + " + ".join(str(counts[c]) for c in MISS_CAUSES))
+    if args.ends:
+        print("\ntracks ended, confirmed / tentative: " + "; ".join(END_CAUSES))
+        for label, p in params:
+            for name in names:
+                ends = end_causes(recorded(name, cache)[0], p)
+                print(f"{label} [{name}]: " + "; ".join(
+                    f"{ends['confirmed'][c]} / {ends['tentative'][c]}" for c in END_CAUSES))
     return 0
 
 

@@ -90,3 +90,7 @@ def test_miss_causes_tell_what_lay_near_a_lost_confirmed_track():
     assert counts == {"a blob within 1 m": 0,
                       "occupied cells, no blob, long-occupied cells near": 1,
                       "occupied cells, no blob": 0, "nothing occupied": 2}
+    # the track ended at its fourth miss (step 15); the wall, never flagged, started none
+    assert replay_tracks.end_causes(rec, TrackerParams()) == {
+        "confirmed": {"missed": 1, "stopped": 0, "not confirmed in time": 0},
+        "tentative": {"missed": 0, "stopped": 0, "not confirmed in time": 0}}

@@ -405,6 +405,30 @@ def test_legs_stand_and_swing():
         Person(walker.track, stance=0.4)
 
 
+def test_the_stance_legs_offset_spans_a_step_of_the_scan_plane():
+    """``docs/legs.py --steps``' Person model: the leg in stance lies ``(1 - lean)`` of the way
+    from its foot to the body, the foot standing while the body walks the stance share of a
+    1.2 m cycle; with the next foot taken over when it lands (the leg placed last in double
+    support), the offset from the body runs over ``(1 - lean) * stride / 2`` (0.61 * 0.6 =
+    0.366 m), uniformly: standard deviation ``0.366 / sqrt(12) = 0.106 m``."""
+    import sys
+    from pathlib import Path
+
+    from evgrid.sim.moving import Person
+    from evgrid.sim.scene import Track
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs"))
+    import legs
+
+    person = Person(Track.still(0.0, 0.0, 0.0))
+    for speed in (1.1, 1.5):
+        offsets = legs.person_offsets(person, speed)
+        assert np.ptp(offsets) == pytest.approx(0.61 * 0.6, abs=2e-3)
+        assert offsets.std() == pytest.approx(0.61 * 0.6 / math.sqrt(12), abs=2e-3)
+    offsets = legs.person_offsets(dataclasses.replace(person, lean=0.0, stride=1.0), 1.3)
+    assert np.ptp(offsets) == pytest.approx(0.5, abs=2e-3)
+
+
 def test_legs_swing_in_the_rest_of_the_cycle():
     from evgrid.sim.moving import Person
     from evgrid.sim.scene import Track

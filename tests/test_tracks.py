@@ -338,6 +338,117 @@ def test_reacquisition_needs_motion_evidence_and_a_confirmed_track():
     assert [t.id for t in tracker.tracks] == [1, 2]
 
 
+SCAN = 2.0 / 15.0  # s: the wheelchair laser's 7.5 Hz
+
+
+def _stance_then_jump(tracker):
+    """A walker at 1.2 m/s (0.16 m a scan) seen as one blob for 8 scans, then by the leg it
+    stands on: the blob stays where it is for a scan and then jumps 0.7 m ahead (the next
+    foot). Returns the blob centroids measured and the live tracks after each scan."""
+    xs = [0.5 + 0.16 * k for k in range(8)] + [1.62, 2.32, 2.32]
+    measured, live = [], []
+    for k, x in enumerate(xs):
+        state, dynamic = _free()
+        _blob(state, dynamic, x, 2.0)
+        tracker.update(SCAN * k, GEO, state, dynamic)
+        measured.append((tracker.measurements[0].x, tracker.measurements[0].y))
+        live.append(tracker.tracks)
+    return measured, live
+
+
+def _reference_filter(zs, dt, step_length, q=2.0, sigma=0.1, speed0=1.0, min_speed=0.3):
+    """The constant-velocity Kalman filter of the module docstring written out anew: yields
+    ``(d2, x, vx)`` per measurement, ``d2`` the squared Mahalanobis distance of the
+    innovation under ``S = P_xy + R``, ``R = sigma^2 I + (L^2/12) u u^T`` when the predicted
+    speed is ``min_speed`` or more."""
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    Q1 = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+    Q = np.zeros((4, 4))
+    Q[np.ix_([0, 2], [0, 2])] = Q1
+    Q[np.ix_([1, 3], [1, 3])] = Q1
+    H = np.eye(2, 4)
+    x = np.array([zs[0][0], zs[0][1], 0.0, 0.0])
+    P = np.diag([sigma ** 2, sigma ** 2, speed0 ** 2, speed0 ** 2])
+    yield 0.0, x[0], x[2]
+    for z in zs[1:]:
+        x, P = F @ x, F @ P @ F.T + Q
+        R = sigma ** 2 * np.eye(2)
+        speed = math.hypot(x[2], x[3])
+        if step_length and speed >= min_speed:
+            u = x[2:] / speed
+            R = R + step_length ** 2 / 12 * np.outer(u, u)
+        S = P[:2, :2] + R
+        nu = np.asarray(z) - x[:2]
+        K = P @ H.T @ np.linalg.inv(S)
+        x, P = x + K @ nu, (np.eye(4) - K @ H) @ P
+        yield float(nu @ np.linalg.solve(S, nu)), x[0], x[2]
+
+
+def test_the_stance_leg_model_keeps_a_step_in_one_track():
+    """Hand-worked (``_reference_filter``, the numbers the filter holds): after the blob that
+    stood (scan 8, centroid x = 1.6107 m) the track is at 1.6607 m, 0.715 m/s; predicted 0.133 s
+    on, 1.7561 m with position variance 0.02233 m^2, so ``S = 0.02233 + 0.1^2 = 0.03233``. The
+    next foot's blob (2.3107 m) lies 0.5546 m ahead: ``d2 = 0.5546^2 / 0.03233 = 9.51 > 9.21``,
+    out of the gate, and 0.55 m > 0.5 m from the track: a second track starts there, the first
+    coasts. With ``track_step_length = 0.48`` (L) the blob is a step-long offset from the
+    walker along its velocity: ``R = 0.1^2 + 0.48^2 / 12 = 0.0292`` along x; the track trusted
+    its blobs less along x before, and is at 1.6797 m, 0.891 m/s after scan 8, predicted
+    1.7985 m with variance 0.04243: ``S = 0.07163``, the blob 0.5122 m ahead, ``d2 = 3.66``: the
+    same track takes it."""
+    plain = Tracker()
+    measured, live = _stance_then_jump(plain)
+    d2 = [d for d, _, _ in _reference_filter(measured[:10], SCAN, 0.0)]
+    assert measured[8][0] == pytest.approx(1.6107, abs=1e-4)
+    assert d2[9] == pytest.approx(9.51, abs=0.01)
+    assert [(t.id, t.confirmed, t.missed) for t in live[9]] == [(1, True, 1), (2, False, 0)]
+    assert [(t.id, t.x) for t in live[8]] == [(1, pytest.approx(1.6607, abs=1e-4))]
+
+    model = Tracker(TrackerParams(track_step_length=0.48))
+    measured, live = _stance_then_jump(model)
+    reference = list(_reference_filter(measured, SCAN, 0.48))
+    assert reference[9][0] == pytest.approx(3.66, abs=0.01)
+    assert [t.id for step in live for t in step] == [1] * len(live)  # one track throughout
+    assert all(t.missed == 0 for step in live for t in step)
+    for step, (_, x, vx) in zip(live, reference):  # the tracker is the reference filter
+        assert (step[0].x, step[0].vx) == (pytest.approx(x, abs=1e-9), pytest.approx(vx, abs=1e-9))
+    assert live[8][0].x == pytest.approx(1.6797, abs=1e-4) and live[9][0].confirmed
+
+
+def test_the_stance_leg_measurement_covariance():
+    """``R = sigma^2 I + (L^2/12) u u^T``: a velocity (1.2, 0.9) m/s (1.5 m/s, ``u = (0.8,
+    0.6)``) and L = 0.48 m, ``L^2/12 = 0.0192``: ``R = [[0.01 + 0.0192 * 0.64, 0.0192 * 0.48],
+    [0.0192 * 0.48, 0.01 + 0.0192 * 0.36]]``; below ``track_min_speed`` (0.3 m/s) the direction
+    is not known and ``R = sigma^2 I``; off (L = 0), ``sigma^2 I`` at any speed."""
+    from evgrid.tracks import _State
+
+    def noise(params, velocity):
+        track = _State(1, np.array([1.0, 2.0, *velocity]), np.eye(4), (1.0, 2.0))
+        return Tracker(params)._measurement_noise(track)
+
+    on = TrackerParams(track_step_length=0.48)
+    assert noise(on, (1.2, 0.9)) == pytest.approx(
+        np.array([[0.022288, 0.009216], [0.009216, 0.016912]]), abs=1e-12)
+    assert noise(on, (0.0, -0.3)) == pytest.approx(np.diag([0.01, 0.0292]), abs=1e-12)
+    assert noise(on, (0.2, 0.1)) == pytest.approx(0.01 * np.eye(2), abs=1e-12)
+    assert noise(TrackerParams(), (1.2, 0.9)) == pytest.approx(0.01 * np.eye(2), abs=1e-12)
+    with pytest.raises(ParameterError, match="track_step_length must be finite and >= 0"):
+        TrackerParams(track_step_length=-0.1)
+    # evgrid run / evgrid batch take it as --track-step-length, the node as track_step_length
+    from evgrid.cli import build_parser
+    from evgrid.cli._options import option_values
+    from evgrid.pipeline import pipeline_params, run_options
+    from evgrid.ros.parameters import parameter_table
+    from evgrid.streams import SensorSpec
+
+    for command in ("run", "batch"):
+        args = build_parser().parse_args([command, "x.bag", "--track-step-length", "0.48"])
+        params = pipeline_params(option_values(args, run_options()), [SensorSpec("/scan")],
+                                 fixed_frame="odom")
+        assert params.tracker.track_step_length == 0.48
+    assert parameter_table()["track_step_length"][0] == 0.0
+
+
 def _walk_unseen(tracker, *, unseen_from=10, steps=14, mask=True, seen_cells=0):
     """The walk of ``_walk``, every cell of the blob hit by a beam until ``unseen_from``; from
     then on the blob goes on but no beam hits it (the grid's memory after the person left the
