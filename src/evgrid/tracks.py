@@ -38,16 +38,7 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    ``Q = q [[dt³/3, dt²/2], [dt²/2, dt]]``; the measurement is the blob centroid with isotropic
    noise ``R = track_measurement_sigma² I`` (it moves with the legs). A new track starts at its
    blob with zero velocity, standard deviation ``track_initial_speed_sigma`` on each velocity
-   component. **The stance leg** (``track_step_length = L > 0``, off by default): a walker is
-   seen by the leg it stands on, which stands still while the body walks over it and then
-   jumps a step ahead, the next foot (the swinging leg returns nothing), so the blob is the
-   walker's position plus an offset spread roughly uniformly over a step along the walking
-   direction, variance ``L²/12``: ``R = σ² I + (L²/12) u uᵀ`` with ``u = v / |v|`` the
-   track's predicted unit velocity when ``|v| >= track_min_speed``, and ``R = σ² I`` below
-   that (the direction is not known). It enters the gate (``S = P_xy + R``) and the
-   correction alike. ``L`` is what the laser sees of a step: on the moving bag a visible leg
-   moves 0.48 m (median; 0.40-0.64 m, 13 steps) when the next foot takes over, and in the
-   simulation the stance leg's offset spans 0.37 m (``python docs/legs.py --steps``).
+   component.
 4. **Association.** Predicted tracks and blobs are paired by
    :func:`scipy.optimize.linear_sum_assignment` on the squared Mahalanobis distance of the
    innovation plus ``track_evidence_weight * (1 - motion evidence)``, a blob's motion evidence
@@ -186,11 +177,6 @@ class TrackerParams:
         1.2, help="tracks: largest side of a blob in metres; larger blobs are structure")
     track_measurement_sigma: float = option(
         0.1, help="tracks: standard deviation of a blob centroid, metres (R = sigma^2 I)")
-    track_step_length: float = option(
-        0.0, help="tracks: a walker is seen by the leg it stands on, which stands still and then "
-        "jumps a step ahead: the blob lies anywhere within a step, this many metres long, of "
-        "the walker along its walking direction (R = sigma^2 I + (L^2/12) u u^T, u the unit "
-        "velocity of a track moving at track_min_speed or more; 0: off)")
     track_process_noise: float = option(
         2.0, help="tracks: white-acceleration spectral density q of the constant-velocity "
         "model, m^2/s^3")
@@ -257,8 +243,7 @@ class TrackerParams:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be finite and > 0, got {value!r}")
         non_negative = ("track_static_margin", "track_link_distance", "track_evidence_weight",
-                        "track_birth_separation", "track_min_displacement", "track_min_speed",
-                        "track_step_length")
+                        "track_birth_separation", "track_min_displacement", "track_min_speed")
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -720,25 +705,11 @@ class Tracker:
             pairs.append((ti, mi))
         return pairs
 
-    def _measurement_noise(self, track: _State) -> np.ndarray:
-        """The blob's covariance about the track's position, ``R`` (2 x 2): ``sigma^2 I``, plus
-        ``(L^2 / 12) u u^T`` along the track's unit velocity ``u`` when it moves at
-        ``track_min_speed`` or more and ``track_step_length = L > 0`` (the stance leg)."""
-        p = self.params
-        R = p.track_measurement_sigma ** 2 * np.eye(2)
-        if p.track_step_length > 0.0:
-            velocity = track.mean[2:]
-            speed = math.hypot(*velocity)
-            if speed >= max(p.track_min_speed, 1e-9):
-                u = velocity / speed
-                R = R + (p.track_step_length ** 2 / 12.0) * np.outer(u, u)
-        return R
-
     def _innovation(self, track: _State, m: Measurement, cov: np.ndarray | None = None):
-        """The blob's innovation and its covariance ``S = P_xy + R`` (``P`` the track's
-        covariance, or ``cov``; ``R`` :meth:`_measurement_noise`)."""
+        """The blob's innovation and its covariance ``S`` (of ``cov``, the track's by default)."""
+        r = self.params.track_measurement_sigma ** 2
         innovation = np.array([m.x - track.mean[0], m.y - track.mean[1]])
-        S = (track.cov if cov is None else cov)[:2, :2] + self._measurement_noise(track)
+        S = (track.cov if cov is None else cov)[:2, :2] + r * np.eye(2)
         return innovation, S
 
     def _gated_distance(self, track: _State, m: Measurement,
