@@ -196,6 +196,146 @@ def test_walker_within_the_margin_of_a_wall_is_kept_only_when_cut():
     assert max(kept) == 1  # plain cut keeps it even so
 
 
+def _beside_the_wall(params, *, x0, steps=40, y=2.75):
+    """A flagged 0.2 m blob walking +x at 1 m/s, 0.1 s steps, at ``y`` beside a wall that runs
+    from x = 3 m (long occupied from its third step on; at y = 2.75 the blob's cells come
+    within 0.175 m of it, inside the 0.2 m margin, from x = 2.9 m on). Returns the confirmed
+    tracks and the measurements per step."""
+    wall_row = GEO.world_to_cell(0.0, 3.0)[0]
+    tracker = Tracker(params)
+    tracks, measured = [], []
+    for k in range(steps):
+        state, dynamic = _free()
+        state[wall_row, 60:150] = 1
+        _blob(state, dynamic, x0 + 0.1 * k, y)
+        tracks.append(tracker.update(0.1 * k, GEO, state, dynamic))
+        measured.append(list(tracker.measurements))
+    return tracks, measured
+
+
+def test_a_confirmed_walker_beside_a_wall_keeps_its_cut_blob():
+    """Confirmed in the open, the walker comes within the margin of the wall: ``drop`` (the
+    rule before) loses its blob whole and the track ends; the default cuts the blob at the
+    margin for the confirmed track, and what is left (it entered free space, the gate holds
+    it) carries the track on to the end, a little off the wall."""
+    tracks, _ = _beside_the_wall(TrackerParams(), x0=0.5)
+    assert [t.id for t in tracks[-1]] == [1] and {t.id for s in tracks for t in s} == {1}
+    last = tracks[-1][0]
+    assert last.missed == 0 and abs(last.vx - 1.0) < 0.1 and abs(last.x - 4.4) < 0.05
+    assert 2.65 < last.y < 2.75  # the cells beyond the margin: below the blob's centre
+    tracks, _ = _beside_the_wall(TrackerParams(track_confirmed_touching="drop"), x0=0.5)
+    assert [t.id for t in tracks[10]] == [1] and tracks[-1] == []
+    # plain cut: the same here (what is left entered free space)
+    tracks, _ = _beside_the_wall(TrackerParams(track_confirmed_touching="cut"), x0=0.5)
+    assert [t.id for t in tracks[-1]] == [1]
+
+
+def test_the_same_blob_with_no_confirmed_track_near_it_starts_nothing():
+    """Births and tentative tracks keep the drop: the same walker beside the wall from its
+    first step starts nothing and is not measured at all; one born in the open just before the
+    wall is tentative when it reaches the margin, loses its blob there and is never
+    confirmed."""
+    for params in (TrackerParams(), TrackerParams(track_confirmed_touching="cut"),
+                   TrackerParams(track_confirmed_coasting="all")):
+        tracks, measured = _beside_the_wall(params, x0=3.5, steps=30)
+        assert all(s == [] for s in tracks) and all(m == [] for m in measured)
+        tracks, measured = _beside_the_wall(params, x0=2.6, steps=20)
+        assert all(s == [] for s in tracks)
+        assert all(m == [] for m in measured[4:])
+
+
+def test_a_wall_end_sliding_along_the_wall_is_not_kept_alive():
+    """A confirmed walker vanishes where a wall comes into view 0.275 m beside its path; the
+    wall's visible end slides on at the walker's speed into free, flagged cells. The track
+    takes the new wall's blob as any (it is not long occupied yet), then the cut end of it.
+    But the cells it leaves behind stay wall: its free fraction falls below
+    ``track_min_vacated``, the cut serves it no more and it ends, as with ``drop``. Without
+    that condition (``track_min_vacated=0``) the wall end would carry it on for good."""
+    wall_row = GEO.world_to_cell(0.0, 3.0)[0]
+
+    def run(params, steps=45):
+        tracker = Tracker(params)
+        out = []
+        for k in range(steps):
+            state, dynamic = _free()
+            x = 0.5 + 0.1 * k
+            if k < 15:
+                _blob(state, dynamic, x, 2.75)
+            else:
+                end = int(round(x / RES))
+                state[wall_row, 30:end] = 1
+                dynamic[wall_row, end - 2:end] = True
+            out.append(tracker.update(0.1 * k, GEO, state, dynamic))
+        return out
+
+    for params in (TrackerParams(), TrackerParams(track_confirmed_touching="drop"),
+                   TrackerParams(track_confirmed_coasting="all")):
+        out = run(params)
+        assert [t.id for t in out[14]] == [1]
+        assert all(s == [] for s in out[30:])
+    kept = run(TrackerParams(track_min_vacated=0.0))
+    assert [t.id for t in kept[-1]] == [1] and kept[-1][0].missed == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_confirmed_cut_only_adds_measurements_for_confirmed_tracks(seed):
+    """Property: the cut for confirmed tracks changes nothing else. On random scenes (walkers
+    in the open that come beside a wall ahead of them, at random offsets, speeds and flags,
+    and a wall across the scene), the default's measurements begin with exactly ``drop``'s
+    every step (the per-cell memories never read the tracks), any more of them come only while
+    a confirmed track lives, and until the first such step both give the same tracks."""
+    rng = np.random.default_rng(seed)
+    scene = []
+    for lane in range(3):  # per lane: a wall from x0 on, a walker starting well before it
+        y_wall = 0.6 + 1.2 * lane + rng.uniform(-0.1, 0.1)
+        scene.append((GEO.world_to_cell(0.0, y_wall)[0], int(rng.integers(50, 90)),
+                      y_wall - rng.uniform(0.2, 0.4), rng.uniform(0.2, 0.8),
+                      rng.uniform(0.8, 1.4)))
+    cross = GEO.world_to_cell(0.0, 3.9)[0]
+    cut, drop = Tracker(), Tracker(TrackerParams(track_confirmed_touching="drop"))
+    same, extra_steps = True, 0
+    for k in range(50):
+        state, dynamic = _free()
+        state[cross, :] = 1
+        for wall_row, wall_col, y, x, speed in scene:
+            state[wall_row, wall_col:] = 1
+            _blob(state, dynamic, x + 0.1 * k * speed, y, flag=rng.random() < 0.7)
+        a = cut.update(0.1 * k, GEO, state, dynamic)
+        b = drop.update(0.1 * k, GEO, state, dynamic)
+        n = len(drop.measurements)
+        assert cut.measurements[:n] == drop.measurements
+        if len(cut.measurements) > n:
+            assert any(t.confirmed for t in cut.tracks)
+            extra_steps += 1
+            same = False
+        if same:
+            assert a == b and cut.tracks == drop.tracks
+    assert extra_steps > 0  # the scene does exercise the cut
+
+
+def test_the_confirmed_cut_is_a_cli_option_and_a_node_parameter():
+    from evgrid.cli import build_parser
+    from evgrid.cli._options import option_values
+    from evgrid.pipeline import pipeline_params, run_options
+    from evgrid.ros.parameters import from_ros, parameter_table
+    from evgrid.streams import SensorSpec
+
+    parser = build_parser()
+    for command in ("run", "batch"):
+        args = parser.parse_args([command, "x.bag", "--track-confirmed-touching", "drop",
+                                  "--track-confirmed-coasting", "all"])
+        tracker = pipeline_params(option_values(args, run_options()), [SensorSpec("/scan")],
+                                  fixed_frame="odom").tracker
+        assert tracker.track_confirmed_touching == "drop"
+        assert tracker.track_confirmed_coasting == "all"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "x.bag", "--track-confirmed-touching", "keep"])
+    table = parameter_table()
+    assert table["track_confirmed_touching"][0] == "cut_moving"
+    assert table["track_confirmed_coasting"][0] == "trail"
+    assert from_ros(table["track_confirmed_coasting"][2], "none") == "none"
+
+
 def test_a_walkers_own_trail_is_no_structure_with_fresh_steps():
     """A blob whose cells stay occupied for three steps after it passed (the sensor grid's
     memory smears a leg): its trail becomes long occupied (decay 0.95: 1 + 0.95 + 0.9 >= 2 in
@@ -499,6 +639,10 @@ def test_bad_input_is_refused():
         TrackerParams(track_unhit_steps=-1)
     with pytest.raises(ParameterError, match="track_touching must be one of"):
         TrackerParams(track_touching="keep")
+    with pytest.raises(ParameterError, match="track_confirmed_touching must be one of"):
+        TrackerParams(track_confirmed_touching="keep")
+    with pytest.raises(ParameterError, match="track_confirmed_coasting must be one of"):
+        TrackerParams(track_confirmed_coasting="trails")
     with pytest.raises(ParameterError, match="track_static_decay"):
         TrackerParams(track_static_decay=1.0)
     with pytest.raises(ParameterError, match="track_min_hits"):

@@ -26,9 +26,29 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    drives by, into cells that the no-return beams had cleared, and looks like a walker in every
    other way. ``"cut"`` removes only the cells within the margin and keeps the rest;
    ``"cut_moving"`` keeps what is left of a cut blob only when some of it entered confident free
-   space this step (a walker beside a wall or a table). Blobs larger than ``track_max_extent``
-   are structure. Each blob carries its centroid, its number of flagged cells (``dynamic``: the
-   conflict pairs' decision) and its number of **cells entered from confident free space**:
+   space this step (a walker beside a wall or a table). **A confirmed track's blob**
+   (``track_confirmed_touching``, default ``"cut_moving"``): births and tentative tracks keep
+   the drop, but a blob that ``drop`` drops, near the prediction of a confirmed track that was
+   measured the step before and whose cells left behind are still free (``track_min_vacated``,
+   as to confirm it), is cut at the margin of the long-occupied cells, the cells left
+   are labelled anew, and a piece that entered confident free space this step and that the
+   track's association gate holds (``track_gate``, ``track_max_distance``) becomes a
+   measurement that only the confirmed tracks it was cut for may take (it starts no track).
+   A coasting confirmed track (``track_confirmed_coasting``, default ``"trail"``) cuts only at
+   the margin of its own trail, the long-occupied cells that its blobs held in their last
+   steps (a leg that stood for three scans is long occupied: ``1 + 0.95 + 0.90 >= 2``); a
+   piece still within the margin of other structure stays dropped. ``"all"`` cuts any
+   structure for coasting tracks too, ``"none"`` serves only tracks measured the step before;
+   ``track_confirmed_touching="cut"`` keeps a piece with no free-space entry, ``"drop"`` is the
+   rule before (every blob near structure dropped whole). A confirmed track has shown that it
+   moves and leaves free space behind, so a blob beside structure at its prediction is more
+   likely its walker beside a wall, or stepping off its own stance cells, than structure. A
+   wall end sliding along the wall near a confirmed track is cut down to its newest cells and
+   may be taken for a few steps, but the cells it leaves behind stay wall: the track's free
+   fraction falls below ``track_min_vacated``, it is served no more and ends as any lost track.
+   Blobs larger than ``track_max_extent`` are structure. Each blob carries its centroid, its
+   number of flagged cells (``dynamic``: the conflict pairs' decision) and its number of
+   **cells entered from confident free space**:
    cells decided free for at least ``track_free_steps`` consecutive steps before this one. A
    wall that comes into view enters unknown cells and a flickering wall re-enters cells it held
    a moment ago; a moving object enters free space.
@@ -99,8 +119,10 @@ moving leg_tracker bag (``evgrid run`` and ``docs/score_moving.py``) and on the 
 the README ("Moving objects as tracks" and "A moving robot, simulated"). In short: dropping
 blobs joined to long-occupied cells is what keeps the bag's and the CARMEN log's false tracks
 down, while in the simulation it loses most walkers (their smeared trail becomes "structure"),
-where ``"cut_moving"`` finds them; ``track_min_displacement`` 0.5 m and ``track_report_missed``
-2 remove false tracks on all three.
+where ``"cut_moving"`` finds them; cutting only for confirmed tracks
+(``track_confirmed_touching``) keeps most of that gain in the simulation and one more walker on
+the bag without more false tracks on the CARMEN log; ``track_min_displacement`` 0.5 m and
+``track_report_missed`` 2 remove false tracks on all three.
 
 Why not norfair, stonesoup or motpy: here the association and the confirmation read per-cell
 evidence of the grid (free-space entry, long-occupied structure, flags), which none of them takes,
@@ -164,6 +186,16 @@ class TrackerParams:
     track_touching: Literal["drop", "cut", "cut_moving"] = option(
         "drop", help="tracks: a blob within the margin of long-occupied cells is dropped whole, "
         "only cut at the margin, or cut and kept only when what is left entered free space")
+    track_confirmed_touching: Literal["drop", "cut", "cut_moving"] = option(
+        "cut_moving", help="tracks: a blob that track_touching=drop drops as structure, near a "
+        "confirmed track measured the step before: dropped too, or cut at the margin and what "
+        "is left kept as that track's measurement when its gate holds it (cut_moving: only "
+        "when what is left entered free space); births and tentative tracks keep the drop")
+    track_confirmed_coasting: Literal["none", "trail", "all"] = option(
+        "trail", help="tracks: what a coasting confirmed track (its blob missed) cuts with "
+        "track_confirmed_touching: nothing, only its own trail (long-occupied cells its blobs "
+        "held in their last steps; a piece near other structure stays dropped), or any "
+        "long-occupied cells")
     track_free_steps: int = option(
         2, help="tracks: consecutive free steps after which a cell is confidently free")
     track_fresh_steps: int = option(
@@ -455,6 +487,7 @@ class Tracker:
         p = self.params
         res = geometry.resolution
         self._blob_keys: list[np.ndarray] = []  # world keys of each blob's cells
+        self._blob_for: list[frozenset[int] | None] = []  # cut pieces: their tracks' ids
         cells = np.argwhere(occupied)  # (N, 2) rows, cols
         if len(cells) == 0:
             return []
@@ -471,16 +504,53 @@ class Tracker:
                 cells, near = cells[~near], near[~near]
                 if len(cells) == 0:
                     return []
-        # cells nearer than the link distance, or touching (8-connected), are one blob
-        link = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
+        count, blob = self._label(cells, res)
+        keep = np.ones(count, bool)
+        if near.any():  # touching == "drop": a blob within the margin of structure is structure
+            keep[blob[near]] = False
+        touching = ~keep
+        stats = self._stats(geometry, cells, blob, count, dynamic, was_free, hit)
+        keep &= stats["small"]
+        entered = stats["entered"]
+        if p.track_touching == "cut_moving" and len(removed):
+            # a blob cut at the margin is kept only when what is left entered free space
+            reach = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
+            gap, _ = cKDTree(removed).query(cells, k=1, distance_upper_bound=reach + 1.0)
+            was_cut = np.zeros(count, bool)
+            was_cut[blob[gap <= reach]] = True
+            keep &= ~was_cut | (entered > 0)
+        found = []
+        keys = _world_keys(geometry, cells[:, 0], cells[:, 1])
+        order = np.argsort(blob, kind="stable")
+        starts = np.searchsorted(blob[order], np.arange(count + 1))
+        for k in np.nonzero(keep)[0]:
+            m = self._measurement(stats, int(k), sensor_pose)
+            if m is None:
+                continue
+            found.append(m)
+            self._blob_keys.append(keys[order[starts[k]:starts[k + 1]]])
+            self._blob_for.append(None)
+        if p.track_confirmed_touching != "drop" and touching.any():
+            dropped = touching[blob]
+            self._cut_for_confirmed(geometry, cells[dropped], blob[dropped], static, dynamic,
+                                    was_free, hit, sensor_pose, found)
+        return found
+
+    def _label(self, cells: np.ndarray, res: float) -> tuple[int, np.ndarray]:
+        """Cells nearer than the link distance, or touching (8-connected), are one blob."""
+        link = max(self.params.track_link_distance / res, math.sqrt(2.0)) + 1e-9
         pairs = cKDTree(cells).query_pairs(link, output_type="ndarray")
         n = len(cells)
         graph = coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
         count, blob = connected_components(graph, directed=False)
-        keep = np.ones(count, bool)
-        if near.any():  # touching == "drop": a blob within the margin of structure is structure
-            keep[blob[near]] = False
+        return int(count), blob
+
+    def _stats(self, geometry, cells, blob, count, dynamic, was_free, hit) -> dict:
+        """Per blob: size, whether it is small enough, flagged, entered and hit cells, centroid."""
+        p = self.params
+        res = geometry.resolution
         rows, cols = cells[:, 0], cells[:, 1]
+        n = len(cells)
         size = np.bincount(blob, minlength=count)
         extent = np.zeros((count, 2), np.int64)
         for axis, values in enumerate((rows, cols)):
@@ -489,7 +559,7 @@ class Tracker:
             np.maximum.at(high, blob, values)
             np.minimum.at(low, blob, values)
             extent[:, axis] = high - low + 1
-        keep &= extent.max(axis=1) <= int(math.ceil(p.track_max_extent / res - 1e-9))
+        small = extent.max(axis=1) <= int(math.ceil(p.track_max_extent / res - 1e-9))
         # flagged: a dynamic cell in the blob or next to it (a flag sits on the cell a leg entered)
         padded = np.pad(np.asarray(dynamic, bool), 1)
         flag_near = np.zeros(n, bool)
@@ -499,30 +569,87 @@ class Tracker:
         flagged = np.bincount(blob, weights=flag_near, minlength=count)
         entered = np.bincount(blob, weights=was_free[rows, cols], minlength=count)
         hits = None if hit is None else np.bincount(blob, weights=hit[rows, cols], minlength=count)
-        if p.track_touching == "cut_moving" and len(removed):
-            # a blob cut at the margin is kept only when what is left entered free space
-            reach = max(p.track_link_distance / res, math.sqrt(2.0)) + 1e-9
-            gap, _ = cKDTree(removed).query(cells, k=1, distance_upper_bound=reach + 1.0)
-            was_cut = np.zeros(count, bool)
-            was_cut[blob[gap <= reach]] = True
-            keep &= ~was_cut | (entered > 0)
         mean_row = np.bincount(blob, weights=rows, minlength=count) / np.maximum(size, 1)
         mean_col = np.bincount(blob, weights=cols, minlength=count) / np.maximum(size, 1)
         xs, ys = geometry.cell_to_world(mean_row, mean_col)
-        found = []
-        keys = _world_keys(geometry, rows, cols)
-        order = np.argsort(blob, kind="stable")
-        starts = np.searchsorted(blob[order], np.arange(count + 1))
-        for k in np.nonzero(keep)[0]:
-            x, y = float(xs[k]), float(ys[k])
-            if sensor_pose is not None and p.track_max_range is not None:
-                if math.hypot(x - sensor_pose[0], y - sensor_pose[1]) > p.track_max_range:
+        return {"size": size, "small": small, "flagged": flagged, "entered": entered,
+                "hits": hits, "xs": xs, "ys": ys}
+
+    def _measurement(self, stats: dict, k: int, sensor_pose) -> Measurement | None:
+        """Blob ``k`` as a measurement (None beyond ``track_max_range``)."""
+        p = self.params
+        x, y = float(stats["xs"][k]), float(stats["ys"][k])
+        if sensor_pose is not None and p.track_max_range is not None:
+            if math.hypot(x - sensor_pose[0], y - sensor_pose[1]) > p.track_max_range:
+                return None
+        hits = stats["hits"]
+        return Measurement(x=x, y=y, cells=int(stats["size"][k]),
+                           flagged=int(stats["flagged"][k]),
+                           entered_free=int(stats["entered"][k]),
+                           hit=None if hits is None else int(hits[k]))
+
+    def _cut_for_confirmed(self, geometry, cells, labels, static, dynamic, was_free, hit,
+                           sensor_pose, found: list[Measurement]) -> None:
+        """``track_confirmed_touching``: the blobs dropped as structure (``cells``, their blob
+        ``labels``) that come near a confirmed track's prediction are cut at the margin of the
+        long-occupied cells (a coasting track's, with ``track_confirmed_coasting="trail"``, at
+        the margin of its own trail only; a piece near other structure stays dropped) and
+        relabelled. A piece small enough, that entered free space (``cut_moving``) and that
+        the track's gate holds (:meth:`_gated_distance`) is appended to ``found`` as a
+        measurement that only the confirmed tracks it was cut for may take."""
+        p = self.params
+        res = geometry.resolution
+        margin = p.track_static_margin / res + 1e-9
+        reach = (p.track_max_distance + p.track_max_extent) / res
+        # tracks that still leave free space behind (the confirmation's evidence): a track
+        # that took a wall end's blob leaves wall behind and is served no more
+        serving = [t for t in self._tracks if t.confirmed
+                   and (t.missed == 0 or p.track_confirmed_coasting != "none")
+                   and t.vacated >= p.track_min_vacated]
+        if not serving:
+            return
+        static_keys = _world_keys(geometry, static[:, 0], static[:, 1])
+        pieces: dict[bytes, tuple[Measurement, np.ndarray, set[int]]] = {}
+        for track in serving:
+            r, c = geometry.world_to_cell(float(track.mean[0]), float(track.mean[1]))
+            inside = np.hypot(cells[:, 0] - r, cells[:, 1] - c) <= reach
+            if not inside.any():
+                continue
+            region = cells[np.isin(labels, labels[inside])]  # whole blobs, not cut by the reach
+            if track.missed > 0 and p.track_confirmed_coasting == "trail":
+                trail = (np.concatenate(list(track.history)) if track.history
+                         else np.zeros(0, np.int64))
+                own = np.isin(static_keys, trail)
+                cut_by, blocking = static[own], static[~own]
+            else:
+                cut_by, blocking = static, static[:0]
+            if not len(cut_by):
+                continue
+            distance, _ = cKDTree(cut_by).query(region, k=1, distance_upper_bound=margin + 1.0)
+            left = region[distance > margin]
+            if len(left) == 0:
+                continue
+            count, blob = self._label(left, res)
+            usable = np.ones(count, bool)
+            if len(blocking):
+                gap, _ = cKDTree(blocking).query(left, k=1, distance_upper_bound=margin + 1.0)
+                usable[blob[gap <= margin]] = False  # still near other structure: structure
+            stats = self._stats(geometry, left, blob, count, dynamic, was_free, hit)
+            usable &= stats["small"]
+            if p.track_confirmed_touching == "cut_moving":
+                usable &= stats["entered"] > 0
+            keys = _world_keys(geometry, left[:, 0], left[:, 1])
+            for k in np.nonzero(usable)[0]:
+                m = self._measurement(stats, int(k), sensor_pose)
+                if m is None or self._gated_distance(track, m) is None:
                     continue
-            found.append(Measurement(x=x, y=y, cells=int(size[k]), flagged=int(flagged[k]),
-                                     entered_free=int(entered[k]),
-                                     hit=None if hits is None else int(hits[k])))
-            self._blob_keys.append(keys[order[starts[k]:starts[k + 1]]])
-        return found
+                piece = np.sort(keys[blob == k])
+                entry = pieces.setdefault(piece.tobytes(), (m, piece, set()))
+                entry[2].add(track.id)
+        for m, piece, ids in pieces.values():
+            found.append(m)
+            self._blob_keys.append(piece)
+            self._blob_for.append(frozenset(ids))
 
     # -- the step ---------------------------------------------------------------------------
 
@@ -599,6 +726,9 @@ class Tracker:
         occupied = state == occupied_index
         free = state == free_index
         was_free = self._free_run >= max(p.track_free_steps, 1)
+        for track in self._tracks:  # predicted first: the confirmed tracks' cut reads them
+            track.age += 1
+            self._predict(track, dt)
         measurements = self._measure(geometry, occupied, dynamic, was_free, sensor_pose,
                                      hit if p.track_unhit_steps else None)
         self.measurements = measurements
@@ -615,9 +745,6 @@ class Tracker:
         weight = self._occupied_weight
         self._occupied_weight = (p.track_static_decay * weight + counted).astype(np.float32)
 
-        for track in self._tracks:
-            track.age += 1
-            self._predict(track, dt)
         pairs = self._associate(measurements)
         assigned = set()
         for ti, mi in pairs:
@@ -641,7 +768,7 @@ class Tracker:
                 assigned.add(ti)
                 used.add(mi)
         for mi, m in enumerate(measurements):
-            if mi in used or m.flagged == 0 or m.hit == 0:
+            if mi in used or m.flagged == 0 or m.hit == 0 or self._blob_for[mi] is not None:
                 continue
             if any(math.hypot(m.x - t.mean[0], m.y - t.mean[1]) < p.track_birth_separation
                    for t in self._tracks):
@@ -689,7 +816,8 @@ class Tracker:
                 continue
             cov = self._manoeuvre(track)
             for mi, m in enumerate(measurements):
-                if mi in used or m.flagged == 0 or m.entered_free == 0 or m.hit == 0:
+                if (mi in used or m.flagged == 0 or m.entered_free == 0 or m.hit == 0
+                        or self._blob_for[mi] is not None):
                     continue
                 d2 = self._gated_distance(track, m, cov)
                 if d2 is not None:
@@ -731,6 +859,9 @@ class Tracker:
         cost = np.full((len(self._tracks), len(measurements)), big)
         for ti, track in enumerate(self._tracks):
             for mi, m in enumerate(measurements):
+                only = self._blob_for[mi]
+                if only is not None and track.id not in only:
+                    continue  # a blob cut for confirmed tracks is theirs alone
                 d2 = self._gated_distance(track, m)
                 if d2 is None:
                     continue
