@@ -146,8 +146,12 @@ PLAIN = {"no_return_range": math.inf, "silent_turn": None, "dropout_gap": 0, "hi
 
 #: The tracker's settings before the cut-and-keep rule (``track_touching="cut_moving"``): what
 #: the README's first tracks rows measured.
-TRACKS_BEFORE = {"track_touching": "drop", "track_min_displacement": 0.3,
-                 "track_report_missed": 3}
+TRACKS_BEFORE = {"track_touching": "drop", "track_confirmed_touching": "drop",
+                 "track_min_displacement": 0.3, "track_report_missed": 3}
+
+#: The tracker's settings before a confirmed track's blob was cut at the margin
+#: (``track_confirmed_touching="cut_moving"``): every blob near structure dropped whole.
+TRACKS_CONFIRMED_DROP = {"track_confirmed_touching": "drop"}
 
 
 def _plain(**changes) -> dict:
@@ -208,6 +212,12 @@ CONFIGS: tuple[MovingConfig, ...] = (
     MovingConfig("defaults + scan matching, tracks", "defaults, odometry refined by scan "
                  "matching (evgrid run --odom's default), tracks", poses="scan matching",
                  tracking=True),
+    MovingConfig("defaults, tracks, confirmed drop", "defaults, tracks, a confirmed track's "
+                 "blob near structure dropped whole as any (the defaults before the confirmed "
+                 "cut)", tracking=True, tracker=TRACKS_CONFIRMED_DROP),
+    MovingConfig("defaults + scan matching, tracks, confirmed drop", "defaults, --scan-matching, "
+                 "tracks, confirmed drop", poses="scan matching", tracking=True,
+                 tracker=TRACKS_CONFIRMED_DROP),
     MovingConfig("defaults, tracks, drop whole", "defaults, tracks as before 2026-12: blobs "
                  "near structure dropped whole, 0.3 m to confirm, reported through 3 misses",
                  tracking=True, tracker=TRACKS_BEFORE),
