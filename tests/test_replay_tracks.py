@@ -67,7 +67,10 @@ def test_miss_causes_tell_what_lay_near_a_lost_confirmed_track():
     there; at step 13 it is back 0.15 m nearer the wall, joins the wall's blob (long occupied
     by then) and is dropped whole as structure; then nothing again, for good: the track coasts
     to its fourth miss and ends. Steps 12 and 14 had nothing occupied within 0.4 m of the
-    prediction, step 13 occupied cells, no blob, and long-occupied cells within 0.6 m."""
+    prediction, step 13 occupied cells, no blob, and long-occupied cells within 0.6 m. That is
+    with a confirmed track's blob dropped as any (``track_confirmed_touching="drop"``); by
+    default the blob of step 13 is cut at the margin for the confirmed track and measures it:
+    that step is no miss."""
     shape, res = (80, 160), 0.05
     n = 18
     states = np.zeros((n, *shape), np.int8)  # 0: free
@@ -84,13 +87,16 @@ def test_miss_causes_tell_what_lay_near_a_lost_confirmed_track():
         stamps=0.1 * np.arange(n), steps=np.arange(n), origins=np.zeros((n, 2)), resolution=res,
         frame_id="odom", states=states, dynamic=dynamic, hit=None, poses=np.zeros((n, 3)),
         scans=-np.ones(n, np.int64))
-    replayed = replay_tracks.replay(rec, TrackerParams())
+    drop = TrackerParams(track_confirmed_touching="drop")
+    replayed = replay_tracks.replay(rec, drop)
     assert [bool(tracks) for _, tracks, _ in replayed][5:16] == [False] + [True] * 8 + [False] * 2
-    counts = replay_tracks.miss_causes(rec, TrackerParams())
+    counts = replay_tracks.miss_causes(rec, drop)
     assert counts == {"a blob within 1 m": 0,
                       "occupied cells, no blob, long-occupied cells near": 1,
                       "occupied cells, no blob": 0, "nothing occupied": 2}
     # the track ended at its fourth miss (step 15); the wall, never flagged, started none
-    assert replay_tracks.end_causes(rec, TrackerParams()) == {
+    assert replay_tracks.end_causes(rec, drop) == {
         "confirmed": {"missed": 1, "stopped": 0, "not confirmed in time": 0},
         "tentative": {"missed": 0, "stopped": 0, "not confirmed in time": 0}}
+    replayed = replay_tracks.replay(rec, TrackerParams())
+    assert [t.missed for t in replayed[13][1]] == [0]  # step 13 measured the track

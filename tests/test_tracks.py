@@ -236,7 +236,7 @@ def test_the_same_blob_with_no_confirmed_track_near_it_starts_nothing():
     wall is tentative when it reaches the margin, loses its blob there and is never
     confirmed."""
     for params in (TrackerParams(), TrackerParams(track_confirmed_touching="cut"),
-                   TrackerParams(track_confirmed_coasting="all")):
+                   TrackerParams(track_confirmed_coasting="trail")):
         tracks, measured = _beside_the_wall(params, x0=3.5, steps=30)
         assert all(s == [] for s in tracks) and all(m == [] for m in measured)
         tracks, measured = _beside_the_wall(params, x0=2.6, steps=20)
@@ -269,7 +269,8 @@ def test_a_wall_end_sliding_along_the_wall_is_not_kept_alive():
         return out
 
     for params in (TrackerParams(), TrackerParams(track_confirmed_touching="drop"),
-                   TrackerParams(track_confirmed_coasting="all")):
+                   TrackerParams(track_confirmed_coasting="trail"),
+                   TrackerParams(track_confirmed_coasting="none")):
         out = run(params)
         assert [t.id for t in out[14]] == [1]
         assert all(s == [] for s in out[30:])
@@ -323,16 +324,16 @@ def test_the_confirmed_cut_is_a_cli_option_and_a_node_parameter():
     parser = build_parser()
     for command in ("run", "batch"):
         args = parser.parse_args([command, "x.bag", "--track-confirmed-touching", "drop",
-                                  "--track-confirmed-coasting", "all"])
+                                  "--track-confirmed-coasting", "trail"])
         tracker = pipeline_params(option_values(args, run_options()), [SensorSpec("/scan")],
                                   fixed_frame="odom").tracker
         assert tracker.track_confirmed_touching == "drop"
-        assert tracker.track_confirmed_coasting == "all"
+        assert tracker.track_confirmed_coasting == "trail"
     with pytest.raises(SystemExit):
         parser.parse_args(["run", "x.bag", "--track-confirmed-touching", "keep"])
     table = parameter_table()
     assert table["track_confirmed_touching"][0] == "cut_moving"
-    assert table["track_confirmed_coasting"][0] == "trail"
+    assert table["track_confirmed_coasting"][0] == "all"
     assert from_ros(table["track_confirmed_coasting"][2], "none") == "none"
 
 
@@ -734,25 +735,27 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
     from evgrid.sim.moving import moving_scenario, simulate_moving
 
     run = simulate_moving(moving_scenario(duration=12.0), seed=0)
-    names = ("defaults, tracks", "defaults, tracks, drop whole", "defaults, tracks, cut and keep",
-             "defaults, tracks, backfill 2")
+    names = ("defaults, tracks", "defaults, tracks, confirmed drop", "defaults, tracks, drop whole",
+             "defaults, tracks, cut and keep", "defaults, tracks, backfill 2")
     scores = moving_eval.run_configs(run, [moving_eval.config(n) for n in names])
-    now, before, cut, backfill = (s.people for s in scores)
+    now, dropped, before, cut, backfill = (s.people for s in scores)
     assert now.walking == 67
     # measured on the simulation whose swinging legs return nothing (one leg seen in most
-    # sightings, as on the recording: docs/legs.py) and whose laser loses a walker for whole
-    # scans as the recording's does (Person.lost_after_seen): recall 0.51 (34 found),
-    # precision 0.64, 0.21 false per scan (before the lost scans: 0.58, 0.86, 0.10)
-    assert now.recall >= 0.45 and now.precision >= 0.55 and now.false_per_scan <= 0.3
-    # the settings before (0.3 m to confirm, reported through 3 misses): 0.33 false per scan
+    # sightings, as on the recording: docs/legs.py): recall 0.73 (69 found), precision 0.89,
+    # 0.09 false per scan
+    assert now.recall >= 0.65 and now.precision >= 0.8 and now.false_per_scan <= 0.15
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.21 false per scan
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # a walker's blob still touches cells the short memory holds for structure at times (a
-    # stance leg's own cells): cutting it at the margin keeps more of them, at more false
-    # tracks, as on the recording. Measured: recall 0.66 (44 found), precision 0.49, 0.48
-    # false per scan (before the lost scans: 0.83, 0.70, 0.38)
-    assert cut.found > now.found and cut.precision < now.precision
-    assert cut.false_per_scan > now.false_per_scan
-    # offline backfill of 2 steps: 42 found against 34
+    # stance leg's own cells): cutting it at the margin for confirmed tracks only (the default)
+    # keeps more of them than dropping it (measured 55 found, precision 0.86, 0.10 false per
+    # scan) at no more false tracks; cutting every blob (cut and keep) keeps more still, at
+    # many more false tracks, as on the recording (there for no recall). Measured: recall 0.83,
+    # precision 0.70, 0.38 false per scan
+    assert now.found >= dropped.found + 8 and now.false_per_scan <= dropped.false_per_scan
+    assert cut.recall >= 0.75 and cut.recall > dropped.recall + 0.15 and cut.precision >= 0.6
+    assert cut.false_per_scan > 2 * now.false_per_scan
+    # offline backfill of 2 steps: 73 found against 69
     assert backfill.found > now.found
     assert now.near_standing == cut.near_standing == 0
 

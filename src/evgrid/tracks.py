@@ -28,24 +28,24 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    ``"cut_moving"`` keeps what is left of a cut blob only when some of it entered confident free
    space this step (a walker beside a wall or a table). **A confirmed track's blob**
    (``track_confirmed_touching``, default ``"cut_moving"``): births and tentative tracks keep
-   the drop, but a blob that ``drop`` drops, near the prediction of a confirmed track that was
-   measured the step before and whose cells left behind are still free (``track_min_vacated``,
-   as to confirm it), is cut at the margin of the long-occupied cells, the cells left
-   are labelled anew, and a piece that entered confident free space this step and that the
-   track's association gate holds (``track_gate``, ``track_max_distance``) becomes a
-   measurement that only the confirmed tracks it was cut for may take (it starts no track).
-   A coasting confirmed track (``track_confirmed_coasting``, default ``"trail"``) cuts only at
-   the margin of its own trail, the long-occupied cells that its blobs held in their last
-   steps (a leg that stood for three scans is long occupied: ``1 + 0.95 + 0.90 >= 2``); a
-   piece still within the margin of other structure stays dropped. ``"all"`` cuts any
-   structure for coasting tracks too, ``"none"`` serves only tracks measured the step before;
-   ``track_confirmed_touching="cut"`` keeps a piece with no free-space entry, ``"drop"`` is the
-   rule before (every blob near structure dropped whole). A confirmed track has shown that it
-   moves and leaves free space behind, so a blob beside structure at its prediction is more
-   likely its walker beside a wall, or stepping off its own stance cells, than structure. A
-   wall end sliding along the wall near a confirmed track is cut down to its newest cells and
-   may be taken for a few steps, but the cells it leaves behind stay wall: the track's free
-   fraction falls below ``track_min_vacated``, it is served no more and ends as any lost track.
+   the drop, but a blob that ``drop`` drops, near the prediction of a confirmed track whose
+   cells left behind are still free (``track_min_vacated``, as to confirm it), is cut at the
+   margin of the long-occupied cells and the cells left are labelled anew; a piece that
+   entered confident free space this step and that the track's association gate holds
+   (``track_gate``, ``track_max_distance``) becomes a measurement that only the confirmed
+   tracks it was cut for may take (it starts no track). ``"cut"`` keeps a piece with no
+   free-space entry; ``"drop"`` is the rule before (every blob near structure dropped whole).
+   A coasting confirmed track (its blob missed) is served the same way
+   (``track_confirmed_coasting="all"``, the default); ``"trail"`` cuts for it only at the
+   margin of its own trail, the long-occupied cells that its blobs held in their last steps (a
+   leg that stood for three scans is long occupied: ``1 + 0.95 + 0.90 >= 2``), a piece still
+   within the margin of other structure staying dropped; ``"none"`` serves only tracks
+   measured the step before. A confirmed track has shown that it moves and leaves free space
+   behind, so a blob beside structure at its prediction is more likely its walker beside a
+   wall, or stepping off its own stance cells, than structure. A wall end sliding along the
+   wall near a confirmed track is cut down to its newest cells and may be taken for a few
+   steps, but the cells it leaves behind stay wall: the track's free fraction falls below
+   ``track_min_vacated``, it is served no more and ends as any lost track.
    Blobs larger than ``track_max_extent`` are structure. Each blob carries its centroid, its
    number of flagged cells (``dynamic``: the conflict pairs' decision) and its number of
    **cells entered from confident free space**:
@@ -188,14 +188,14 @@ class TrackerParams:
         "only cut at the margin, or cut and kept only when what is left entered free space")
     track_confirmed_touching: Literal["drop", "cut", "cut_moving"] = option(
         "cut_moving", help="tracks: a blob that track_touching=drop drops as structure, near a "
-        "confirmed track measured the step before: dropped too, or cut at the margin and what "
-        "is left kept as that track's measurement when its gate holds it (cut_moving: only "
-        "when what is left entered free space); births and tentative tracks keep the drop")
+        "confirmed track that leaves free space behind: dropped too, or cut at the margin and "
+        "what is left kept as that track's measurement when its gate holds it (cut_moving: "
+        "only when what is left entered free space); births and tentative tracks keep the drop")
     track_confirmed_coasting: Literal["none", "trail", "all"] = option(
-        "trail", help="tracks: what a coasting confirmed track (its blob missed) cuts with "
+        "all", help="tracks: what a coasting confirmed track (its blob missed) cuts with "
         "track_confirmed_touching: nothing, only its own trail (long-occupied cells its blobs "
         "held in their last steps; a piece near other structure stays dropped), or any "
-        "long-occupied cells")
+        "long-occupied cells, as a track measured the step before does")
     track_free_steps: int = option(
         2, help="tracks: consecutive free steps after which a cell is confidently free")
     track_fresh_steps: int = option(
