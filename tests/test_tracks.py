@@ -741,21 +741,23 @@ def test_moving_robot_simulation_tracks_against_ground_truth():
     now, dropped, before, cut, backfill = (s.people for s in scores)
     assert now.walking == 67
     # measured on the simulation whose swinging legs return nothing (one leg seen in most
-    # sightings, as on the recording: docs/legs.py): recall 0.73 (69 found), precision 0.89,
-    # 0.09 false per scan
-    assert now.recall >= 0.65 and now.precision >= 0.8 and now.false_per_scan <= 0.15
-    # the settings before (0.3 m to confirm, reported through 3 misses): 0.21 false per scan
+    # sightings, as on the recording: docs/legs.py) and whose laser loses a walker for whole
+    # scans as the recording's does (Person.lost_after_seen): recall 0.64 (43 found),
+    # precision 0.66, 0.23 false per scan
+    assert now.recall >= 0.55 and now.precision >= 0.55 and now.false_per_scan <= 0.3
+    # the settings before (0.3 m to confirm, reported through 3 misses): 0.33 false per scan
     assert now.false_per_scan < 0.75 * before.false_per_scan
     # a walker's blob still touches cells the short memory holds for structure at times (a
     # stance leg's own cells): cutting it at the margin for confirmed tracks only (the default)
-    # keeps more of them than dropping it (measured 55 found, precision 0.86, 0.10 false per
-    # scan) at no more false tracks; cutting every blob (cut and keep) keeps more still, at
-    # many more false tracks, as on the recording (there for no recall). Measured: recall 0.83,
-    # precision 0.70, 0.38 false per scan
-    assert now.found >= dropped.found + 8 and now.false_per_scan <= dropped.false_per_scan
-    assert cut.recall >= 0.75 and cut.recall > dropped.recall + 0.15 and cut.precision >= 0.6
-    assert cut.false_per_scan > 2 * now.false_per_scan
-    # offline backfill of 2 steps: 73 found against 69
+    # keeps more of them than dropping it (measured 34 found, precision 0.64, 0.21 false per
+    # scan) at a little more false tracks; cutting every blob (cut and keep) finds about as
+    # many as the default at twice its false tracks. Measured: 44 found, precision 0.49, 0.48
+    # false per scan
+    assert now.found >= dropped.found + 6
+    assert now.false_per_scan <= dropped.false_per_scan + 0.05
+    assert cut.found > dropped.found and cut.precision < now.precision
+    assert cut.false_per_scan > 1.5 * now.false_per_scan
+    # offline backfill of 2 steps: 51 found against 43
     assert backfill.found > now.found
     assert now.near_standing == cut.near_standing == 0
 
@@ -859,12 +861,13 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
     tracks = scorer.score_file(out / "tracks.csv", annotations)
     objects = scorer.score_file(out / "objects.csv", annotations)
     assert tracks.walking == 55 and tracks.scans == 43  # issue 14
-    # measured: recall 0.71 (39 of 55), precision 0.50, 1.00 false detections per scan, most of
-    # them outside the sector that the annotations cover (see the README)
+    # measured (scan matching on, the confirmed cut): recall 0.78 (43 of 55), precision 0.55,
+    # 0.88 false detections per scan, most of them outside the sector that the annotations
+    # cover (see the README)
     assert tracks.recall >= 0.6
     assert tracks.precision >= 0.4
     assert tracks.false_per_scan <= 1.2
-    # inside the sector the annotators covered (-48..23 degrees): precision 0.86, 0.16 false
+    # inside the sector the annotators covered (-48..23 degrees): precision 0.86, 0.19 false
     ahead = scorer.score_file(out / "tracks.csv", annotations, sector=(-50.0, 25.0))
     assert ahead.recall == tracks.recall
     assert ahead.precision >= 0.7 and ahead.false_per_scan <= 0.3
@@ -875,8 +878,8 @@ def test_moving_bag_walking_people_are_tracked(moving_run):
 
 def test_moving_bag_backfill_finds_the_first_steps(moving_run, moving_run_backfill):
     """Offline backfill (2 measured steps before each confirmation) against the causal run:
-    measured recall 0.80 (44 of 55) against 0.71 (39), 1.33 false per scan against 1.00 (inside
-    the annotated sector 0.28 against 0.16)."""
+    measured (scan matching on, the confirmed cut) recall 0.85 (47 of 55) against 0.78 (43),
+    1.09 false per scan against 0.88 (inside the annotated sector 0.28 against 0.19)."""
     path, causal = moving_run
     _, offline = moving_run_backfill
     scorer = _score_moving_module()
@@ -900,8 +903,8 @@ def moving_run_fixed_rule(tmp_path_factory):
 
 def test_moving_bag_early_confirmation_finds_more_at_no_cost(moving_run, moving_run_fixed_rule):
     """The early confirmation by a significant velocity against the fixed rule alone: measured
-    39 of 55 walking people against 38, 1.00 false per scan both (0.16 in the annotated
-    sector both)."""
+    43 of 55 walking people against 42, 0.88 false per scan both (0.19 in the annotated
+    sector both; scan matching on, the confirmed cut)."""
     path, early = moving_run
     _, fixed = moving_run_fixed_rule
     scorer = _score_moving_module()
@@ -923,16 +926,17 @@ def moving_run_reacquire(tmp_path_factory):
 def test_moving_bag_reacquisition_finds_more_at_no_cost_in_the_sector(moving_run,
                                                                       moving_run_reacquire):
     """Re-acquisition against the defaults, scan matching on (the default with odometry):
-    measured 44 of 55 walking people against 42, 0.88 false per scan against 0.72 over the whole
-    field, 0.16 in the annotated sector both (on the odometry as given, --no-scan-matching: 43
-    against 39, 1.00 both)."""
+    measured 44 of 55 walking people against 43, 1.05 false per scan against 0.88 over the whole
+    field, 0.19 in the annotated sector both (on the odometry as given, --no-scan-matching: 43
+    against 39, 1.23 both). Before the confirmed cut (track_confirmed_touching="drop"): 44
+    against 42, 0.88 against 0.72, 0.16 both."""
     path, plain = moving_run
     _, reacquired = moving_run_reacquire
     scorer = _score_moving_module()
     annotations = scorer.read_annotations(path, extrinsic=EXTRINSIC)
     now = scorer.score_file(reacquired / "tracks.csv", annotations)
     before = scorer.score_file(plain / "tracks.csv", annotations)
-    assert now.found >= before.found + 2
+    assert now.found >= before.found + 1
     assert now.false_per_scan <= before.false_per_scan + 0.2
     ahead = scorer.score_file(reacquired / "tracks.csv", annotations, sector=(-50.0, 25.0))
     was = scorer.score_file(plain / "tracks.csv", annotations, sector=(-50.0, 25.0))
