@@ -450,7 +450,18 @@ def _start_run(bag, out):
     command = [sys.executable, "-m", "evgrid", "run", str(bag), "--sensor", "/scan", "--odom",
                "/odom", "--resolution", "0.02", "--size", "16", "--gif-frames", "2", "--out",
                str(out), "--force"]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_stop_signals)
+
+
+def _default_stop_signals() -> None:
+    """The child's SIGINT and SIGHUP as a terminal gives them: a test run started in the
+    background of a non-interactive shell (``pytest ... &``) ignores SIGINT, ``nohup`` SIGHUP,
+    and the ignored disposition passes to the child, which then rightly keeps it ignored
+    (Python installs its KeyboardInterrupt handler only over the default; evgrid leaves an
+    ignored SIGHUP ignored) and runs to its end."""
+    for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_DFL)
 
 
 @pytest.mark.slow
