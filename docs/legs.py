@@ -639,14 +639,12 @@ def sequences(scans, poses, sightings: list[Sighting]) -> str:
     interpolated in the odometry frame between annotations): the runs within 0.4 m and how far
     each moved since the scan before (cm; ``*`` annotated scans)."""
     lines = []
-    for pid in sorted({s.person for s in sightings}):
+    pids = sorted({s.person for s in sightings})
+    for pid, span in zip(pids, spans_bag(poses, sightings)):
         mine = sorted((s for s in sightings if s.person == pid), key=lambda s: s.k)
-        ks = np.array([s.k for s in mine])
-        world = np.array([transform_points(poses[s.k], s.xy[None])[0] for s in mine])
+        ks = {s.k for s in mine}
         cells = []
-        for k in range(ks[0], ks[-1] + 1):
-            w = np.array([np.interp(k, ks, world[:, 0]), np.interp(k, ks, world[:, 1])])
-            xy = transform_points(inverse(poses[k]), w[None])[0]
+        for k, xy in span:
             moves = leg_moves(scans, poses, [Sighting(k, pid, xy, None)])
             runs = len(_runs_near(scans[k], xy))
             mark = "*" if k in ks else ""
