@@ -532,8 +532,8 @@ class Tracker:
             self._blob_for.append(None)
         if p.track_confirmed_touching != "drop" and touching.any():
             dropped = touching[blob]
-            self._cut_for_confirmed(geometry, cells[dropped], blob[dropped], static, dynamic,
-                                    was_free, hit, sensor_pose, found)
+            self._cut_for_confirmed(geometry, cells[dropped], blob[dropped], near[dropped],
+                                    static, dynamic, was_free, hit, sensor_pose, found)
         return found
 
     def _label(self, cells: np.ndarray, res: float) -> tuple[int, np.ndarray]:
@@ -588,15 +588,17 @@ class Tracker:
                            entered_free=int(stats["entered"][k]),
                            hit=None if hits is None else int(hits[k]))
 
-    def _cut_for_confirmed(self, geometry, cells, labels, static, dynamic, was_free, hit,
+    def _cut_for_confirmed(self, geometry, cells, labels, near, static, dynamic, was_free, hit,
                            sensor_pose, found: list[Measurement]) -> None:
         """``track_confirmed_touching``: the blobs dropped as structure (``cells``, their blob
-        ``labels``) that come near a confirmed track's prediction are cut at the margin of the
-        long-occupied cells (a coasting track's, with ``track_confirmed_coasting="trail"``, at
-        the margin of its own trail only; a piece near other structure stays dropped) and
-        relabelled. A piece small enough, that entered free space (``cut_moving``) and that
-        the track's gate holds (:meth:`_gated_distance`) is appended to ``found`` as a
-        measurement that only the confirmed tracks it was cut for may take."""
+        ``labels``, ``near``: each cell within the margin of the long-occupied cells, as
+        :meth:`_measure` found) that come near a confirmed track's prediction are cut at the
+        margin of the long-occupied cells (a coasting track's, with
+        ``track_confirmed_coasting="trail"``, at the margin of its own trail only; a piece near
+        other structure stays dropped) and relabelled. A piece small enough, that entered free
+        space (``cut_moving``) and that the track's gate holds (:meth:`_gated_distance`) is
+        appended to ``found`` as a measurement that only the confirmed tracks it was cut for may
+        take."""
         p = self.params
         res = geometry.resolution
         margin = p.track_static_margin / res + 1e-9
@@ -608,25 +610,30 @@ class Tracker:
                    and t.vacated >= p.track_min_vacated]
         if not serving:
             return
-        static_keys = _world_keys(geometry, static[:, 0], static[:, 1])
+        static_keys = None  # the long-occupied cells' world keys, for a trail's cut
         pieces: dict[bytes, tuple[Measurement, np.ndarray, set[int]]] = {}
         for track in serving:
             r, c = geometry.world_to_cell(float(track.mean[0]), float(track.mean[1]))
             inside = np.hypot(cells[:, 0] - r, cells[:, 1] - c) <= reach
             if not inside.any():
                 continue
-            region = cells[np.isin(labels, labels[inside])]  # whole blobs, not cut by the reach
+            in_region = np.isin(labels, labels[inside])  # whole blobs, not cut by the reach
+            region = cells[in_region]
+            blocking = static[:0]
             if track.missed > 0 and p.track_confirmed_coasting == "trail":
+                if static_keys is None:
+                    static_keys = _world_keys(geometry, static[:, 0], static[:, 1])
                 trail = (np.concatenate(list(track.history)) if track.history
                          else np.zeros(0, np.int64))
                 own = np.isin(static_keys, trail)
                 cut_by, blocking = static[own], static[~own]
-            else:
-                cut_by, blocking = static, static[:0]
-            if not len(cut_by):
-                continue
-            distance, _ = cKDTree(cut_by).query(region, k=1, distance_upper_bound=margin + 1.0)
-            left = region[distance > margin]
+                if not len(cut_by):
+                    continue
+                distance, _ = cKDTree(cut_by).query(region, k=1,
+                                                    distance_upper_bound=margin + 1.0)
+                left = region[distance > margin]
+            else:  # cut at the margin of every long-occupied cell: what _measure measured
+                left = region[~near[in_region]]
             if len(left) == 0:
                 continue
             count, blob = self._label(left, res)
