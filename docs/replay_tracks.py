@@ -5,6 +5,7 @@
     python docs/replay_tracks.py [--cache DIR] [--sources bag,bag-sm,sim,sim-sm,carmen,...]
                                  [--set track_X=V ...] [--try "track_X=V,track_Y=W" ...]
                                  [--check RUN_DIR] [--tracks-out CSV] [--misses] [--ends]
+                                 [--trace]
 
 :class:`evgrid.tracks.Tracker` is the last stage of a pipeline step and nothing before it reads
 what it did, so its inputs can be recorded once and the tracker alone replayed with other
@@ -38,8 +39,11 @@ steps). The first row of the table is always the tracker's defaults; ``--set`` m
 configuration, each ``--try`` another. ``--misses`` also prints, per configuration and source,
 what lay near each confirmed track's prediction on the steps it found no blob
 (:func:`miss_causes`); ``--ends`` how the tracks ended, confirmed and tentative apart
-(:func:`end_causes`: missed too long, stopped, not confirmed in time). Writes only into the cache
-folder (and ``--tracks-out``).
+(:func:`end_causes`: missed too long, stopped, not confirmed in time); ``--trace`` why each
+walking sighting that no reported track finds is missed, on the bag (its walking annotations)
+and in the simulation (the truth's walking people), by the live tracks, tentative or confirmed,
+near it (:func:`trace_misses`), with one line per missed sighting of the bag. Writes only into
+the cache folder (and ``--tracks-out``).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import math
 import os
 import pickle
 import sys
@@ -273,6 +278,110 @@ def end_causes(rec: Recorded, params: TrackerParams) -> dict[str, dict[str, int]
     return counts
 
 
+#: Why a walking sighting that no reported track found was missed (``--trace``).
+TRACE_CAUSES = ("first scan", "split over tentative tracks", "stance", "tentative, moving",
+                "confirmed, unreported", "no track, a blob near", "no track, no blob")
+TRACE_RADIUS = 0.75  # metres: the scoring's match distance (docs/score_moving.py, score_tracks)
+
+
+def _sightings(name: str, rec: Recorded, run, annotations, i: int):
+    """The walking sightings of step ``i``: ``(ids, (n, 2) positions in the first sensor's
+    frame)``, the bag's walking annotations or the simulation's walking truth (3 beams)."""
+    if name.startswith("bag"):
+        sel = ((np.round(annotations.stamps, 6) == round(float(rec.stamps[i]), 6))
+               & annotations.walking)
+        return annotations.ids[sel], annotations.laser_xy[sel]
+    truth = run.people[int(rec.scans[i])]
+    sel = truth.visible(3) & truth.walking
+    return truth.ids[sel], truth.sensor[sel]
+
+
+def trace_misses(name: str, rec: Recorded, run, params: TrackerParams,
+                 annotations=None) -> list[dict]:
+    """Why each walking sighting that no reported track lies within 0.75 m of (the scoring's
+    rule; the present only, no backfill) is missed, by the live tracks within 0.75 m of the
+    person after the step.
+
+    The cause, the first that holds: a confirmed track is near but not reported (coasting
+    beyond ``track_report_missed``); every near track is tentative and was born this step,
+    and no track was near the person the step before (``first scan``: no causal tracker
+    reports it); two or more tentative tracks are near (the person's evidence is split over
+    them); one is, and it moved from its birth at less than ``track_min_speed`` on average
+    (``stance``: its blobs stood in their cells), or faster (not confirmed yet); no track is
+    near, with a blob (a measurement) within 0.75 m or without.
+
+    Parameters
+    ----------
+    name : str
+        A ``bag`` or ``sim`` source of :data:`SOURCES`.
+    rec : Recorded
+    run : MovingRun or None
+        The simulated run (``sim`` sources: its truth).
+    params : TrackerParams
+    annotations : score_moving.Annotations, optional
+        The bag's annotations (``bag`` sources).
+
+    Returns
+    -------
+    list of dict
+        Per missed sighting: ``step`` (index into ``rec``), ``id`` (the person), ``range``
+        (metres from the sensor), ``cause`` (of :data:`TRACE_CAUSES`) and ``near``: per near
+        track ``(id, age, hits, missed, metres moved from its birth, speed, metres from the
+        person)``.
+    """
+    from evgrid.transforms import inverse, transform_points
+
+    tracker = Tracker(params)
+    born: dict[int, tuple[float, float, float]] = {}  # id: stamp, x, y at its birth
+    out: list[dict] = []
+    had_near: set = set()  # the persons with a track near them at the step before
+    for i in range(len(rec.stamps)):
+        stamp = float(rec.stamps[i])
+        reported = tracker.update(stamp, rec.geometry(i), rec.states[i], rec.dynamic[i],
+                                  sensor_pose=rec.poses[i],
+                                  hit=None if rec.hit is None else rec.hit[i])
+        live = tracker.tracks
+        for t in live:
+            born.setdefault(t.id, (stamp, t.x, t.y))
+        ids, people = _sightings(name, rec, run, annotations, i)
+        to_sensor = inverse(rec.poses[i])
+        where = transform_points(to_sensor, np.array([[t.x, t.y] for t in live]).reshape(-1, 2))
+        blobs = transform_points(to_sensor, np.array(
+            [[m.x, m.y] for m in tracker.measurements]).reshape(-1, 2))
+        shown = {t.id for t in reported}
+        near_now = set()
+        for person, xy in zip(ids.tolist(), people):
+            near = [(t, float(d)) for t, d in zip(live, np.hypot(*(where - xy).T))
+                    if d <= TRACE_RADIUS]
+            if near:
+                near_now.add(person)
+            if any(t.id in shown for t, _ in near):
+                continue
+            moved = {t.id: math.hypot(t.x - born[t.id][1], t.y - born[t.id][2]) for t, _ in near}
+            tentative = [t for t, _ in near if not t.confirmed]
+            if len(tentative) < len(near):
+                cause = "confirmed, unreported"
+            elif near and all(t.age == 0 for t in tentative) and person not in had_near:
+                cause = "first scan"
+            elif len(tentative) >= 2:
+                cause = "split over tentative tracks"
+            elif tentative:
+                t = tentative[0]
+                elapsed = stamp - born[t.id][0]
+                slow = moved[t.id] < params.track_min_speed * elapsed
+                cause = "stance" if slow else "tentative, moving"
+            elif len(blobs) and (np.hypot(*(blobs - xy).T) <= TRACE_RADIUS).any():
+                cause = "no track, a blob near"
+            else:
+                cause = "no track, no blob"
+            out.append({"step": i, "id": int(person), "range": float(np.hypot(*xy)),
+                        "cause": cause,
+                        "near": [(t.id, t.age, t.hits, t.missed, moved[t.id], t.speed, d)
+                                 for t, d in near]})
+        had_near = near_now
+    return out
+
+
 def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
     """The rows ``evgrid run`` writes into ``tracks.csv`` for these steps, in its order."""
     from evgrid.cli.run import track_csv_row
@@ -376,6 +485,9 @@ def main(argv=None) -> int:
     parser.add_argument("--ends", action="store_true",
                         help="also print, per configuration and source, how the tracks ended "
                         "(missed, stopped, not confirmed in time), confirmed and tentative")
+    parser.add_argument("--trace", action="store_true",
+                        help="also print, per configuration and source (bag and simulation), "
+                        "why each missed walking sighting is missed (the tracks near it)")
     parser.add_argument("--tracks-out", metavar="CSV", default=None,
                         help="write the first source's replayed tracks.csv there")
     args = parser.parse_args(argv)
@@ -431,6 +543,25 @@ def main(argv=None) -> int:
                 ends = end_causes(recorded(name, cache)[0], p)
                 print(f"{label} [{name}]: " + "; ".join(
                     f"{ends['confirmed'][c]} / {ends['tentative'][c]}" for c in END_CAUSES))
+    if args.trace:
+        print("\nmissed walking sightings, why (the live tracks within 0.75 m): "
+              + "; ".join(TRACE_CAUSES))
+        for label, p in params:
+            for name in names:
+                if not name.startswith(("bag", "sim")):
+                    continue
+                rec, run = recorded(name, cache)
+                misses = trace_misses(name, rec, run, p, annotations)
+                print(f"{label} [{name}]: {len(misses)} = " + " + ".join(
+                    str(sum(m["cause"] == c for m in misses)) for c in TRACE_CAUSES))
+                if name.startswith("bag"):
+                    for m in misses:
+                        tracks = "; ".join(
+                            f"track {tid} age {age} hits {hits} missed {missed} moved "
+                            f"{moved:.2f} m at {speed:.2f} m/s, {dd:.2f} m away"
+                            for tid, age, hits, missed, moved, speed, dd in m["near"])
+                        print(f"  step {m['step']} person {m['id']} at {m['range']:.1f} m: "
+                              f"{m['cause']}" + (f" ({tracks})" if tracks else ""))
     return 0
 
 

@@ -100,3 +100,52 @@ def test_miss_causes_tell_what_lay_near_a_lost_confirmed_track():
         "tentative": {"missed": 0, "stopped": 0, "not confirmed in time": 0}}
     replayed = replay_tracks.replay(rec, TrackerParams())
     assert [t.missed for t in replayed[13][1]] == [0]  # step 13 measured the track
+
+
+def test_trace_tells_why_each_missed_walking_sighting_is_missed():
+    """Four annotated walkers on a hand-made source (0.05 m cells, 0.1 s steps, the sensor at
+    the origin of the fixed frame), flagged 0.1 m discs over free space: person 1 walks +x at
+    1 m/s and vanishes at step 9; person 2 is two legs 0.6 m apart (farther than the birth
+    separation: two tentative tracks) walking together, annotated between them; person 3's
+    leg stands; person 4 is annotated beside an unflagged disc (a blob that starts no track,
+    long occupied from its fourth step on, then dropped as structure)."""
+    from score_moving import Annotations
+
+    shape, res, n = (100, 120), 0.05, 12
+    states = np.zeros((n, *shape), np.int8)  # 0: free
+    dynamic = np.zeros((n, *shape), bool)
+    X, Y = np.meshgrid((np.arange(shape[1]) + 0.5) * res, (np.arange(shape[0]) + 0.5) * res)
+    rows = []
+    for k in range(n):
+        discs = [(1.0 + 0.1 * k, 2.5), (1.6 + 0.1 * k, 2.5), (1.0, 4.0)]
+        if k < 9:
+            discs.append((1.0 + 0.1 * k, 1.0))
+        for cx, cy in discs:
+            disc = np.hypot(X - cx, Y - cy) <= 0.1
+            states[k][disc] = 1
+            dynamic[k][disc] = True
+        states[k][np.hypot(X - 4.5, Y - 3.7) <= 0.1] = 1
+        for person, xy in ((1, (1.0 + 0.1 * k, 1.0)), (2, (1.3 + 0.1 * k, 2.5)),
+                           (3, (1.0, 4.0)), (4, (4.5, 4.0))):
+            rows.append((0.1 * k, person, *xy))
+    table = np.array(rows)
+    annotations = Annotations(table[:, 0], table[:, 1].astype(np.int64), table[:, 2:4],
+                              table[:, 2:4], np.ones(len(table), bool))
+    rec = replay_tracks.Recorded(
+        stamps=0.1 * np.arange(n), steps=np.arange(n), origins=np.zeros((n, 2)), resolution=res,
+        frame_id="odom", states=states, dynamic=dynamic, hit=None, poses=np.zeros((n, 3)),
+        scans=-np.ones(n, np.int64))
+    misses = replay_tracks.trace_misses("bag", rec, None, TrackerParams(), annotations)
+    causes = {p: [(m["step"], m["cause"]) for m in misses if m["id"] == p] for p in (1, 2, 3, 4)}
+    # person 1: seen first at step 0, tentative until its track confirms at step 6; coasting
+    # after it vanished, reported through 2 misses, live but unreported at the third
+    assert causes[1] == ([(0, "first scan")] + [(k, "tentative, moving") for k in range(1, 6)]
+                         + [(11, "confirmed, unreported")])
+    assert causes[2] == [(0, "first scan")] + [(k, "split over tentative tracks")
+                                               for k in range(1, 6)]
+    split = [m["near"] for m in misses if m["id"] == 2 and m["step"] == 3][0]
+    assert [t[0] for t in split] == [2, 3] and all(0.25 < t[6] < 0.35 for t in split)
+    assert causes[3] == ([(0, "first scan")] + [(k, "stance") for k in range(1, 6)]
+                         + [(k, "no track, no blob") for k in range(6, 12)])
+    assert causes[4] == ([(k, "no track, a blob near") for k in range(3)]
+                         + [(k, "no track, no blob") for k in range(3, 12)])
