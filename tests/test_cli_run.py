@@ -163,6 +163,40 @@ def test_explicit_extrinsic_with_odometry(tmp_path, moving_bag):
     assert json.loads((out / "run.json").read_text())["sensors"][0]["extrinsic"] == [0.2, 0, 0]
 
 
+def test_odometry_far_out_of_order_is_indexed_again_and_places_the_same(tmp_path, monkeypatch,
+                                                                         moving_bag):
+    """The odometry arriving newest first (its stamps step back by up to 4 s, beyond the
+    index's 2 s): the first pass stops with OdometryReordered, the second waits for every
+    sample, and the run's results are those of the same odometry in order."""
+    from evgrid.cli import run as run_command
+    from evgrid.io.bag import ODOMETRY
+
+    path, _ = moving_bag
+    messages, _ = moving_robot_messages(path, steps=40)
+    odom = [m for m in messages if m[1] == ODOMETRY]
+    late = [(topic, kind, m[2], msg) for m, (topic, kind, _, msg) in zip(odom, reversed(odom))]
+    reordered = write_recording(tmp_path / "reordered.bag", sorted(
+        [m for m in messages if m[1] != ODOMETRY] + late, key=lambda m: m[2]))
+    real, reorders = run_command._index_bag, []
+
+    def index_bag(*args, **kwargs):
+        reorders.append(kwargs.get("reorder", 2.0))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(run_command, "_index_bag", index_bag)
+    argv = ["--sensor", "/scan", "--odom", "/odom", "--resolution", "0.1", "--size", "8",
+            "--no-scan-matching", "--gif-frames", "2"]
+    assert main(["run", str(path), *argv, "--out", str(tmp_path / "in-order")]) == 0
+    assert reorders == [2.0]
+    assert main(["run", str(reordered), *argv, "--out", str(tmp_path / "reordered")]) == 0
+    assert reorders == [2.0, 2.0, math.inf]
+    assert _rows(tmp_path / "reordered") == _rows(tmp_path / "in-order")
+    summaries = [json.loads((tmp_path / name / "run.json").read_text())
+                 for name in ("in-order", "reordered")]
+    assert {k: v for k, v in summaries[0].items() if k != "input"} == {
+        k: v for k, v in summaries[1].items() if k != "input"}
+
+
 def test_point_cloud_sensor_becomes_a_virtual_scan(tmp_path):
     path = tmp_path / "cloud.mcap"
     ts = typestore_for(path)

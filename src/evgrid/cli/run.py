@@ -247,12 +247,45 @@ def _same(record):
     return record
 
 
-def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0):
-    """One lazy pass over a recording: each sensor's :class:`_Sensor`, its converters, the
-    odometry's :class:`~evgrid.streams.OdometryIndex` (or None), the tf tree with no samples
-    kept (:class:`~evgrid.transforms.TfBuffer`, or None), two readers of the recording again
-    (its sensor messages, and its odometry and tf messages), and how many messages a reader of
-    it holds an index entry for (:attr:`evgrid.io.Recording.indexed_messages`)."""
+@dataclass(frozen=True)
+class _BagIndex:
+    """What :func:`_index_bag`'s one pass over a recording keeps, and how to read it again.
+
+    Attributes
+    ----------
+    sensors : list of _Sensor
+        Per sensor, in ``--sensor`` order: its stamps, not its messages.
+    convert : list of callable
+        Per sensor: record -> Scan (a virtual scan for a cloud or a depth image), or the
+        OccupancyGridRecord itself.
+    odometry : OdometryIndex or None
+        The ``--odom`` topic's :class:`~evgrid.streams.OdometryIndex`; None without ``--odom``.
+    tf : TfBuffer or None
+        The tf tree, with no samples kept (:class:`~evgrid.transforms.TfBuffer`); None when the
+        recording has no tf frames.
+    messages, pose_messages : callable
+        ``(extra=()) -> iterator of (topic, record)``: the recording read again, lazily, for
+        the sensor topics (plus ``extra``), and for the tf and odometry topics.
+    indexed_messages : int
+        How many messages a reader of the recording holds an index entry for
+        (:attr:`evgrid.io.Recording.indexed_messages`).
+    """
+
+    sensors: list
+    convert: list
+    odometry: Any
+    tf: Any
+    messages: Any
+    pose_messages: Any
+    indexed_messages: int
+
+
+def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0) -> _BagIndex:
+    """One lazy pass over a recording (a :class:`_BagIndex`): each sensor's stamps and
+    converter, the odometry's index, the tf tree, and readers of the recording again.
+
+    ``reorder`` is the :class:`~evgrid.streams.OdometryIndex`'s (s); it raises
+    :class:`~evgrid.streams.OdometryReordered` when odometry stamps go back further."""
     from evgrid.io.bag import ODOMETRY, Recording
     from evgrid.streams import OdometryIndex
     from evgrid.transforms import TfBuffer
@@ -310,8 +343,9 @@ def _index_bag(path: Path, specs, stream, *, reorder: float = 2.0):
                 yield from again.messages(list(dict.fromkeys([*topics, *extra])))
         return messages
 
-    return (sensors, [convert for _, convert in kinds], odometry, tf if tf.frames else None,
-            reader(sensor_topics), reader(pose_topics), indexed)
+    return _BagIndex(sensors, [convert for _, convert in kinds], odometry,
+                     tf if tf.frames else None, reader(sensor_topics), reader(pose_topics),
+                     indexed)
 
 
 def _place(source, specs, frames, sensors, stream, pose_messages, *, grid_inputs: bool):
@@ -347,24 +381,24 @@ def _load_bag(path: Path, stream, specs) -> _Loaded:
     from evgrid.streams import OdometryReordered, StaticPoses, pose_source
 
     try:
-        sensors, convert, odometry, tf, messages, pose_messages, indexed = _index_bag(
-            path, specs, stream)
+        index = _index_bag(path, specs, stream)
     except OdometryReordered:  # stamps far out of order: the index waits for every sample
-        sensors, convert, odometry, tf, messages, pose_messages, indexed = _index_bag(
-            path, specs, stream, reorder=math.inf)
+        index = _index_bag(path, specs, stream, reorder=math.inf)
+    sensors, odometry, tf = index.sensors, index.odometry, index.tf
     frames = [spec.frame or sensor.frame_id for spec, sensor in zip(specs, sensors)]
     grid_inputs = sensors[0].kind == "grid"
     source = pose_source(specs, frames, stream, odometry=odometry,
                          tf=None if tf is None else tf.replay(), grid_inputs=grid_inputs)
-    placement = _place(source, specs, frames, sensors, stream, pose_messages,
+    placement = _place(source, specs, frames, sensors, stream, index.pose_messages,
                        grid_inputs=grid_inputs)
     for line in placement.warnings(specs):
         print(line, file=sys.stderr)
     return _Loaded(tuple(specs), sensors, placement.poses, source.fixed_frame, source.description,
-                   messages, convert, placement.without_pose, [None] * len(specs),
-                   placement.end_poses, static=isinstance(source, StaticPoses),
+                   index.messages, index.convert, placement.without_pose,
+                   [None] * len(specs), placement.end_poses,
+                   static=isinstance(source, StaticPoses),
                    lag_odometry=odometry if odometry is not None and not grid_inputs else None,
-                   odom_topic=stream.odom, indexed_messages=indexed)
+                   odom_topic=stream.odom, indexed_messages=index.indexed_messages)
 
 
 def _load_carmen(path: Path, stream, specs) -> _Loaded:
