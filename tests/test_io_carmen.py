@@ -331,3 +331,22 @@ def test_evgrid_io_exports_the_carmen_readers():
         assert getattr(evgrid.io, name) is getattr(carmen, name), name
     for name in evgrid.io.__all__:
         assert hasattr(evgrid.io, name), name
+
+
+def test_evgrid_io_exports_every_public_name_of_its_readers_and_writers():
+    """The ``__all__`` of each reader and writer module (rosbags, the grid bag writer, CARMEN,
+    map_server) is in evgrid.io's, as the same objects: the names the node and users import
+    (FLAG_TOPICS, OutputFormat, ODOM_CACHE_TIME, odom_out_of_order) among them. The CLI's
+    helpers (outputs, files, playback, system, tables) are not re-exported."""
+    import evgrid.io
+    from evgrid.io import bag, bag_writer, carmen, files, mapserver, outputs
+
+    for module in (bag, bag_writer, carmen, mapserver):
+        for name in module.__all__:
+            assert name in evgrid.io.__all__, f"{module.__name__}.{name}"
+            assert getattr(evgrid.io, name) is getattr(module, name), name
+    for name in ("FLAG_TOPICS", "OutputFormat", "ODOM_CACHE_TIME", "odom_out_of_order"):
+        assert name in evgrid.io.__all__, name
+    assert len(set(evgrid.io.__all__)) == len(evgrid.io.__all__)
+    for module in (files, outputs):
+        assert not set(module.__all__) & set(evgrid.io.__all__), module.__name__

@@ -243,7 +243,7 @@ class EvgridNode(Node):
         from nav_msgs.msg import OccupancyGrid
         from visualization_msgs.msg import MarkerArray
 
-        from evgrid.io.bag_writer import FLAG_TOPICS, STATE_TOPIC
+        from evgrid.io import FLAG_TOPICS, STATE_TOPIC
 
         self._grid_pubs = {
             topic: self.create_publisher(OccupancyGrid, topic.lstrip("/"), latched)
