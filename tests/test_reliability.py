@@ -12,6 +12,8 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -236,6 +238,132 @@ def test_a_run_killed_during_the_swap_is_rolled_back_by_the_next(tmp_path, monke
     assert seen.staging  # the killed run's staging folder is still there, recognisable
     _write_run(folder, "next")  # the next run clears it first
     assert _contents(folder) == {k: v.replace("old", "next") for k, v in old.items()}
+    assert _staging(folder) == []
+
+
+def _outputs_of(folder):
+    """The outputs of _write_run as the folder holds them (not its staging folder's)."""
+    return {name: (folder / name).read_text() for name in ("a.txt", "b.txt", "c/inner.txt")}
+
+
+def _written(text):
+    """What _write_run(folder, text) puts in the folder, as _outputs_of reads it."""
+    return {"a.txt": f"{text} a.txt", "b.txt": f"{text} b.txt", "c/inner.txt": f"{text} inner"}
+
+
+def _signal_in_the_swap(monkeypatch, signum, *, then=lambda: None):
+    """Send ``signum`` to the process at the start of each swap, let its handler have 0.1 s to
+    run (it would, in the main thread, between two bytecodes), call ``then``, and swap."""
+    real = outputs._swap
+
+    def swap(*args):
+        os.kill(os.getpid(), signum)
+        for _ in range(20):
+            time.sleep(0.005)
+        then()
+        real(*args)
+
+    monkeypatch.setattr(outputs, "_swap", swap)
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGHUP"), reason="POSIX signals")
+def test_a_signal_in_the_swap_waits_for_its_end_whichever_thread_takes_it(tmp_path,
+                                                                          monkeypatch):
+    """The main thread commits while another thread, which blocks no signal, is alive (as the
+    kernels' pool is in evgrid run): the kernel hands that thread the signal, and its handler
+    runs once the swap is over, on the new outputs. main blocked the signal in the committing
+    thread only, and the handler ran in the middle of the swap, on the old outputs."""
+    folder = tmp_path / "out"
+    _write_run(folder, "old")
+    seen = []
+    previous = signal.signal(signal.SIGHUP, lambda number, frame: seen.append(
+        (number, _outputs_of(folder))))
+    idle = threading.Event()
+    other = threading.Thread(target=idle.wait)
+    other.start()
+    try:
+        _signal_in_the_swap(monkeypatch, signal.SIGHUP)
+        _write_run(folder, "new")
+    finally:
+        idle.set()
+        other.join()
+        signal.signal(signal.SIGHUP, previous)
+    assert seen == [(signal.SIGHUP, _written("new"))]
+    assert _outputs_of(folder) == _written("new") and _staging(folder) == []
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGHUP"), reason="POSIX signals")
+def test_a_signal_with_its_default_action_ends_the_process_after_the_swap(tmp_path):
+    """SIGTERM at its default (the process ends) in the swap of a process with a second
+    thread: the process ends by it, with the new outputs committed whole; only its staging
+    folder (the replaced outputs) is left, which the next run clears. main ended mid-swap."""
+    folder = tmp_path / "out"
+    _write_run(folder, "old")
+    child = textwrap.dedent(f"""
+        import os, signal, threading, time
+        from evgrid.io import outputs
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        threading.Thread(target=threading.Event().wait, daemon=True).start()
+        real = outputs._swap
+        def swap(*args):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.1)
+            real(*args)
+        outputs._swap = swap
+        with outputs.OutputFolder({str(folder)!r}, ["a.txt", "b.txt", "c"]) as staged:
+            for name in ("a.txt", "b.txt"):
+                staged.path(name).write_text("new " + name)
+            staged.path("c").mkdir()
+            (staged.path("c") / "inner.txt").write_text("new inner")
+        print("not reached")
+    """)
+    done = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == -signal.SIGTERM and "not reached" not in done.stdout, done
+    assert _outputs_of(folder) == _written("new")
+    (left,) = _staging(folder)
+    assert left.startswith(STAGING_PREFIX)
+    _write_run(folder, "next")
+    assert _outputs_of(folder) == _written("next") and _staging(folder) == []
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGHUP"), reason="POSIX signals")
+def test_a_worker_thread_commits_whole_and_the_main_thread_takes_the_signal(tmp_path,
+                                                                            monkeypatch):
+    """evgrid batch commits each recording on a dask worker's thread, where no handler can be
+    set (signal.signal raises ValueError there): the commit installs none, blocks the signals
+    in its own thread, and completes; a signal sent during the swap runs its handler in the
+    main thread (the swap waits for it to have run), and the folder holds the new outputs
+    whole. A commit that set handlers in any thread failed here with that ValueError."""
+    folder = tmp_path / "out"
+    _write_run(folder, "old")
+    handled, ran = [], threading.Event()
+
+    def handler(number, frame):
+        handled.append(threading.current_thread() is threading.main_thread())
+        ran.set()
+
+    previous = signal.signal(signal.SIGHUP, handler)
+    failures = []
+
+    def commit():
+        try:
+            _write_run(folder, "new")
+        except BaseException as err:  # the test reads it in the main thread
+            failures.append(err)
+
+    _signal_in_the_swap(monkeypatch, signal.SIGHUP, then=lambda: ran.wait(10))
+    worker = threading.Thread(target=commit)
+    deadline = time.monotonic() + 30
+    try:
+        worker.start()
+        while worker.is_alive() and time.monotonic() < deadline:
+            worker.join(0.05)  # the main thread runs the handler, whichever thread took it
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+    assert not worker.is_alive() and failures == []
+    assert handled == [True]
+    assert _outputs_of(folder) == _written("new")
     assert _staging(folder) == []
 
 

@@ -51,10 +51,12 @@ import os
 import re
 import shutil
 import signal
+import threading
 import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from evgrid.errors import OutputError
 from evgrid.io.files import atomic_write, current_umask
@@ -269,15 +271,46 @@ def _folder_lock(folder: Path) -> Iterator[None]:
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP during the swap; they are delivered right after it."""
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    """Hold SIGINT, SIGTERM and SIGHUP during the swap; they are delivered right after it.
+
+    A signal is sent to the process: the kernel hands it to any thread that does not block it,
+    and CPython runs its Python handler in the main thread. A mask is per thread, so blocking
+    the signals in the swapping thread alone holds nothing once another thread is alive (the
+    kernels' pool, :mod:`evgrid._fastpath`; a dask worker's): that thread takes the signal, and
+    the default action ends the process, or the handler raises in the main thread mid-swap.
+
+    - The calling thread blocks them (``pthread_sigmask``, POSIX), so none lands on it.
+    - In the main thread, each one that is not ignored, with a Python handler or the default
+      action, is noted by a handler of ours for the length of the swap, whichever thread took
+      it, and raised again (:func:`signal.raise_signal`) once the previous handler is back. A
+      handler set outside Python (:func:`signal.getsignal` gives None) cannot be put back, so
+      it is left: that signal is only blocked.
+    - In any other thread, handlers cannot be set (:func:`signal.signal` raises ValueError);
+      none is tried. ``evgrid batch`` commits each recording on a dask worker's thread. The
+      signal is then the main thread's, whose handler runs there, not in the swap, which goes
+      on to its end unless the process ends first (a signal's default action, a daemon thread
+      at exit): then the next run into the folder rolls the swap back (contract, 4).
+    """
+    caught: list[int] = []
+    saved: dict[int, Any] = {}  # signal.getsignal's: a callable, SIG_DFL
+    if threading.current_thread() is threading.main_thread():
+        for signum in _SIGNALS:
+            handler = signal.getsignal(signum)
+            if handler is None or handler is signal.SIG_IGN:
+                continue
+            saved[signum] = handler
+            signal.signal(signum, lambda number, frame: caught.append(number))
+    blocking = hasattr(signal, "pthread_sigmask")
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS) if blocking else None
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for signum, handler in saved.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(caught):
+            signal.raise_signal(signum)  # held by the mask, as one that came to this thread
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # all of them arrive now
 
 
 # ---------------------------------------------------------------------------------------------
