@@ -55,10 +55,12 @@ __all__ = [
     "flags_to_occupancy",
 ]
 
+#: The formats a :class:`GridBagWriter` writes (the module table; :func:`output_format`).
 OutputFormat = Literal["rosbag1", "rosbag2", "mcap"]
 STATE_TOPIC = "/evgrid/state"
 RECENTLY_OCCUPIED_TOPIC = "/evgrid/recently_occupied"
 RECENTLY_FREE_TOPIC = "/evgrid/recently_free"
+#: The two flag topics, in the order a step writes them (the ROS node publishes the same).
 FLAG_TOPICS = (RECENTLY_OCCUPIED_TOPIC, RECENTLY_FREE_TOPIC)
 _GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
 
@@ -66,10 +68,27 @@ _GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
 def output_format(path, format: OutputFormat | None = None) -> OutputFormat:
     """The format an output path asks for (see the module table), or ``format`` if given.
 
+    Parameters
+    ----------
+    path : path-like
+        The output: a ``.bag`` file, an ``.mcap`` file, or a folder name with no suffix.
+    format : {"rosbag1", "rosbag2", "mcap"}, optional
+        Overrides the suffix.
+
+    Returns
+    -------
+    OutputFormat
+        ``"rosbag1"``, ``"rosbag2"`` or ``"mcap"``.
+
     Raises
     ------
     ParameterError
         An unknown ``format``, or a suffix other than ``.bag``, ``.mcap`` or none.
+
+    Examples
+    --------
+    >>> output_format("run.bag"), output_format("run"), output_format("run.bag", "mcap")
+    ('rosbag1', 'rosbag2', 'mcap')
     """
     if format is not None:
         if format not in ("rosbag1", "rosbag2", "mcap"):

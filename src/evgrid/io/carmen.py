@@ -288,6 +288,17 @@ def index_carmen(path) -> CarmenIndex:
     """One pass over a CARMEN log, keeping what :class:`CarmenIndex` says (no ranges, no ODOM
     line): the index ``evgrid run`` reads before its steps.
 
+    Parameters
+    ----------
+    path : str or Path
+        A ``.log`` or ``.log.gz``, as for :func:`read_carmen`.
+
+    Returns
+    -------
+    CarmenIndex
+        Per FLASER line its stamp and poses (``(N,)``, ``(N, 3)``), the PARAM lines, and the
+        ODOM lines' count and order (:func:`odom_out_of_order`).
+
     Raises
     ------
     InputFormatError
