@@ -42,7 +42,10 @@ what lay near each confirmed track's prediction on the steps it found no blob
 (:func:`end_causes`: missed too long, stopped, not confirmed in time); ``--trace`` why each
 walking sighting that no reported track finds is missed, on the bag (its walking annotations)
 and in the simulation (the truth's walking people), by the live tracks, tentative or confirmed,
-near it (:func:`trace_misses`), with one line per missed sighting of the bag. Writes only into
+near it (:func:`trace_misses`), with one line per missed sighting of the bag, and how many had
+a tentative track near whose blob was dropped beside long-occupied cells (its stance cells
+become structure after 3 scans) and whether the confirmed cut would have kept that track a
+piece. Writes only into
 the cache folder (and ``--tracks-out``).
 """
 
@@ -278,6 +281,33 @@ def end_causes(rec: Recorded, params: TrackerParams) -> dict[str, dict[str, int]
     return counts
 
 
+class _Probe(Tracker):
+    """A :class:`Tracker` that also notes, each step, what the confirmed cut
+    (:meth:`Tracker._cut_pieces`) would have given its tentative tracks, and their evidence
+    then: ``probe[id] = (pieces, every blob entered free space, vacated fraction)``, the pieces
+    that entered free space within the track's gate. It tracks as :class:`Tracker` does, exactly
+    (the pieces are not measured)."""
+
+    def update(self, *args, **kwargs):
+        self.probe: dict[int, tuple[int, bool, float]] = {}
+        return super().update(*args, **kwargs)
+
+    def _cut_for_confirmed(self, geometry, cells, labels, near, static, dynamic, was_free, hit,
+                           sensor_pose, found):
+        super()._cut_for_confirmed(geometry, cells, labels, near, static, dynamic, was_free, hit,
+                                   sensor_pose, found)
+        tentative = [t for t in self._tracks if not t.confirmed]
+        if not tentative:
+            return
+        pieces = self._cut_pieces(geometry, cells, labels, near, static, dynamic, was_free, hit,
+                                  sensor_pose, tentative)
+        count = dict.fromkeys((t.id for t in tentative), 0)
+        for _, _, ids in pieces.values():
+            for i in ids:
+                count[i] += 1
+        self.probe = {t.id: (count[t.id], t.free_steps >= t.hits, t.vacated) for t in tentative}
+
+
 #: Why a walking sighting that no reported track found was missed (``--trace``).
 TRACE_CAUSES = ("first scan", "split over tentative tracks", "stance", "tentative, moving",
                 "confirmed, unreported", "no track, a blob near", "no track, no blob")
@@ -325,13 +355,18 @@ def trace_misses(name: str, rec: Recorded, run, params: TrackerParams,
     -------
     list of dict
         Per missed sighting: ``step`` (index into ``rec``), ``id`` (the person), ``range``
-        (metres from the sensor), ``cause`` (of :data:`TRACE_CAUSES`) and ``near``: per near
+        (metres from the sensor), ``cause`` (of :data:`TRACE_CAUSES`), ``near``: per near
         track ``(id, age, hits, missed, metres moved from its birth, speed, metres from the
-        person)``.
+        person)``, and ``dropped``: per near tentative track with no blob this step, occupied
+        cells within 0.4 m of its prediction and long-occupied cells within 0.6 m (its blob was
+        dropped as structure, :func:`miss_causes`' test), ``(id, pieces, every blob entered
+        free space, vacated fraction)``: the pieces that entered free space within its gate
+        that the confirmed cut would have kept it (:meth:`evgrid.tracks.Tracker._cut_pieces`)
+        and its evidence before the step (:class:`_Probe`).
     """
     from evgrid.transforms import inverse, transform_points
 
-    tracker = Tracker(params)
+    tracker = _Probe(params)
     born: dict[int, tuple[float, float, float]] = {}  # id: stamp, x, y at its birth
     out: list[dict] = []
     had_near: set = set()  # the persons with a track near them at the step before
@@ -374,12 +409,43 @@ def trace_misses(name: str, rec: Recorded, run, params: TrackerParams,
                 cause = "no track, a blob near"
             else:
                 cause = "no track, no blob"
+            dropped = []
+            for t in tentative:
+                if t.missed and _beside_structure(tracker, rec, i, t):
+                    dropped.append((t.id, *tracker.probe.get(t.id, (0, False, 0.0))))
             out.append({"step": i, "id": int(person), "range": float(np.hypot(*xy)),
                         "cause": cause,
                         "near": [(t.id, t.age, t.hits, t.missed, moved[t.id], t.speed, d)
-                                 for t, d in near]})
+                                 for t, d in near], "dropped": dropped})
         had_near = near_now
     return out
+
+
+#: :func:`dropped_counts`' keys: missed sightings with a tentative track near whose blob was
+#: dropped beside long-occupied cells; of them, those the confirmed cut would have kept a piece
+#: (that entered free space within its gate), that with every blob entered free space as well,
+#: and that with ``track_min_vacated`` of its cells left behind free too.
+DROPPED = ("a tentative track near, its blob dropped beside long-occupied cells",
+           "the cut keeps it a piece", "and every blob entered free space", "and vacated")
+
+
+def dropped_counts(misses: list[dict], min_vacated: float) -> dict[str, int]:
+    """:data:`DROPPED`'s counts over :func:`trace_misses`' sightings (a sighting counts when
+    one of its near tentative tracks meets the conditions)."""
+    tests = (lambda d: True, lambda d: d[1] > 0, lambda d: d[1] > 0 and d[2],
+             lambda d: d[1] > 0 and d[2] and d[3] >= min_vacated)
+    return {key: sum(any(test(d) for d in m["dropped"]) for m in misses)
+            for key, test in zip(DROPPED, tests)}
+
+
+def _beside_structure(tracker: Tracker, rec: Recorded, i: int, track) -> bool:
+    """Occupied cells within 0.4 m of the track and long-occupied cells within 0.6 m, after
+    step ``i`` (:func:`miss_causes`' test of a blob dropped as structure)."""
+    xs, ys = rec.geometry(i).cell_centers()
+    distance = np.hypot(xs - track.x, ys - track.y)
+    long_occupied = tracker.long_occupied
+    return bool((rec.states[i] == 1)[distance <= 0.4].any() and long_occupied is not None
+                and long_occupied[distance <= 0.6].any())
 
 
 def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
@@ -554,6 +620,8 @@ def main(argv=None) -> int:
                 misses = trace_misses(name, rec, run, p, annotations)
                 print(f"{label} [{name}]: {len(misses)} = " + " + ".join(
                     str(sum(m["cause"] == c for m in misses)) for c in TRACE_CAUSES))
+                counts = dropped_counts(misses, p.track_min_vacated)
+                print("  " + "; ".join(f"{k} {v}" for k, v in counts.items()))
                 if name.startswith("bag"):
                     for m in misses:
                         tracks = "; ".join(

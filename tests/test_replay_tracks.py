@@ -149,3 +149,43 @@ def test_trace_tells_why_each_missed_walking_sighting_is_missed():
                          + [(k, "no track, no blob") for k in range(6, 12)])
     assert causes[4] == ([(k, "no track, a blob near") for k in range(3)]
                          + [(k, "no track, no blob") for k in range(3, 12)])
+
+
+def test_trace_tells_a_stance_leg_dropped_as_structure_before_confirmation():
+    """A one-leg walker (a 0.06 m disc, 0.05 m cells, 7.5 Hz) lands from free space (flagged)
+    and stands in the same cells for four scans: the long-occupied memory makes them structure
+    after three (1 + 0.95 + 0.90 >= 2), so at the fourth its blob is dropped whole beside them
+    and its tentative track has no blob. Annotated walking on every scan, it is missed on each
+    (a tentative track is not reported): first scan, then stance; at the fourth the dropped
+    blob is noted, with no piece the confirmed cut would keep (the blob is its stance cells)
+    and no motion evidence (its second and third blobs entered no free space, its cells left
+    behind are none). With the other leg landing 0.33 m ahead at that scan (one blob with the
+    stance leg, beyond the 0.2 m margin, entered from free space) the cut keeps that piece."""
+    from score_moving import Annotations
+
+    shape, res, dt, n = (80, 80), 0.05, 0.1333, 4
+    xs = (np.arange(shape[1]) + 0.5) * res
+    X, Y = np.meshgrid(xs, xs)
+    stance = np.hypot(X - 1.0, Y - 2.0) <= 0.06
+    swing = np.hypot(X - 1.33, Y - 2.0) <= 0.06
+    annotations = Annotations(dt * np.arange(n), np.ones(n, np.int64), np.tile([1.0, 2.0], (n, 1)),
+                              np.tile([1.0, 2.0], (n, 1)), np.ones(n, bool))
+    for other_leg in (False, True):
+        states = np.zeros((n, *shape), np.int8)  # 0: free
+        dynamic = np.zeros((n, *shape), bool)
+        states[:, stance] = 1
+        dynamic[0][stance] = True
+        if other_leg:
+            states[3][swing] = 1
+        rec = replay_tracks.Recorded(
+            stamps=dt * np.arange(n), steps=np.arange(n), origins=np.zeros((n, 2)),
+            resolution=res, frame_id="odom", states=states, dynamic=dynamic, hit=None,
+            poses=np.zeros((n, 3)), scans=-np.ones(n, np.int64))
+        misses = replay_tracks.trace_misses("bag", rec, None, TrackerParams(), annotations)
+        assert [m["cause"] for m in misses] == ["first scan"] + ["stance"] * 3
+        assert [m["dropped"] for m in misses] == [[], [], [], [(1, int(other_leg), False, 0.0)]]
+        assert list(replay_tracks.dropped_counts(misses, 0.5).values()) == [1, int(other_leg), 0, 0]
+    # a sighting counts once when any of its near tentative tracks meets a key's conditions
+    hand = [{"dropped": [(5, 2, True, 0.6)]}, {"dropped": [(6, 1, True, 0.2), (7, 0, False, 0.9)]},
+            {"dropped": []}]
+    assert list(replay_tracks.dropped_counts(hand, 0.5).values()) == [2, 2, 2, 1]

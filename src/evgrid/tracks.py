@@ -600,9 +600,6 @@ class Tracker:
         appended to ``found`` as a measurement that only the confirmed tracks it was cut for may
         take."""
         p = self.params
-        res = geometry.resolution
-        margin = p.track_static_margin / res + 1e-9
-        reach = (p.track_max_distance + p.track_max_extent) / res
         # tracks that still leave free space behind (the confirmation's evidence): a track
         # that took a wall end's blob leaves wall behind and is served no more
         serving = [t for t in self._tracks if t.confirmed
@@ -610,6 +607,22 @@ class Tracker:
                    and t.vacated >= p.track_min_vacated]
         if not serving:
             return
+        pieces = self._cut_pieces(geometry, cells, labels, near, static, dynamic, was_free, hit,
+                                  sensor_pose, serving)
+        for m, piece, ids in pieces.values():
+            found.append(m)
+            self._blob_keys.append(piece)
+            self._blob_for.append(frozenset(ids))
+
+    def _cut_pieces(self, geometry, cells, labels, near, static, dynamic, was_free, hit,
+                    sensor_pose, serving) -> dict[bytes, tuple[Measurement, np.ndarray, set[int]]]:
+        """The cut of :meth:`_cut_for_confirmed` for the tracks ``serving``: per piece (keyed by
+        its sorted world keys) its measurement, its world keys and the ids of the tracks whose
+        gate holds it."""
+        p = self.params
+        res = geometry.resolution
+        margin = p.track_static_margin / res + 1e-9
+        reach = (p.track_max_distance + p.track_max_extent) / res
         static_keys = None  # the long-occupied cells' world keys, for a trail's cut
         pieces: dict[bytes, tuple[Measurement, np.ndarray, set[int]]] = {}
         for track in serving:
@@ -653,10 +666,7 @@ class Tracker:
                 piece = np.sort(keys[blob == k])
                 entry = pieces.setdefault(piece.tobytes(), (m, piece, set()))
                 entry[2].add(track.id)
-        for m, piece, ids in pieces.values():
-            found.append(m)
-            self._blob_keys.append(piece)
-            self._blob_for.append(frozenset(ids))
+        return pieces
 
     # -- the step ---------------------------------------------------------------------------
 
