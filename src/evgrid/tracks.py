@@ -116,7 +116,7 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
 
 What each mechanism is worth, on the simulated moving robot (``evgrid.sim.moving_eval``), on the
 moving leg_tracker bag (``evgrid run`` and ``docs/score_moving.py``) and on the CARMEN log, is in
-the README ("Moving objects as tracks" and "A moving robot, simulated"). In short: dropping
+``docs/TRACKING.md`` ("What each mechanism is worth") and ``docs/MOVING_SIM.md``. In short: dropping
 blobs joined to long-occupied cells is what keeps the bag's and the CARMEN log's false tracks
 down, while in the simulation it loses most walkers (their smeared trail becomes "structure"),
 where ``"cut_moving"`` finds them; cutting only for confirmed tracks

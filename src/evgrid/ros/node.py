@@ -20,7 +20,7 @@ three ~60 KB grids back to back; a subscriber on the operating system's default 
 only while it is still in the publisher's history, after the subscriber has answered a
 heartbeat. With the depth of 2 that evgrid had, a subscriber on evgrid's loopback profile
 received 122 of 160 ``recently_free`` grids at the recording's rate; 50 steps leave a
-subscriber seconds to ask again (``benchmarks/ros_delivery.py``, README "On a robot (ROS 2)").
+subscriber seconds to ask again (``benchmarks/ros_delivery.py``, ``docs/ROS.md``).
 
 **Synchronisation** is ``evgrid run``'s (:func:`evgrid.pipeline.synchronise`): the first sensor is
 the clock; each of its messages is paired, for every other sensor, with the message of nearest
@@ -36,7 +36,7 @@ recordings' steps vary by less than 4 %), the pairs are exactly those of ``evgri
 **Falling behind.** Complete sets go to a queue of ``queue_size`` (default 1) that a worker thread
 empties; when a new set arrives while the queue is full, the oldest waiting set is dropped and
 counted (``dropped``), so the node always works on the newest data instead of queueing (a
-deeper queue makes every later output as late as it is long: README "On a robot (ROS 2)").
+deeper queue makes every later output as late as it is long: ``docs/ROS.md``).
 A message that cannot be converted (malformed) is logged, counted and skipped; an error while
 processing a set is logged, counted (``failed``) and skipped. Neither stops the node.
 The odometry and tf buffers are read and changed on the executor thread only (callbacks and
