@@ -19,8 +19,9 @@ three ~60 KB grids back to back; a subscriber on the operating system's default 
 (Linux: 208 KiB) drops datagrams of such a burst, and reliable delivery re-sends a lost sample
 only while it is still in the publisher's history, after the subscriber has answered a
 heartbeat. With the depth of 2 that evgrid had, a subscriber on evgrid's loopback profile
-received 122 of 160 ``recently_free`` grids at the recording's rate; 50 steps leave a
-subscriber seconds to ask again (``benchmarks/ros_delivery.py``, ``docs/ROS.md``).
+received 103 to 134 of 160 ``recently_free`` grids at the recording's rate (no extra load to
+two busy cores; the table in ``docs/ROS.md``); 50 steps leave a subscriber seconds to ask again
+(``benchmarks/ros_delivery.py``).
 
 **Synchronisation** is ``evgrid run``'s (:func:`evgrid.pipeline.synchronise`): the first sensor is
 the clock; each of its messages is paired, for every other sensor, with the message of nearest
