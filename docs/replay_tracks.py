@@ -45,7 +45,11 @@ and in the simulation (the truth's walking people), by the live tracks, tentativ
 near it (:func:`trace_misses`), with one line per missed sighting of the bag, and how many had
 a tentative track near whose blob was dropped beside long-occupied cells (its stance cells
 become structure after 3 scans) and whether the confirmed cut would have kept that track a
-piece. Writes only into
+piece; and, for the sightings with one tentative track near (a stance, or a tentative track
+that moves), which confirmation conditions that track failed at that step, which of them, met
+alone, would have confirmed it, and how many met the moving conditions (speed, vacated)
+(:func:`confirmation_counts`, read from :meth:`evgrid.tracks.Tracker.confirmation`, the test
+the tracker confirms by). Writes only into
 the cache folder (and ``--tracks-out``).
 """
 
@@ -362,7 +366,9 @@ def trace_misses(name: str, rec: Recorded, run, params: TrackerParams,
         dropped as structure, :func:`miss_causes`' test), ``(id, pieces, every blob entered
         free space, vacated fraction)``: the pieces that entered free space within its gate
         that the confirmed cut would have kept it (:meth:`evgrid.tracks.Tracker._cut_pieces`)
-        and its evidence before the step (:class:`_Probe`).
+        and its evidence before the step (:class:`_Probe`), and ``checks``: per near tentative
+        track ``(id, Confirmation)``, the confirmation conditions it met or failed at that step
+        (:meth:`evgrid.tracks.Tracker.confirmation`; :func:`failing`).
     """
     from evgrid.transforms import inverse, transform_points
 
@@ -416,7 +422,8 @@ def trace_misses(name: str, rec: Recorded, run, params: TrackerParams,
             out.append({"step": i, "id": int(person), "range": float(np.hypot(*xy)),
                         "cause": cause,
                         "near": [(t.id, t.age, t.hits, t.missed, moved[t.id], t.speed, d)
-                                 for t, d in near], "dropped": dropped})
+                                 for t, d in near], "dropped": dropped,
+                        "checks": [(t.id, tracker.confirmation(t.id)) for t in tentative]})
         had_near = near_now
     return out
 
@@ -446,6 +453,58 @@ def _beside_structure(tracker: Tracker, rec: Recorded, i: int, track) -> bool:
     long_occupied = tracker.long_occupied
     return bool((rec.states[i] == 1)[distance <= 0.4].any() and long_occupied is not None
                 and long_occupied[distance <= 0.6].any())
+
+
+#: The confirmation conditions (:class:`evgrid.tracks.Confirmation`) that ``--trace`` counts:
+#: both rules' (``speed``, ``vacated``), the fixed rule's, then the early rule's.
+CONDITIONS = ("speed", "vacated", "hits", "displacement", "free_steps",
+              "two_hits", "measured", "every_free", "chi2")
+
+
+def failing(check) -> list[str]:
+    """The :data:`CONDITIONS` a :class:`~evgrid.tracks.Confirmation` fails (``chi2``: below
+    ``track_early_chi2``)."""
+    return [c for c in CONDITIONS
+            if not (check.chi2 >= check.early_chi2 if c == "chi2" else getattr(check, c))]
+
+
+def sole_blockers(check) -> list[str]:
+    """The :data:`CONDITIONS` each of which, met alone, would have confirmed the track."""
+    out = []
+    for c in failing(check):
+        met = dataclasses.replace(check, **({"chi2": math.inf} if c == "chi2" else {c: True}))
+        if met.confirms:
+            out.append(c)
+    return out
+
+
+#: The :data:`TRACE_CAUSES` of a sighting with one tentative track near, which
+#: :func:`confirmation_counts` counts.
+ONE_TENTATIVE = ("stance", "tentative, moving")
+
+
+def confirmation_counts(misses: list[dict]) -> dict[str, dict]:
+    """Per cause of :data:`ONE_TENTATIVE`, over :func:`trace_misses`' sightings: how many
+    there are (``"sightings"``), how many fail each of :data:`CONDITIONS` (``"fails"``), how
+    many each would have confirmed, met alone (``"alone"``), and how many meet both rules'
+    ``speed`` and ``vacated`` (``"moving"``: only the fixed or the early rule's own conditions,
+    the evidence gathered over the track's life, stand between the track and confirmation)."""
+    out: dict[str, dict] = {}
+    for cause in ONE_TENTATIVE:
+        counts: dict = {"sightings": 0, "fails": dict.fromkeys(CONDITIONS, 0),
+                        "alone": dict.fromkeys(CONDITIONS, 0), "moving": 0}
+        for m in misses:
+            if m["cause"] != cause:
+                continue
+            (_, check), = m["checks"]
+            counts["sightings"] += 1
+            counts["moving"] += check.speed and check.vacated
+            for c in failing(check):
+                counts["fails"][c] += 1
+            for c in sole_blockers(check):
+                counts["alone"][c] += 1
+        out[cause] = counts
+    return out
 
 
 def tracks_csv_rows(rec: Recorded, replayed) -> list[list]:
@@ -622,11 +681,21 @@ def main(argv=None) -> int:
                     str(sum(m["cause"] == c for m in misses)) for c in TRACE_CAUSES))
                 counts = dropped_counts(misses, p.track_min_vacated)
                 print("  " + "; ".join(f"{k} {v}" for k, v in counts.items()))
+                for cause, counts in confirmation_counts(misses).items():
+                    print(f"  {cause} ({counts['sightings']}), the track fails: " + ", ".join(
+                        f"{c} {counts['fails'][c]}" for c in CONDITIONS)
+                        + "; met alone, would confirm it: " + (", ".join(
+                            f"{c} {counts['alone'][c]}" for c in CONDITIONS
+                            if counts["alone"][c]) or "none")
+                        + f"; speed and vacated met: {counts['moving']}")
                 if name.startswith("bag"):
                     for m in misses:
+                        checks = dict(m["checks"])
                         tracks = "; ".join(
                             f"track {tid} age {age} hits {hits} missed {missed} moved "
                             f"{moved:.2f} m at {speed:.2f} m/s, {dd:.2f} m away"
+                            + (f", fails {' '.join(failing(checks[tid]))} "
+                               f"(chi2 {checks[tid].chi2:.1f})" if tid in checks else "")
                             for tid, age, hits, missed, moved, speed, dd in m["near"])
                         print(f"  step {m['step']} person {m['id']} at {m['range']:.1f} m: "
                               f"{m['cause']}" + (f" ({tracks})" if tracks else ""))

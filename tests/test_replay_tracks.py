@@ -149,6 +149,28 @@ def test_trace_tells_why_each_missed_walking_sighting_is_missed():
                          + [(k, "no track, no blob") for k in range(6, 12)])
     assert causes[4] == ([(k, "no track, a blob near") for k in range(3)]
                          + [(k, "no track, no blob") for k in range(3, 12)])
+    # the confirmation conditions of the tentative track near (Tracker.confirmation): person
+    # 1's track has 3 blobs from step 2 on but its filtered position is not yet 0.5 m from its
+    # birth, and its first blob (step 0, the memory's first step) entered no confident free
+    # space, so the early rule is out; the displacement alone would confirm it from step 3
+    checks = {(m["id"], m["step"]): m["checks"] for m in misses}
+    assert [replay_tracks.failing(checks[1, k][0][1]) for k in (1, 3)] == [
+        ["hits", "displacement", "free_steps", "every_free", "chi2"],
+        ["displacement", "every_free", "chi2"]]
+    assert [replay_tracks.sole_blockers(checks[1, k][0][1]) for k in range(1, 6)] == [
+        [], [], ["displacement"], ["displacement"], ["displacement"]]
+    # person 3's standing leg moves neither fast enough nor off its cells
+    assert all({"speed", "vacated"} <= set(replay_tracks.failing(checks[3, k][0][1]))
+               and not replay_tracks.sole_blockers(checks[3, k][0][1]) for k in range(1, 6))
+    counts = replay_tracks.confirmation_counts(misses)
+    assert counts["tentative, moving"] == {
+        "sightings": 5, "moving": 5,
+        "fails": dict.fromkeys(replay_tracks.CONDITIONS, 0) | {
+            "hits": 1, "displacement": 5, "free_steps": 2, "every_free": 5, "chi2": 5},
+        "alone": dict.fromkeys(replay_tracks.CONDITIONS, 0) | {"displacement": 3}}
+    assert counts["stance"]["sightings"] == 5 and counts["stance"]["moving"] == 0
+    assert counts["stance"]["fails"]["speed"] == counts["stance"]["fails"]["vacated"] == 5
+    assert counts["stance"]["alone"] == dict.fromkeys(replay_tracks.CONDITIONS, 0)
 
 
 def test_trace_tells_a_stance_leg_dropped_as_structure_before_confirmation():

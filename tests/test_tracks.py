@@ -413,6 +413,53 @@ def test_early_confirmation_needs_every_blob_to_enter_free_space():
     assert steps == _walk(Tracker(), 20)
 
 
+def test_confirmation_tells_the_conditions_the_step_tested():
+    """:meth:`Tracker.confirmation` is the test :meth:`Tracker.update` confirms by: on the
+    0.45 m leap (chi2 25.19 * 0.45^2 = 5.10, hand-worked above) the second blob fails the
+    early rule's test alone, and the fixed rule's hits (2 of 3) and displacement (its
+    filtered position moved less than 0.5 m); on the 0.5 m leap it confirms early."""
+    tracker = Tracker()
+    _leap(tracker, 0.45)
+    (track,) = tracker.tracks
+    check = tracker.confirmation(track.id)
+    assert not check.confirms and not track.confirmed
+    assert check.chi2 == pytest.approx(25.19 * 0.45 ** 2, abs=0.01)
+    assert (check.speed, check.vacated, check.two_hits, check.measured, check.every_free) == (
+        True, True, True, True, True)
+    assert (check.hits, check.displacement, check.free_steps) == (False, False, True)
+    assert not check.fixed and not check.early
+    tracker = Tracker()
+    _leap(tracker, 0.5)
+    (track,) = tracker.tracks
+    check = tracker.confirmation(track.id)
+    assert track.confirmed and check.early and not check.fixed and check.confirms
+    # the second blob entered unknown cells: no early rule, whatever the velocity
+    tracker = Tracker()
+    _leap(tracker, 0.5, unknown_second=True)
+    check = tracker.confirmation(tracker.tracks[0].id)
+    assert not check.every_free and check.chi2 >= 5.99 and not check.confirms
+    with pytest.raises(ParameterError, match="no live track has id 99"):
+        tracker.confirmation(99)
+
+
+def test_confirmation_agrees_with_update_on_a_static_and_a_walking_blob():
+    """Every step, a tentative track is confirmed by the step exactly when the conditions the
+    step tested (read after it) say so: a walker confirms, a static flickering blob never."""
+    for move in (0.1, 0.0):
+        tracker = Tracker()
+        was = set()
+        for k in range(12):
+            state, dynamic = _free()
+            _blob(state, dynamic, 1.0 + move * k + (RES * (k % 2) if not move else 0), 2.0)
+            tracker.update(0.1 * k, GEO, state, dynamic)
+            for t in tracker.tracks:
+                if t.id not in was:
+                    assert t.confirmed == tracker.confirmation(t.id).confirms
+                if t.confirmed:
+                    was.add(t.id)
+        assert bool(was) == bool(move)
+
+
 def test_coasting_is_reported_for_report_missed_steps_only():
     tracker = Tracker(TrackerParams(track_report_missed=1, track_max_missed=3))
     steps = _walk(tracker, 20, skip=(10, 11, 12))

@@ -82,7 +82,8 @@ blob moved. The parameters are the fields of :class:`TrackerParams` (``track_...
    more displacement over fewer or closer steps: with the defaults, a second blob 0.25 s after
    the first passes it from 0.49 m away (2 m/s), not from 0.45 m; over three steps less
    suffices. A doubtful track (a blob with no free-space entry) waits for the fixed rule.
-   ``inf`` turns it off.
+   ``inf`` turns it off. :meth:`Tracker.confirmation` returns a live track's conditions, one
+   by one, as the step tested them (:class:`Confirmation`; the tracker confirms by it).
 7. **Ends.** A track without a blob coasts on its prediction and ends after
    ``track_max_missed`` consecutive misses; while it coasts it is reported for
    ``track_report_missed`` misses only (a prediction that no blob supports is a guess). A
@@ -148,7 +149,7 @@ from evgrid._params import check_choices, option
 from evgrid.errors import GeometryError, InputFormatError, ParameterError
 from evgrid.grid import GridGeometry, shift_array
 
-__all__ = ["Measurement", "Track", "Tracker", "TrackerParams", "track_ids_for"]
+__all__ = ["Confirmation", "Measurement", "Track", "Tracker", "TrackerParams", "track_ids_for"]
 
 _HISTORY = 8  # steps of a track's blobs kept for the vacated-cells evidence
 _KEY_OFFSET = 1 << 30  # world cell indices within +-2**30 cells map to unique int64 keys
@@ -931,17 +932,7 @@ class Tracker:
         self.ended = []
         self.backfill = []
         for track in self._tracks:
-            speed = math.hypot(track.mean[2], track.mean[3])
-            moving = (not track.confirmed and speed >= p.track_min_speed
-                      and track.vacated >= p.track_min_vacated)
-            fixed = (track.hits >= p.track_min_hits
-                     and track.max_displacement >= p.track_min_displacement
-                     and track.free_steps >= p.track_min_free_steps)
-            if moving and not fixed and math.isfinite(p.track_early_chi2):
-                fixed = (track.hits >= 2 and track.missed == 0
-                         and track.free_steps >= track.hits
-                         and _velocity_chi2(track) >= p.track_early_chi2)
-            if moving and fixed:
+            if not track.confirmed and self._check(track).confirms:
                 track.confirmed = True
                 if p.track_backfill_steps:
                     self.backfill.extend(
@@ -957,6 +948,98 @@ class Tracker:
             else:
                 kept.append(track)
         self._tracks = kept
+
+
+    def _check(self, track: _State) -> Confirmation:
+        p = self.params
+        return Confirmation(
+            hits=track.hits >= p.track_min_hits,
+            displacement=track.max_displacement >= p.track_min_displacement,
+            speed=math.hypot(track.mean[2], track.mean[3]) >= p.track_min_speed,
+            free_steps=track.free_steps >= p.track_min_free_steps,
+            vacated=track.vacated >= p.track_min_vacated,
+            two_hits=track.hits >= 2,
+            every_free=track.free_steps >= track.hits,
+            measured=track.missed == 0,
+            chi2=_velocity_chi2(track),
+            early_chi2=p.track_early_chi2,
+        )
+
+    def confirmation(self, track_id: int) -> Confirmation:
+        """The confirmation conditions (rule 6) of a live track after the last step, as
+        :meth:`update` tested them (read only; for a confirmed track, as they stand now).
+
+        Parameters
+        ----------
+        track_id : int
+            The :attr:`Track.id` of a live track (:attr:`tracks`).
+
+        Returns
+        -------
+        Confirmation
+
+        Raises
+        ------
+        ParameterError
+            No live track has that id.
+        """
+        for track in self._tracks:
+            if track.id == track_id:
+                return self._check(track)
+        raise ParameterError(f"no live track has id {track_id!r}; live: "
+                             f"{[t.id for t in self._tracks]}")
+
+
+@dataclass(frozen=True)
+class Confirmation:
+    """Which of rule 6's conditions a track meets (:meth:`Tracker.confirmation`).
+
+    Attributes
+    ----------
+    hits, displacement, speed, free_steps, vacated : bool
+        ``track_min_hits`` measurements; ``track_min_displacement`` from its birth (the
+        filtered position's largest); moving at ``track_min_speed`` (the filter's velocity);
+        ``track_min_free_steps`` steps whose blob entered confident free space;
+        ``track_min_vacated`` of the cells left behind free.
+    two_hits : bool
+        2 measurements or more (the filter has a velocity only then; the early rule's least).
+    every_free : bool
+        Every blob entered confident free space (the early rule's evidence).
+    measured : bool
+        It had a blob this step (the early rule confirms only then).
+    chi2 : float
+        ``v^T P_v^-1 v``, the early rule's test statistic.
+    early_chi2 : float
+        ``track_early_chi2`` (``inf``: the early rule is off).
+    """
+
+    hits: bool
+    displacement: bool
+    speed: bool
+    free_steps: bool
+    vacated: bool
+    two_hits: bool
+    every_free: bool
+    measured: bool
+    chi2: float
+    early_chi2: float
+
+    @property
+    def fixed(self) -> bool:
+        """The fixed rule's own conditions: hits, displacement and free-space steps."""
+        return self.hits and self.displacement and self.free_steps
+
+    @property
+    def early(self) -> bool:
+        """The early rule's own conditions: 2 measurements or more, measured this step, every
+        blob entered free space, ``chi2 >= early_chi2`` (never when ``early_chi2`` is inf)."""
+        return (math.isfinite(self.early_chi2) and self.two_hits and self.measured
+                and self.every_free and self.chi2 >= self.early_chi2)
+
+    @property
+    def confirms(self) -> bool:
+        """Moving (speed, vacated) and the fixed or the early rule: what confirms a track."""
+        return self.speed and self.vacated and (self.fixed or self.early)
 
 
 def _velocity_chi2(track: _State) -> float:
