@@ -13,8 +13,9 @@ what it did, so its inputs can be recorded once and the tracker alone replayed w
 tracker inputs go into ``DIR/SOURCE-KEY.npz`` (default ``DIR``: ``/tmp/evgrid-replay``; it is
 never the repository): the stamp, the window (geometry), the decided state, the recently
 occupied cells, the raw-return (hit) mask and the first sensor's pose. ``KEY`` hashes the
-source's arguments and every evgrid source file but ``tracks.py``: a change to the pipeline
-records anew, a change to the tracker does not. The sources:
+source's arguments (paths relative to the checkout, so worktrees share the cache) and the code
+of every evgrid source file but ``tracks.py`` (docstrings and comments left out): a change to
+the pipeline's code records anew, a change to the tracker or a docstring does not. The sources:
 
 - ``bag``, ``bag-sm``: the moving wheelchair recording
   (``../shared/data/leg_tracker_benchmarks/general_tracking_moving_1_first36s.bag``) through
@@ -56,6 +57,7 @@ the cache folder (and ``--tracks-out``).
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import hashlib
 import math
@@ -115,11 +117,28 @@ class Recorded:
                             self.frame_id)
 
 
+def _code(text: str) -> str:
+    """A module's code without its docstrings or comments (:func:`ast.dump`, no positions)."""
+    tree = ast.parse(text)
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if (body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                body[0] = ast.Pass()
+    return ast.dump(tree)
+
+
 def _key(name: str, argv: list[str]) -> str:
-    digest = hashlib.sha256("\0".join([name, *argv]).encode())
+    """The cache key of a source: its arguments, paths relative to the checkout (every worktree
+    shares a recording), and the code of every evgrid module but ``tracks.py`` (a docstring or
+    a comment does not record anew)."""
+    root = str(ROOT)
+    digest = hashlib.sha256("\0".join([name, *(a.replace(root, "<root>") for a in argv)]).encode())
     for path in sorted((ROOT / "src" / "evgrid").rglob("*.py")):
         if path.name != "tracks.py":
-            digest.update(path.read_bytes())
+            digest.update(path.relative_to(ROOT).as_posix().encode())
+            digest.update(_code(path.read_text(encoding="utf-8")).encode())
     return digest.hexdigest()[:12]
 
 

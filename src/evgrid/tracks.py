@@ -949,7 +949,6 @@ class Tracker:
                 kept.append(track)
         self._tracks = kept
 
-
     def _check(self, track: _State) -> Confirmation:
         p = self.params
         return Confirmation(
