@@ -144,8 +144,10 @@ PLAIN = {"no_return_range": math.inf, "silent_turn": None, "dropout_gap": 0, "hi
          "grazing_angle": 90.0, "deskew": False}
 
 
-#: The tracker's settings before the cut-and-keep rule (``track_touching="cut_moving"``): what
-#: the README's first tracks rows measured.
+#: The tracker's settings before 2026-12 (every blob near structure dropped whole, confirmed
+#: tracks' too; 0.3 m to confirm; coasting reported through 3 misses), which the README's first
+#: tracks rows (since replaced) measured. Its row: "defaults, tracks as before" in
+#: docs/MOVING_SIM.md's one-lap table, "defaults, tracks, drop whole" in docs/EVALUATION.md.
 TRACKS_BEFORE = {"track_touching": "drop", "track_confirmed_touching": "drop",
                  "track_min_displacement": 0.3, "track_report_missed": 3}
 
