@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from evgrid.errors import InputFormatError
+from evgrid.errors import InputFormatError, ParameterError
 from evgrid.io import index_carmen, read_carmen
 
 INTEL = SHARED_DATA / "carmen" / "intel-corrected.log.gz"
@@ -193,6 +193,18 @@ def test_odom_lines_out_of_order_are_sorted_in_or_dropped(tmp_path):
     assert late.tolist() == [False, False, True, False]
     assert dropped.tolist() == [False, False, False, True]
     assert [a.size for a in odom_out_of_order([])] == [0, 0]
+
+
+@pytest.mark.parametrize("cache_time", [0.0, -1.0, math.nan, math.inf])
+def test_odom_out_of_order_refuses_a_cache_time_not_finite_and_positive(cache_time):
+    from evgrid.io.carmen import odom_out_of_order
+
+    # without the check 0 and -1 drop every late line, NaN marks none late or dropped, inf sorts
+    # every one in
+    with pytest.raises(ParameterError, match="cache_time must be finite and > 0 seconds, got"):
+        odom_out_of_order([5.0, 20.0, 10.0], cache_time=cache_time)
+    with pytest.raises(ParameterError, match="cache_time"):
+        odom_out_of_order([], cache_time=cache_time)
 
 
 @pytest.mark.realdata

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evgrid.errors import InputFormatError
+from evgrid.errors import InputFormatError, ParameterError
 
 #: Readings at or above this (m) mean no return; each scan's ``range_max`` (the Intel log's
 #: no-return value is 81.83 m).
@@ -345,7 +345,7 @@ def odom_out_of_order(stamps, *, cache_time: float = ODOM_CACHE_TIME):
     stamps : (M,) array_like of float
         Seconds, in reading order.
     cache_time : float, keyword-only
-        Seconds, >= 0.
+        Seconds, finite and > 0.
 
     Returns
     -------
@@ -359,6 +359,8 @@ def odom_out_of_order(stamps, *, cache_time: float = ODOM_CACHE_TIME):
     >>> late.nonzero()[0].tolist(), dropped.nonzero()[0].tolist()
     ([2, 5], [4, 7])
     """
+    if not (math.isfinite(cache_time) and cache_time > 0):
+        raise ParameterError(f"cache_time must be finite and > 0 seconds, got {cache_time!r}")
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
     if stamps.size == 0:
         return np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
