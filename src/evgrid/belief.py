@@ -44,8 +44,8 @@ __all__ = [
     "frame_size",
     "normalise_conjunctive",
     "pignistic",
-    "validate_masses",
     "vacuous",
+    "validate_masses",
 ]
 
 MAX_ELEMENTS = 8

@@ -45,14 +45,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FLAG_TOPICS",
-    "GridBagWriter",
-    "OutputFormat",
     "RECENTLY_FREE_TOPIC",
     "RECENTLY_OCCUPIED_TOPIC",
     "STATE_TOPIC",
+    "GridBagWriter",
+    "OutputFormat",
+    "flags_to_occupancy",
     "output_format",
     "state_to_occupancy",
-    "flags_to_occupancy",
 ]
 
 #: The formats a :class:`GridBagWriter` writes (the module table; :func:`output_format`).

@@ -50,9 +50,9 @@ ODOM_CACHE_TIME = 10.0
 
 __all__ = [
     "ODOM_CACHE_TIME",
+    "CarmenIndex",
     "CarmenLaser",
     "CarmenLog",
-    "CarmenIndex",
     "CarmenOdom",
     "index_carmen",
     "iter_carmen",

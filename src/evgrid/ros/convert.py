@@ -36,10 +36,10 @@ from evgrid.io.bag_writer import (
 )
 
 __all__ = [
+    "grid_messages",
     "message_class",
     "msgtype_of",
     "object_markers",
-    "grid_messages",
     "occupancy_grid",
     "seconds_to_time",
     "time_to_seconds",
