@@ -951,7 +951,7 @@ def test_live_node_on_the_two_laser_recording(ros, shared_data, tmp_path):
     assert one["compared"] >= n_reference - 2  # the replay window and --duration may differ by
     # a scan at the end
     # Latency is printed above and measured, not asserted: timing belongs to benchmarks on a
-    # quiet machine, and this one may be shared (README: "On a robot").
+    # quiet machine, and this one may be shared (README: "On a robot (ROS 2)").
     four = results["4x"]
     # At 4x every set is either published or counted as dropped, none is left in the queue: the
     # outputs plus the drops are the sets of that pass. The scans come with the sensor-data QoS
@@ -975,7 +975,7 @@ def test_example_files_match_the_node():
     table = parameter_table()
     assert names <= set(table), names - set(table)
     assert all(type(params[n]) is type(table[n][0]) for n in names), names
-    # the example keeps the node's queue_size, the one README "On a robot" measures (1)
+    # the example keeps the node's queue_size, the one README "On a robot (ROS 2)" explains (1)
     assert params["queue_size"] == table["queue_size"][0] == 1
     specs = [parse_sensor(s) for s in params["sensors"]]
     assert [s.extrinsic for s in specs] == [parse_sensor(FRONT).extrinsic,

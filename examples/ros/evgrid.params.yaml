@@ -34,6 +34,6 @@ evgrid:
     pose_tolerance: 0.1                # s; scans farther from odometry/tf are skipped and counted
     time_offsets: [""]                 # "SENSOR=S": poses at stamp + S (odometry lagging scans)
     max_range: 0.0                     # m; 0: each scan's range_max
-    queue_size: 1                      # sets waiting for processing; older ones are dropped (the default: newest outputs, README "On a robot")
+    queue_size: 1                      # sets waiting for processing; older ones are dropped (the default: newest outputs, README "On a robot (ROS 2)", "Why queue_size is 1")
     marker_lifetime: 0.5               # s
     grid_depth: 50                     # keep-last depth of the output publishers (re-sends)
