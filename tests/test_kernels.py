@@ -643,9 +643,12 @@ _NO_STATE = np.empty(0, np.int8)
 @pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2"), reason="needs AVX2")
 def test_written_out_frame_kernel_is_vectorised():
     # A fresh compilation (numba shows no assembly for cached code): the cell loop multiplies
-    # and divides whole ymm registers (4 cells). Its loads depend on the host's cost model:
-    # gathered (vgatherqpd) on the Intel AVX-512 machines, assembled from 128-bit halves
-    # (vinsertf128, 48 of them) on AMD Zen 3 (znver3), whose LLVM model prices gathers high.
+    # and divides whole vector registers, ymm (4 cells) or zmm (8 cells) as the host's LLVM
+    # cost model prefers: ymm on the Intel AVX-512 machines and on AMD Zen 3 (znver3, no
+    # AVX-512), zmm on AMD Zen 5 (znver5: 136 vmulpd and 5 vdivpd on zmm, none on ymm). Its
+    # loads depend on the cost model too: gathered (vgatherqpd: 48 on znver5) on the Intel and
+    # Zen 5 machines, assembled from 128-bit halves (vinsertf128, 48 of them) on Zen 3, whose
+    # model prices gathers high.
     det = DynamicGridDetector(DetectorParams(decision="graded"), frame=Frame(FOUR))
     kernel = numba.njit(nogil=True, error_model="numpy")(
         frames.frame_kernel(4, kernels.PRIOR_MASSES, True).py_func)
@@ -654,8 +657,8 @@ def test_written_out_frame_kernel_is_vectorised():
     kernel(m, m, m, _NO_STATE, det._constants, np.empty(64, np.int8), np.empty(64, np.bool_),
            m.copy(), 0, 64)
     asm = kernel.inspect_asm(kernel.signatures[0])
-    assert re.search(r"\bvdivpd\s+[^\n]*%ymm", asm)
-    assert len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)) > 50
+    assert re.search(r"\bvdivpd\s+[^\n]*%[yz]mm", asm)
+    assert len(re.findall(r"\bvmulpd\s+[^\n]*%[yz]mm", asm)) > 50
     assert (re.search(r"\bvgatherqpd\b", asm)
             or len(re.findall(r"\bvinsertf128\s+[^\n]*%ymm", asm)) >= 16)
 
