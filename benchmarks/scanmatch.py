@@ -43,8 +43,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from datetime import datetime, timezone  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -210,6 +212,20 @@ def stream_rows():
     return rows
 
 
+def provenance() -> str:
+    """The commit the run measures (short hash; "+ uncommitted changes" when the tracked files
+    differ from it; "unknown" outside a git checkout) and the UTC time it starts."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                                capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        commit += " (+ uncommitted changes)" if dirty else ""
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    return f"evgrid at {commit}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "SCANMATCH.md")
@@ -218,11 +234,14 @@ def main(argv=None) -> int:
     parser.add_argument("--streams", action="store_true",
                         help="also time evgrid run's scan-matching pass on the four recordings")
     args = parser.parse_args(argv)
+    argv_shown = [a for a in ("--flags" if args.flags else "", "--streams" if args.streams else "")
+                  if a]
     if not (CARMEN.is_file() and BAG.is_file()):
         print(f"error: the shared recordings are not at {DATA}", file=sys.stderr)
         return 2
     lines = ["# Scan matching: accuracy and time per scan", "",
-             f"`python benchmarks/scanmatch.py` on {platform.processor() or platform.machine()}, "
+             f"`python benchmarks/scanmatch.py{''.join(' ' + a for a in argv_shown)}` "
+             f"({provenance()}) on {platform.processor() or platform.machine()}, "
              f"Python {platform.python_version()}, NumPy {np.__version__}; load average at start "
              f"{os.getloadavg()[0]:.2f}. See the script's docstring for what each number is.", ""]
 
