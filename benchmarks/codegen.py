@@ -20,7 +20,8 @@ Rounds alternate the two targets, so both see the same load; each figure is the 
 rounds of a round's median (7 calls). Kernels, one thread, outputs preallocated, on 2**18 cells
 (the 4-element masses 32 MiB an input, out of cache): ``categorical_2``, ``binary_2`` (graded,
 posterior written), the 4-element ``frame_kernel`` (graded, posterior written) and a numba copy
-loop (``dst[i] = src[i]``, 256 MiB, the bound ``benchmarks/run.py`` uses). The report also counts
+loop (``dst[i] = src[i]``, 256 MiB) over ``range(size)`` and over ``range(lo, hi)``, the form of
+the bound ``benchmarks/run.py`` measures. The report also counts
 the gathers, scatters and register widths in each compilation. On a machine without AVX-512 both
 targets compile the same code and the ratio is noise.
 """
@@ -39,7 +40,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-KERNELS = ("categorical_2", "binary_2", "frame_kernel 4-element", "numba copy loop")
+KERNELS = ("categorical_2", "binary_2", "frame_kernel 4-element", "numba copy loop",
+           "numba copy loop over lo:hi")
 
 # What one subprocess runs: every kernel under the target its environment sets, printed as JSON.
 CHILD = r'''
@@ -105,6 +107,15 @@ def copy(dst, src):
 src = np.ones(1 << 25)  # 256 MiB
 dst = np.empty_like(src)
 out["numba copy loop"] = [2 * src.nbytes / timed(lambda: copy(dst, src)), counts(copy)]
+
+@numba.njit(nogil=True)
+def copy_range(src, dst, lo, hi):  # benchmarks/run.py's bound loop, the same form
+    for i in range(lo, hi):
+        dst[i] = src[i]
+
+out["numba copy loop over lo:hi"] = [2 * src.nbytes / timed(lambda: copy_range(src, dst, 0,
+                                                                               src.size)),
+                                     counts(copy_range)]
 print(json.dumps({"cpu": numba.config.CPU_NAME, "results": out}))
 '''
 
