@@ -20,8 +20,10 @@ Rounds alternate the two targets, so both see the same load; each figure is the 
 rounds of a round's median (7 calls). Kernels, one thread, outputs preallocated, on 2**18 cells
 (the 4-element masses 32 MiB an input, out of cache): ``categorical_2``, ``binary_2`` (graded,
 posterior written), the 4-element ``frame_kernel`` (graded, posterior written) and a numba copy
-loop (``dst[i] = src[i]``, 256 MiB) over ``range(size)`` and over ``range(lo, hi)``, the form of
-the bound ``benchmarks/run.py`` measures. The report also counts
+loop (``dst[i] = src[i]``, 256 MiB) over ``range(size)``, over a signed ``range(lo, hi)`` (the
+form ``benchmarks/run.py`` measured its bound with before 2026-12-25) and over an unsigned one
+(``range(np.uint64(lo), np.uint64(hi))``, as the kernels index, and run.py's bound now). The
+report also counts
 the gathers, scatters and register widths in each compilation. On a machine without AVX-512 both
 targets compile the same code and the ratio is noise.
 """
@@ -41,7 +43,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 KERNELS = ("categorical_2", "binary_2", "frame_kernel 4-element", "numba copy loop",
-           "numba copy loop over lo:hi")
+           "numba copy loop over signed lo:hi", "numba copy loop over unsigned lo:hi")
 
 # What one subprocess runs: every kernel under the target its environment sets, printed as JSON.
 CHILD = r'''
@@ -109,13 +111,18 @@ dst = np.empty_like(src)
 out["numba copy loop"] = [2 * src.nbytes / timed(lambda: copy(dst, src)), counts(copy)]
 
 @numba.njit(nogil=True)
-def copy_range(src, dst, lo, hi):  # benchmarks/run.py's bound loop, the same form
+def copy_signed(src, dst, lo, hi):  # benchmarks/run.py's bound loop before 2026-12-25
     for i in range(lo, hi):
         dst[i] = src[i]
 
-out["numba copy loop over lo:hi"] = [2 * src.nbytes / timed(lambda: copy_range(src, dst, 0,
-                                                                               src.size)),
-                                     counts(copy_range)]
+@numba.njit(nogil=True)
+def copy_unsigned(src, dst, lo, hi):  # as the kernels index, and run.py's bound loop now
+    for i in range(np.uint64(lo), np.uint64(hi)):
+        dst[i] = src[i]
+
+for name, k in (("signed", copy_signed), ("unsigned", copy_unsigned)):
+    out[f"numba copy loop over {name} lo:hi"] = [
+        2 * src.nbytes / timed(lambda: k(src, dst, 0, src.size)), counts(k)]
 print(json.dumps({"cpu": numba.config.CPU_NAME, "results": out}))
 '''
 

@@ -130,7 +130,10 @@ def _numba_copy():
 
     @njit(cache=False, nogil=True)
     def copy(src, dst, lo, hi):
-        for i in range(lo, hi):
+        # Unsigned, as the kernels index: a signed range(lo, hi) compiles to a gather and a
+        # scatter per vector for an AVX-512 host whose LLVM cost model allows them (znver5), and
+        # measured 7.2 GB/s there instead of 27 (benchmarks/CODEGEN.md).
+        for i in range(np.uint64(lo), np.uint64(hi)):
             dst[i] = src[i]
 
     return copy
