@@ -42,6 +42,10 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from provenance import git_commit  # noqa: E402
+
 KERNELS = ("categorical_2", "binary_2", "frame_kernel 4-element", "numba copy loop",
            "numba copy loop over signed lo:hi", "numba copy loop over unsigned lo:hi")
 
@@ -167,14 +171,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(REPO / "src"))
     from evgrid.io.files import atomic_write
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                                capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        commit += " (+ uncommitted changes)" if dirty else ""
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
+    commit = git_commit()
     started = datetime.now(timezone.utc)
     load = os.getloadavg()
     targets = {"host": {}, "avx2": avx2_environment()}

@@ -43,7 +43,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from datetime import datetime, timezone  # noqa: E402
@@ -52,6 +51,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 REPO = HERE.parent
 DATA = REPO / ".." / "shared" / "data"
 CARMEN = DATA / "carmen" / "intel-corrected.log.gz"
@@ -60,6 +60,8 @@ STATIONARY = DATA / "leg_tracker" / "demo_stationary_simple_environment.bag"
 TWO_LASERS = DATA / "obstacle_detector" / "scans_demo.bag"
 FRONT_LASER = (0.23565, -0.0005, 0.0)  # SOURCES.md: robot -> front_scanner (x, y, yaw)
 LASER_ON_CHAIR = (0.850326, 0.235214, 0.734547)  # tf base_link -> left_laser in the bag
+
+from provenance import git_commit  # noqa: E402
 
 from evgrid.io.files import atomic_write  # noqa: E402
 from evgrid.registration import ScanMatcher, drift_summary, relative_pose_errors  # noqa: E402
@@ -213,17 +215,8 @@ def stream_rows():
 
 
 def provenance() -> str:
-    """The commit the run measures (short hash; "+ uncommitted changes" when the tracked files
-    differ from it; "unknown" outside a git checkout) and the UTC time it starts."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                                capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        commit += " (+ uncommitted changes)" if dirty else ""
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
-    return f"evgrid at {commit}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
+    """The commit the run measures (:func:`provenance.git_commit`) and the UTC time it starts."""
+    return f"evgrid at {git_commit()}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
 
 
 def main(argv=None) -> int:

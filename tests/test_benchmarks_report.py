@@ -42,3 +42,20 @@ def test_report_is_the_same_when_called_again(run_module):
     notes = first.split("\n## Notes\n\n", 1)[1].splitlines()
     assert notes and len(set(notes)) == len(notes), notes  # each note once
     assert sum(n.startswith("- graded binary: kernel") for n in notes) == 1
+
+
+def test_the_benchmarks_name_the_commit_they_measured(tmp_path):
+    # benchmarks/provenance.py: the checkout's short hash (and a note when the tracked files
+    # differ from it), "unknown" outside a git checkout
+    import subprocess
+
+    spec = importlib.util.spec_from_file_location("benchmarks_provenance",
+                                                  BENCHMARKS / "provenance.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
+                          text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert module.git_commit(REPO).split(" ")[0] == head.stdout.strip()
+    assert module.git_commit(tmp_path) == "unknown"
