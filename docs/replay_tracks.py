@@ -264,19 +264,27 @@ def miss_causes(rec: Recorded, params: TrackerParams) -> dict[str, int]:
         if not lost:
             continue
         xs, ys = geometry.cell_centers()
-        occupied = rec.states[i] == 1
-        long_occupied = tracker.long_occupied
         for t in lost:
-            distance = np.hypot(xs - t.x, ys - t.y)
+            occupied, long_occupied = _cells_near(xs, ys, rec.states[i], tracker, t)
             if any(np.hypot(m.x - t.x, m.y - t.y) <= 1.0 for m in tracker.measurements):
                 cause = MISS_CAUSES[0]
-            elif (occupied & (distance <= 0.4)).any():
-                near = long_occupied is not None and (long_occupied & (distance <= 0.6)).any()
-                cause = MISS_CAUSES[1] if near else MISS_CAUSES[2]
+            elif occupied:
+                cause = MISS_CAUSES[1] if long_occupied else MISS_CAUSES[2]
             else:
                 cause = MISS_CAUSES[3]
             counts[cause] += 1
     return counts
+
+
+def _cells_near(xs, ys, state, tracker: Tracker, track) -> tuple[bool, bool]:
+    """Whether occupied cells (``state == 1``) lie within 0.4 m of the track's position, and
+    long-occupied cells (:attr:`Tracker.long_occupied`, after the step) within 0.6 m: both, and
+    no blob, is a blob dropped as structure (:func:`miss_causes`). ``xs, ys``: the window's
+    cell centres (:meth:`GridGeometry.cell_centers`)."""
+    distance = np.hypot(xs - track.x, ys - track.y)
+    long_occupied = tracker.long_occupied
+    return (bool((state == 1)[distance <= 0.4].any()),
+            long_occupied is not None and bool(long_occupied[distance <= 0.6].any()))
 
 
 #: How a track ended (``--ends``), in :meth:`Tracker._confirm_and_end`'s order.
@@ -466,12 +474,9 @@ def dropped_counts(misses: list[dict], min_vacated: float) -> dict[str, int]:
 
 def _beside_structure(tracker: Tracker, rec: Recorded, i: int, track) -> bool:
     """Occupied cells within 0.4 m of the track and long-occupied cells within 0.6 m, after
-    step ``i`` (:func:`miss_causes`' test of a blob dropped as structure)."""
+    step ``i`` (:func:`miss_causes`' test of a blob dropped as structure, :func:`_cells_near`)."""
     xs, ys = rec.geometry(i).cell_centers()
-    distance = np.hypot(xs - track.x, ys - track.y)
-    long_occupied = tracker.long_occupied
-    return bool((rec.states[i] == 1)[distance <= 0.4].any() and long_occupied is not None
-                and long_occupied[distance <= 0.6].any())
+    return all(_cells_near(xs, ys, rec.states[i], tracker, track))
 
 
 #: The confirmation conditions (:class:`evgrid.tracks.Confirmation`) that ``--trace`` counts:
