@@ -44,25 +44,23 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from provenance import git_commit  # noqa: E402
+from common import git_commit, rate  # noqa: E402
 
 KERNELS = ("categorical_2", "binary_2", "frame_kernel 4-element", "numba copy loop",
            "numba copy loop over signed lo:hi", "numba copy loop over unsigned lo:hi")
 
 # What one subprocess runs: every kernel under the target its environment sets, printed as JSON.
 CHILD = r'''
-import json, re, sys, time
+import json, re, sys
 import numpy as np, numba
+from common import median_time
 from evgrid import DetectorParams, DynamicGridDetector, Frame
 from evgrid._kernels import detector as kernels
 from evgrid._kernels import frames
 
 def timed(call, repeats=7):
-    call()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter(); call(); times.append(time.perf_counter() - start)
-    return float(np.median(times))
+    call()  # compiles
+    return median_time(call, repeats)
 
 def counts(kernel):
     asm = "\n".join(kernel.inspect_asm(sig) for sig in kernel.signatures)
@@ -145,17 +143,11 @@ def run_child(extra: dict[str, str]) -> dict:
     env.pop("NUMBA_CPU_NAME", None)
     env.pop("NUMBA_CPU_FEATURES", None)
     env.update(extra)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "src"), env.get("PYTHONPATH")]))
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "src"), str(HERE),
+                                                      env.get("PYTHONPATH")]))
     done = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True,
                           check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
-
-
-def rate(value: float, unit: str) -> str:
-    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
-        if value >= scale:
-            return f"{value / scale:.3g} {prefix}{unit}"
-    return f"{value:.3g} {unit}"
 
 
 def main(argv=None) -> int:
@@ -180,7 +172,7 @@ def main(argv=None) -> int:
         for name, extra in targets.items():
             rounds[name].append(run_child(extra))
             print(f"round {i + 1}/{args.rounds} {name}: " + ", ".join(
-                f"{k} {rate(v[0], 'cells/s' if 'copy' not in k else 'B/s')}"
+                f"{k} {rate(v[0])}{'cells/s' if 'copy' not in k else 'B/s'}"
                 for k, v in rounds[name][-1]["results"].items()), flush=True)
     host_name = llvm.get_host_cpu_name()
     has512 = bool(llvm.get_host_cpu_features().get("avx512f"))
@@ -199,7 +191,7 @@ def main(argv=None) -> int:
         asm = {n: rounds[n][-1]["results"][kernel][1] for n in targets}
         summary[kernel] = {"host": med["host"], "avx2": med["avx2"], "asm": asm}
         lines.append(
-            f"| {kernel} | {rate(med['host'], unit)} | {rate(med['avx2'], unit)} | "
+            f"| {kernel} | {rate(med['host'])}{unit} | {rate(med['avx2'])}{unit} | "
             f"{med['host'] / med['avx2']:.2f}× | " + " | ".join(
                 f"{asm[n]['gathers']}, {asm[n]['scatters']}, {asm[n]['zmm']} / {asm[n]['ymm']}"
                 for n in targets) + " |")

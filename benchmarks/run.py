@@ -38,7 +38,8 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import peers  # noqa: E402
-from provenance import git_commit  # noqa: E402
+from common import git_commit, median_time  # noqa: E402
+from common import rate as _rate  # noqa: E402
 
 import evgrid  # noqa: E402
 from evgrid import DetectorParams, DynamicGridDetector, Frame, _fastpath  # noqa: E402
@@ -62,19 +63,6 @@ BYTES_PER_CELL = {
 PATHS = tuple(BYTES_PER_CELL)
 #: Threads of the "all cores" columns: numba's (NUMBA_NUM_THREADS, by default the cores).
 ALL_THREADS = _fastpath.threads_in_use(None)
-
-
-def median_time(fn, repeats: int, *, min_time: float = 0.0) -> float:
-    """Median wall time of ``fn()`` over ``repeats`` calls (at least ``min_time`` s in all)."""
-    times = []
-    start = time.perf_counter()
-    while len(times) < repeats or time.perf_counter() - start < min_time:
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-        if len(times) >= 10 * repeats:
-            break
-    return float(np.median(times))
 
 
 # --------------------------------------------------------------------------------------------
@@ -647,13 +635,6 @@ def measure_pipeline(bag: Path) -> dict:
 # --------------------------------------------------------------------------------------------
 # Report
 # --------------------------------------------------------------------------------------------
-
-
-def _rate(x: float) -> str:
-    for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
-        if x >= scale:
-            return f"{x / scale:.3g} {unit}"
-    return f"{x:.3g} "
 
 
 def _t(seconds: float) -> str:

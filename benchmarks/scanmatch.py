@@ -61,7 +61,7 @@ TWO_LASERS = DATA / "obstacle_detector" / "scans_demo.bag"
 FRONT_LASER = (0.23565, -0.0005, 0.0)  # SOURCES.md: robot -> front_scanner (x, y, yaw)
 LASER_ON_CHAIR = (0.850326, 0.235214, 0.734547)  # tf base_link -> left_laser in the bag
 
-from provenance import git_commit  # noqa: E402
+from common import git_commit  # noqa: E402
 
 from evgrid.io.files import atomic_write  # noqa: E402
 from evgrid.registration import ScanMatcher, drift_summary, relative_pose_errors  # noqa: E402
@@ -215,7 +215,7 @@ def stream_rows():
 
 
 def provenance() -> str:
-    """The commit the run measures (:func:`provenance.git_commit`) and the UTC time it starts."""
+    """The commit the run measures (:func:`common.git_commit`) and the UTC time it starts."""
     return f"evgrid at {git_commit()}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
 
 

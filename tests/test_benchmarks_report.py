@@ -45,12 +45,11 @@ def test_report_is_the_same_when_called_again(run_module):
 
 
 def test_the_benchmarks_name_the_commit_they_measured(tmp_path):
-    # benchmarks/provenance.py: the checkout's short hash (and a note when the tracked files
+    # benchmarks/common.py: the checkout's short hash (and a note when the tracked files
     # differ from it), "unknown" outside a git checkout
     import subprocess
 
-    spec = importlib.util.spec_from_file_location("benchmarks_provenance",
-                                                  BENCHMARKS / "provenance.py")
+    spec = importlib.util.spec_from_file_location("benchmarks_common", BENCHMARKS / "common.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
